@@ -1,0 +1,101 @@
+"""The MJCF hindlimb model: loading, name -> index maps, belts, contacts, toe positions."""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+with warnings.catch_warnings():
+  warnings.simplefilter("ignore")
+  from mujoco import mjx  # noqa: E402  (prints a warning when warp is absent)
+
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+LEGS = ("l", "r")
+LEG_NAMES = ("left", "right")
+JOINT_NAMES = ("hip", "knee", "ankle")
+
+
+@dataclasses.dataclass(frozen=True)
+class Hindlimb:
+  """A compiled hindlimb model with the index maps the controller needs (static metadata)."""
+  mj_model: mujoco.MjModel
+  mjx_model: mjx.Model
+  joint_qpos: np.ndarray   # (2, 3) qpos address of hip/knee/ankle, left then right
+  joint_dof: np.ndarray    # (2, 3) dof address
+  joint_range: np.ndarray  # (2, 3, 2) rad
+  belt_qpos: np.ndarray    # (2,) belt slide joints
+  belt_dof: np.ndarray     # (2,)
+  toe_site: np.ndarray     # (2,) site ids
+  contact_index: np.ndarray  # (2,) index of each toe<->belt pair contact in data.contact
+  init_qpos: np.ndarray    # (nq,) initial pose (keyframe "init" if present, else qpos0)
+
+  def __hash__(self):
+    return id(self)
+
+  def __eq__(self, other):
+    return self is other
+
+  @property
+  def timestep(self) -> float:
+    return float(self.mj_model.opt.timestep)
+
+
+def load(path: str | Path | None = None, timestep: float | None = None,
+         impl: str = "jax") -> Hindlimb:
+  """Loads ``models/hindlimb.xml`` (or ``path``); ``timestep`` (s) overrides the file's."""
+  path = Path(path) if path is not None else MODELS_DIR / "hindlimb.xml"
+  if not path.exists():
+    raise FileNotFoundError(f"model file {path} does not exist")
+  m = mujoco.MjModel.from_xml_path(str(path))
+  if timestep is not None:
+    if not (timestep > 0 and np.isfinite(timestep)):
+      raise ValueError(f"timestep = {timestep!r}: must be a positive finite number of seconds")
+    m.opt.timestep = timestep
+  jq = np.array([[m.joint(f"{j}_{leg}").qposadr[0] for j in JOINT_NAMES] for leg in LEGS])
+  jd = np.array([[m.joint(f"{j}_{leg}").dofadr[0] for j in JOINT_NAMES] for leg in LEGS])
+  jr = np.array([[m.joint(f"{j}_{leg}").range for j in JOINT_NAMES] for leg in LEGS])
+  bq = np.array([m.joint(f"belt_{leg}").qposadr[0] for leg in LEGS])
+  bd = np.array([m.joint(f"belt_{leg}").dofadr[0] for leg in LEGS])
+  toe = np.array([m.site(f"toe_{leg}").id for leg in LEGS])
+  # Explicit pairs are the only contacts; MJX lays them out in pair order.
+  pair_names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_PAIR, i) for i in range(m.npair)]
+  ci = np.array([pair_names.index(f"toe_belt_{leg}") for leg in LEGS])
+  key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "init")
+  qpos0 = np.array(m.key_qpos[key]) if key >= 0 else np.array(m.qpos0)
+  mx = mjx.put_model(m, impl=impl)
+  return Hindlimb(m, mx, jq, jd, jr, bq, bd, toe, ci, qpos0)
+
+
+def joint_angles(hl: Hindlimb, qpos: jax.Array) -> jax.Array:
+  """Hip, knee, ankle angles (2, 3) in rad."""
+  return qpos[hl.joint_qpos]
+
+
+def toe_contact(hl: Hindlimb, d: mjx.Data, threshold: float) -> jax.Array:
+  """(2,) bool: toe within ``threshold`` (m) of its belt surface (negative = penetrating)."""
+  return d._impl.contact.dist[hl.contact_index] < threshold
+
+
+def toe_position(hl: Hindlimb, d: mjx.Data) -> jax.Array:
+  """(2, 3) world positions of the toe sites (m)."""
+  return d.site_xpos[hl.toe_site]
+
+
+def drive_belts(hl: Hindlimb, d: mjx.Data, speed: jax.Array) -> mjx.Data:
+  """Re-centres both belts and sets their surface speed (2,) m/s, moving backwards (-x)."""
+  qpos = d.qpos.at[hl.belt_qpos].set(0.0)
+  qvel = d.qvel.at[hl.belt_dof].set(-speed)
+  return d.replace(qpos=qpos, qvel=qvel)
+
+
+def initial_data(hl: Hindlimb) -> mjx.Data:
+  """mjx.Data at the initial pose with positions computed."""
+  d = mjx.make_data(hl.mjx_model)
+  d = d.replace(qpos=jnp.asarray(hl.init_qpos, d.qpos.dtype))
+  return mjx.forward(hl.mjx_model, d)

@@ -1,0 +1,137 @@
+"""The closed loop: contacts and joints -> CPG -> excitation -> muscles -> torques -> mjx.step.
+
+``step`` is one pure function of (hindlimb, config, params, state); ``rollout`` runs it in
+``lax.scan`` and is jittable and vmappable over a batch of ``Params``. Per-step traces are
+recorded only when ``SimConfig.record_every > 0``, decimated by that many steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from mjx_mouse import cpg, muscles
+from mjx_mouse.model import Hindlimb, drive_belts, initial_data, joint_angles, mjx, toe_contact, toe_position
+from mjx_mouse.params import Params
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+  """Static settings: changing one recompiles."""
+  duration: float = 10.0          # s
+  muscle_substeps: int = 8
+  record_every: int = 0           # physics steps between trace records; 0 = no traces
+  smooth_pulses: bool = False
+  contact_threshold: float = 1e-5  # m
+
+  def n_steps(self, dt: float) -> int:
+    return int(round(self.duration / dt))
+
+
+class State(NamedTuple):
+  data: mjx.Data
+  muscle: muscles.MuscleState  # (2, M)
+  cpg: cpg.CpgState
+  step: jax.Array              # () int32, physics steps taken
+  finite: jax.Array            # () bool, False once any state became non-finite
+  n_resets: jax.Array          # (2,) int32, phase resets fired so far
+  contact: jax.Array           # (2,) bool, toe contact at the last step
+
+
+class Trace(NamedTuple):
+  """Decimated per-step record (leading axis = record index)."""
+  time: jax.Array        # s
+  contact: jax.Array     # (2,) bool
+  toe: jax.Array         # (2, 3) m, world toe positions
+  angles: jax.Array      # (2, 3) rad
+  phase: jax.Array       # (2,) rad
+  act: jax.Array         # (2, M)
+  force: jax.Array       # (2, M) N
+  n_resets: jax.Array    # (2,) cumulative
+  belt_speed: jax.Array  # (2,) m/s
+
+
+def init(hl: Hindlimb, params: Params) -> State:
+  d = initial_data(hl)
+  ang = joint_angles(hl, d.qpos)
+  ms = muscles.init(params.muscle, muscles.mtu_length(params.muscle, ang))
+  cs = cpg.init(params.cpg, params.phase0, ang[:, 0])
+  return State(data=d, muscle=ms, cpg=cs, step=jnp.int32(0), finite=jnp.asarray(True),
+               n_resets=jnp.zeros(2, jnp.int32), contact=jnp.zeros(2, bool))
+
+
+def belt_speed(params: Params, t: jax.Array) -> jax.Array:
+  """Belt surface speeds (2,) m/s at time t (tied trial: constant)."""
+  del t
+  return params.belt_speed
+
+
+def _all_finite(tree) -> jax.Array:
+  leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)
+            if jnp.issubdtype(x.dtype, jnp.floating)]
+  return jnp.all(jnp.stack(leaves))
+
+
+def step(hl: Hindlimb, cfg: SimConfig, params: Params, state: State) -> tuple[State, jax.Array]:
+  """One physics step of the closed loop; returns (state, MTU forces (2, M))."""
+  dt = hl.timestep
+  d = state.data
+  t = state.step.astype(jnp.float32) * dt
+  ang = joint_angles(hl, d.qpos)
+  contact = toe_contact(hl, d, cfg.contact_threshold)
+  cs = cpg.step(params.cpg, state.cpg, ang[:, 0], dt, params.reset_enabled)
+  y = jnp.zeros(2)
+  pulse = cpg.pulses(params.cpg, cs.phase, y, cfg.smooth_pulses)
+  stim = muscles.stimulation(params.muscle, cpg.motor_command(params.cpg, pulse))
+  l_mtu = muscles.mtu_length(params.muscle, ang)
+  ms, force = muscles.step(params.muscle, state.muscle, stim, l_mtu, dt, cfg.muscle_substeps)
+  tau = muscles.joint_torques(params.muscle, ang, force)
+  qfrc = jnp.zeros_like(d.qfrc_applied).at[hl.joint_dof.reshape(-1)].set(tau.reshape(-1))
+  d = drive_belts(hl, d.replace(qfrc_applied=qfrc), belt_speed(params, t))
+  d = mjx.step(hl.mjx_model, d)
+  new = State(data=d, muscle=ms, cpg=cs, step=state.step + 1, finite=state.finite,
+              n_resets=state.n_resets + cs.reset.astype(jnp.int32), contact=contact)
+  ok = _all_finite((d.qpos, d.qvel, ms))
+  # A diverged world is frozen at its last finite state and flagged; it never spreads NaN.
+  new = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new, state)
+  new = new._replace(finite=state.finite & ok, step=state.step + 1)
+  return new, force
+
+
+def _record(hl: Hindlimb, params: Params, state: State, force: jax.Array) -> Trace:
+  t = state.step.astype(jnp.float32) * hl.timestep
+  return Trace(time=t, contact=state.contact, toe=toe_position(hl, state.data),
+               angles=joint_angles(hl, state.data.qpos), phase=state.cpg.phase,
+               act=state.muscle.act, force=force, n_resets=state.n_resets,
+               belt_speed=belt_speed(params, t))
+
+
+def rollout(hl: Hindlimb, cfg: SimConfig, params: Params,
+            state: State | None = None) -> tuple[State, Trace | None]:
+  """Runs ``cfg.duration`` seconds; returns the final state and the decimated trace (or None).
+
+  ``hl`` and ``cfg`` are static: wrap as ``jax.jit(partial(rollout, hl, cfg))`` and vmap over
+  ``params``.
+  """
+  if state is None:
+    state = init(hl, params)
+  n = cfg.n_steps(hl.timestep)
+  one = lambda s, _: (step(hl, cfg, params, s)[0], None)
+  if cfg.record_every <= 0:
+    state, _ = jax.lax.scan(one, state, None, length=n)
+    return state, None
+  k = cfg.record_every
+  n_rec, rest = divmod(n, k)
+
+  def block(s, _):
+    s, _ = jax.lax.scan(one, s, None, length=k - 1)
+    s, force = step(hl, cfg, params, s)
+    return s, _record(hl, params, s, force)
+
+  state, trace = jax.lax.scan(block, state, None, length=n_rec)
+  if rest:
+    state, _ = jax.lax.scan(one, state, None, length=rest)
+  return state, trace
