@@ -43,6 +43,7 @@ class MuscleParams(NamedTuple):
   n_ecc: jax.Array      # () eccentric plateau N
   k_curv: jax.Array     # () force-velocity curvature K
   eps_ref: jax.Array    # () tendon reference strain
+  arm_shape: jax.Array  # () 1 = Geyer variable moment arm r0 cos(phi - theta_max), 0 = constant r0
 
 
 class MuscleState(NamedTuple):
@@ -79,7 +80,7 @@ def load_params(path: str | Path) -> tuple[MuscleParams, tuple[str, ...]]:
       rho=col("rho"), crosses=f32(crosses), sign=f32(sign), r0=f32(r0), theta_ref=f32(t_ref),
       theta_max=f32(t_max), tau_act=f32(sh["tau_act"]), s_min=f32(sh["s_min"]), w=f32(sh["w"]),
       c=f32(sh["c"]), n_ecc=f32(sh["n_ecc"]), k_curv=f32(sh["k_curv"]),
-      eps_ref=f32(sh["eps_ref"]))
+      eps_ref=f32(sh["eps_ref"]), arm_shape=f32(sh.get("arm_shape", 1.0)))
   return params, names
 
 
@@ -125,20 +126,34 @@ def buffer_force(l_norm: jax.Array, w) -> jax.Array:
 
 # --- Geometry -------------------------------------------------------------------------------
 
+def _arm_terms(p: MuscleParams, angles: jax.Array) -> tuple[jax.Array, jax.Array]:
+  """Per muscle and joint (..., M, 3): length change per rho, and the moment-arm factor.
+
+  Blends the variable (Geyer & Herr 2010) and constant moment-arm models with ``arm_shape``:
+  dl = r0 [v (sin(phi - th_max) - sin(th_ref - th_max)) + (1 - v)(phi - th_ref)] and its
+  derivative r = r0 [v cos(phi - th_max) + (1 - v)], so torque and length stay consistent.
+  """
+  phi = angles[..., None, :]
+  v = p.arm_shape
+  dl = p.r0 * (v * (jnp.sin(phi - p.theta_max) - jnp.sin(p.theta_ref - p.theta_max))
+               + (1.0 - v) * (phi - p.theta_ref))
+  r = p.r0 * (v * jnp.cos(phi - p.theta_max) + (1.0 - v))
+  return dl, r
+
+
 def mtu_length(p: MuscleParams, angles: jax.Array) -> jax.Array:
   """l_MTU (m) from joint angles ``(..., 3)`` (hip, knee, ankle; rad) -> ``(..., M)``."""
-  phi = angles[..., None, :]
-  dl = p.crosses * p.sign * p.r0 * (jnp.sin(phi - p.theta_max) - jnp.sin(p.theta_ref - p.theta_max))
-  return p.l_opt + p.l_slack + p.rho * jnp.sum(dl, axis=-1)
+  dl, _ = _arm_terms(p, angles)
+  return p.l_opt + p.l_slack + p.rho * jnp.sum(p.crosses * p.sign * dl, axis=-1)
 
 
 def moment_arms(p: MuscleParams, angles: jax.Array) -> jax.Array:
-  """Signed lever ``-s r0 cos(phi - theta_max)`` per muscle and joint, ``(..., M, 3)`` m.
+  """Signed lever ``-s r(phi)`` per muscle and joint, ``(..., M, 3)`` m.
 
   Joint torque = lever * F_MTU (rho is not in the torque).
   """
-  phi = angles[..., None, :]
-  return -p.crosses * p.sign * p.r0 * jnp.cos(phi - p.theta_max)
+  _, r = _arm_terms(p, angles)
+  return -p.crosses * p.sign * r
 
 
 def joint_torques(p: MuscleParams, angles: jax.Array, force: jax.Array) -> jax.Array:

@@ -37,7 +37,7 @@
     <light name="key" pos="0 -0.2 0.2" dir="0 1 -1" directional="true"/>
     <camera name="side" pos="0.0 -0.16 0.02" xyaxes="1 0 0 0 0.12 1" fovy="30"/>
     <!-- Pelvis fixed in space at the hip height. -->
-    <body name="pelvis" pos="0 0 0.0245">
+    <body name="pelvis" pos="0 0 0.027">
       <geom name="pelvis" type="capsule" fromto="0.004 -0.007 0 0.004 0.007 0" size="0.0025"
             mass="0.0004"/>
       <body name="femur_l" pos="0 0.0065 0">
@@ -88,8 +88,8 @@
           solref="0.002 1" solimp="0.95 0.99 0.0002"/>
   </contact>
   <keyframe>
-    <!-- hip 30 deg, knee -115 deg, ankle 20 deg on both legs: toes just above the belts. -->
-    <key name="init" qpos="0.5236 -2.0071 0.3491 0.5236 -2.0071 0.3491 0 0"/>
+    <!-- hip 30 deg, knee -110 deg, ankle 30 deg on both legs: toes just above the belts. -->
+    <key name="init" qpos="0.5236 -1.9199 0.5236 0.5236 -1.9199 0.5236 0 0"/>
   </keyframe>
   <sensor>
     <framepos name="toe_l_pos" objtype="site" objname="toe_l"/>
