@@ -127,3 +127,10 @@ def tied_summary(time: np.ndarray, contact: np.ndarray, toe_x: np.ndarray,
     out["resets_per_stride"] = float(np.sum(fired) / max(1, sum(n_strides)))
   out["step_length_m"] = mean(step_len[0] + step_len[1])
   return out
+
+
+def summary_from_trace(trace, finite: bool, t_start: float = 2.0) -> dict:
+  """:func:`tied_summary` of one (unbatched) :class:`rollout.Trace`."""
+  return tied_summary(np.asarray(trace.time), np.asarray(trace.contact),
+                      np.asarray(trace.toe)[..., 0], np.asarray(trace.belt_speed),
+                      np.asarray(trace.n_resets), t_start=t_start, finite=bool(finite))

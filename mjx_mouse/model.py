@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import sys
 import warnings
 from pathlib import Path
 
@@ -11,9 +13,11 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-with warnings.catch_warnings():
+# mujoco.mjx prints "Failed to import warp" on stdout when the optional Warp backend is absent;
+# keep stdout clean for `mjx-mouse run --json`.
+with warnings.catch_warnings(), contextlib.redirect_stdout(sys.stderr):
   warnings.simplefilter("ignore")
-  from mujoco import mjx  # noqa: E402  (prints a warning when warp is absent)
+  from mujoco import mjx  # noqa: E402
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 LEGS = ("l", "r")

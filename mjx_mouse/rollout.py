@@ -30,6 +30,30 @@ class SimConfig:
   def n_steps(self, dt: float) -> int:
     return int(round(self.duration / dt))
 
+  @classmethod
+  def from_table(cls, table: dict, **overrides) -> "SimConfig":
+    """From the ``[sim]`` table of ``controller.toml`` (unknown keys raise), then overrides."""
+    known = {f.name for f in dataclasses.fields(cls)}
+    bad = sorted(set(table) - known)
+    if bad:
+      raise ValueError(f"[sim]: unknown keys {bad}; allowed: {sorted(known)}")
+    cfg = cls(**{**table, **overrides})
+    cfg.validate()
+    return cfg
+
+  def validate(self) -> None:
+    """Raises ValueError naming the field, its value and what is allowed."""
+    import math
+    if not (isinstance(self.duration, (int, float)) and math.isfinite(self.duration)
+            and self.duration > 0):
+      raise ValueError(f"duration = {self.duration!r}: must be a positive finite number of s")
+    if not (isinstance(self.muscle_substeps, int) and self.muscle_substeps >= 1):
+      raise ValueError(f"muscle_substeps = {self.muscle_substeps!r}: must be an integer >= 1")
+    if not (isinstance(self.record_every, int) and self.record_every >= 0):
+      raise ValueError(f"record_every = {self.record_every!r}: must be an integer >= 0")
+    if not (math.isfinite(self.contact_threshold) and self.contact_threshold >= 0):
+      raise ValueError(f"contact_threshold = {self.contact_threshold!r}: must be >= 0 m")
+
 
 class State(NamedTuple):
   data: mjx.Data

@@ -1,0 +1,130 @@
+"""Command line: ``mjx-mouse run``.
+
+Every input is validated before anything is compiled; errors name the option, the value and
+what is allowed, and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+
+def enable_compilation_cache() -> None:
+  """JAX persistent compilation cache (``MJX_MOUSE_CACHE`` or ~/.cache/mjx_mouse/jax)."""
+  import jax
+  path = os.environ.get("MJX_MOUSE_CACHE", str(Path.home() / ".cache" / "mjx_mouse" / "jax"))
+  jax.config.update("jax_compilation_cache_dir", path)
+  jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+  jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+
+
+class UsageError(ValueError):
+  pass
+
+
+def _positive(name: str, value: float, allow_zero: bool = False) -> float:
+  ok = math.isfinite(value) and (value >= 0 if allow_zero else value > 0)
+  if not ok:
+    allowed = "a finite number >= 0" if allow_zero else "a finite number > 0"
+    raise UsageError(f"{name} = {value!r}: must be {allowed}")
+  return value
+
+
+def _existing(name: str, value: str | None) -> str | None:
+  if value is not None and not Path(value).is_file():
+    raise UsageError(f"{name} = {value!r}: no such file")
+  return value
+
+
+def cmd_run(args) -> int:
+  duration = _positive("--duration", args.duration)
+  speed = _positive("--belt-speed", args.belt_speed, allow_zero=True)
+  settle = _positive("--settle", args.settle, allow_zero=True)
+  if settle >= duration:
+    raise UsageError(f"--settle = {settle!r}: must be below --duration = {duration!r}")
+  if args.timestep is not None:
+    _positive("--timestep", args.timestep)
+  _existing("--controller", args.controller)
+  _existing("--muscles", args.muscles)
+
+  enable_compilation_cache()
+  import functools
+
+  import jax
+  import numpy as np
+
+  from mjx_mouse import gait, model, params as P, plots, rollout as R
+
+  hl = model.load(timestep=args.timestep)
+  params, sim = P.default_params(muscle_file=args.muscles, controller_file=args.controller,
+                                 belt_speed_m_per_min=speed)
+  if args.no_reset:
+    params = params._replace(reset_enabled=jax.numpy.asarray(False))
+  record_every = max(1, int(round(1e-3 / hl.timestep)))  # 1 ms traces
+  cfg = R.SimConfig.from_table(sim, duration=duration, record_every=record_every)
+  t0 = time.time()
+  state, trace = jax.jit(functools.partial(R.rollout, hl, cfg))(params)
+  jax.block_until_ready(state)
+  wall = time.time() - t0
+  summary = gait.summary_from_trace(trace, bool(state.finite), t_start=settle)
+  summary.update({"belt_speed_m_per_min": speed, "duration_s": duration,
+                  "timestep_s": hl.timestep, "wall_time_s": round(wall, 2)})
+  out = Path(args.out)
+  out.mkdir(parents=True, exist_ok=True)
+  np.savez_compressed(out / "trace.npz", **{k: np.asarray(v) for k, v in trace._asdict().items()})
+  _, names = __import__("mjx_mouse.muscles", fromlist=["_"]).load_params(
+      args.muscles or model.MODELS_DIR / "muscles.toml")
+  png = plots.plot_trial(trace, names, out / "trial")
+  (out / "summary.json").write_text(json.dumps(summary, indent=1))
+  if args.json:
+    print(json.dumps(summary))
+  else:
+    f = summary
+    print(f"tied belts {speed:g} m/min, {duration:g} s (measured after {settle:g} s), "
+          f"{'finite' if f['finite'] else 'NON-FINITE'}")
+    print(f"  stride frequency  {f['stride_frequency_hz']:.2f} Hz over {f['n_strides']} strides")
+    print(f"  duty factor       left {f['duty_factor_left']:.2f}, right {f['duty_factor_right']:.2f}")
+    print(f"  left-right phase  {f['relative_phase_rad']:.2f} rad (pi = alternation)")
+    print(f"  step length       {1000 * f['step_length_m']:.1f} mm")
+    print(f"  stance toe/belt   left {f['stance_toe_speed_ratio_left']:.2f}, "
+          f"right {f['stance_toe_speed_ratio_right']:.2f}")
+    print(f"  phase resets      {f.get('resets_per_stride', float('nan')):.2f} per stride")
+    print(f"wrote {out / 'trace.npz'}, {png}, {out / 'summary.json'} ({wall:.1f} s)")
+  return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+  ap = argparse.ArgumentParser(prog="mjx-mouse", description="Batched neuromechanical mouse "
+                               "hindlimb simulations on a split-belt treadmill (MuJoCo MJX).")
+  sub = ap.add_subparsers(dest="command", required=True)
+  r = sub.add_parser("run", help="one tied-belt trial: gait summary, traces and a plot")
+  r.add_argument("--duration", type=float, default=10.0, help="trial length in s (default 10)")
+  r.add_argument("--belt-speed", type=float, default=6.0, help="belt speed in m/min (default 6)")
+  r.add_argument("--settle", type=float, default=2.0, help="s ignored before measuring (default 2)")
+  r.add_argument("--timestep", type=float, default=None, help="physics timestep in s")
+  r.add_argument("--controller", default=None, help="controller parameter file (TOML)")
+  r.add_argument("--muscles", default=None, help="muscle parameter file (TOML)")
+  r.add_argument("--no-reset", action="store_true", help="disable the hip-reflex phase reset")
+  r.add_argument("--out", default="runs/run", help="output directory (default runs/run)")
+  r.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+  r.set_defaults(func=cmd_run)
+  return ap
+
+
+def main(argv=None) -> int:
+  args = build_parser().parse_args(argv)
+  try:
+    return args.func(args)
+  except UsageError as e:
+    print(f"mjx-mouse {args.command}: error: {e}", file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+  sys.exit(main())

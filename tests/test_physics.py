@@ -1,0 +1,102 @@
+"""Physics: MJX against MuJoCo C on the same inputs; determinism."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from mjx_mouse import model, params as P, posture, rollout as R
+from mjx_mouse.model import mjx
+
+N_STEPS = 1000
+
+
+def _c_rollout(hl, qpos0, qfrc, speed, n):
+  m, d = hl.mj_model, mujoco.MjData(hl.mj_model)
+  d.qpos[:] = qpos0
+  mujoco.mj_forward(m, d)
+  out = []
+  for _ in range(n):
+    d.qpos[hl.belt_qpos] = 0.0
+    d.qvel[hl.belt_dof] = -speed
+    d.qfrc_applied[:] = qfrc
+    mujoco.mj_step(m, d)
+    out.append(d.qpos.copy())
+  return np.array(out)
+
+
+def _mjx_rollout(hl, qpos0, qfrc, speed, n):
+  mx = hl.mjx_model
+  d = mjx.make_data(mx)
+  dtype = d.qpos.dtype
+  d = mjx.forward(mx, d.replace(qpos=jnp.asarray(qpos0, dtype)))
+  qfrc, speed = jnp.asarray(qfrc, dtype), jnp.asarray(speed, dtype)
+
+  def body(d, _):
+    d = model.drive_belts(hl, d.replace(qfrc_applied=qfrc), speed)
+    d = mjx.step(mx, d)
+    return d, d.qpos
+
+  _, qs = jax.jit(lambda d: jax.lax.scan(body, d, None, length=n))(d)
+  return np.asarray(qs)
+
+
+def test_mjx_matches_mujoco_c_with_contact(hindlimb):
+  """Same model, state and applied torques in MJX (float32) and MuJoCo C (float64).
+
+  Both toes start 3.5 mm above their belts, constant torques press them down with 5 mN, they
+  touch down and are dragged back by belts at 0.02 and 0.03 m/s until the knees reach their
+  limit. Tolerance: 1e-4 rad on every joint angle at every one of 1000 steps (0.25 s); measured
+  3e-6 rad when this test was written.
+  """
+  hl = hindlimb
+  qpos0 = hl.init_qpos.copy()
+  qfrc = np.zeros(hl.mj_model.nv)
+  for leg in range(2):
+    _, jac = posture.toe_jacobian(hl.mj_model, qpos0[hl.joint_qpos[leg]], leg)
+    qfrc[hl.joint_dof[leg]] = jac.T @ np.array([0.0, -0.005])
+  speed = np.array([0.02, 0.03])
+  c = _c_rollout(hl, qpos0, qfrc, speed, N_STEPS)
+  x = _mjx_rollout(hl, qpos0, qfrc, speed, N_STEPS)
+  joints = hl.joint_qpos.reshape(-1)
+  err = np.abs(c[:, joints] - x[:, joints]).max()
+  assert err < 1e-4, f"max joint-angle difference {err:.2e} rad"
+  # the scenario exercises contact and a joint limit: toes on the belts, knees at -45 deg
+  d = mujoco.MjData(hl.mj_model)
+  d.qpos[:] = c[-1]
+  mujoco.mj_forward(hl.mj_model, d)
+  assert d.ncon == 2 and np.all(d.contact.dist < 1e-5)
+  assert np.all(np.abs(c[-1, hl.joint_qpos[:, 1]] - np.deg2rad(-45)) < np.deg2rad(1))
+
+
+def test_rollout_is_deterministic(hindlimb, default):
+  params, sim = default
+  cfg = R.SimConfig.from_table(sim, duration=0.3, record_every=10)
+  f = jax.jit(functools.partial(R.rollout, hindlimb, cfg))
+  s1, t1 = f(params)
+  s2, t2 = f(params)
+  for a, b in zip(jax.tree.leaves((s1, t1)), jax.tree.leaves((s2, t2))):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_vmap_rollout_equals_single(hindlimb, default):
+  """jit(vmap(rollout)) over different parameter sets equals each rollout run alone."""
+  params, sim = default
+  cfg = R.SimConfig.from_table(sim, duration=0.4, record_every=20)
+  plist = [P.replace(params, "belt_speed", [0.1, 0.1]),
+           P.replace(P.replace(params, "belt_speed", [0.15, 0.1]), "cpg.omega", 21.0),
+           P.replace(params, "cpg.weights", params.cpg.weights * 1.2)]
+  _, tb = jax.jit(jax.vmap(functools.partial(R.rollout, hindlimb, cfg)))(P.stack(plist))
+  single = jax.jit(functools.partial(R.rollout, hindlimb, cfg))
+  for i, p in enumerate(plist):
+    _, ts = single(p)
+    for name in ("angles", "toe", "act", "phase"):
+      a, b = np.asarray(getattr(tb, name)[i]), np.asarray(getattr(ts, name))
+      # float32 sums are reassociated differently in batched and unbatched kernels; over 1600
+      # steps with contacts this grew to ~1e-4 (rad, m, -) when the test was written.
+      np.testing.assert_allclose(a, b, atol=1e-3, rtol=0, err_msg=f"{name}, member {i}")
+    np.testing.assert_array_equal(np.asarray(tb.contact[i]), np.asarray(ts.contact))
+  # the members really differ
+  assert np.abs(np.asarray(tb.angles[0]) - np.asarray(tb.angles[1])).max() > 1e-2
