@@ -25,7 +25,7 @@
   </visual>
   <default>
     <joint type="hinge" axis="0 -1 0" damping="2e-7" armature="2e-9" limited="true"
-           solreflimit="0.002 1"/>
+           solreflimit="0.001 1" solimplimit="0.95 0.99 0.001"/>
     <geom contype="0" conaffinity="0" rgba="0.85 0.75 0.65 1"/>
   </default>
   <asset>

@@ -111,10 +111,9 @@ def test_substep_convergence(muscle_table):
   stim = jnp.full(l_mtu.shape, 0.8)
 
   def final(n_sub, n_steps=80, dt=2.5e-4):
-    st = st0
-    for _ in range(n_steps):
-      st, f = mu.step(p, st, stim, l_mtu, dt, n_sub)
-    return np.asarray(f)
+    body = lambda st, _: (mu.step(p, st, stim, l_mtu, dt, n_sub)[0], None)
+    st, _ = jax.lax.scan(body, st0, None, length=n_steps)
+    return np.asarray(mu.mtu_force(p, st.l_ce, l_mtu))
 
   ref = final(64)
   errs = [np.max(np.abs(final(n) - ref) / np.asarray(p.f_max)) for n in (4, 8, 16)]
