@@ -99,6 +99,31 @@ def cmd_run(args) -> int:
   return 0
 
 
+def cmd_experiment(args) -> int:
+  from mjx_mouse import experiment as X
+  try:
+    cfg = X.load_config(args.config)
+  except X.ConfigError as e:
+    raise UsageError(str(e)) from None
+  enable_compilation_cache()
+  from mjx_mouse import plots
+  log = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
+  result = X.run_experiment(cfg, progress=log)
+  out = Path(args.out)
+  paths = X.write_results(result, out)
+  figs = [plots.plot_learning(result, out), plots.plot_gait_parameters(result, out, 1.5),
+          plots.plot_double_support(result, out)]
+  (out / "run.json").write_text(json.dumps(
+      {"config": cfg, "device": result["device"], "wall_s": result["wall_s"],
+       "summary": result["summary"]}, indent=1, default=str))
+  if args.json:
+    print(json.dumps(result["summary"]))
+  else:
+    print(X.format_summary(result["summary"]))
+    print(f"wrote {paths['summary']}, {paths['strides']}, " + ", ".join(str(f) for f in figs))
+  return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
   ap = argparse.ArgumentParser(prog="mjx-mouse", description="Batched neuromechanical mouse "
                                "hindlimb simulations on a split-belt treadmill (MuJoCo MJX).")
@@ -114,6 +139,13 @@ def build_parser() -> argparse.ArgumentParser:
   r.add_argument("--out", default="runs/run", help="output directory (default runs/run)")
   r.add_argument("--json", action="store_true", help="print the summary as one JSON object")
   r.set_defaults(func=cmd_run)
+  e = sub.add_parser("experiment", help="the paper's split-belt runs as one batch: per-stride "
+                     "results, summary.csv and figures")
+  e.add_argument("--config", default=str(Path(__file__).resolve().parent.parent / "sweeps" /
+                                         "paper.toml"), help="experiment TOML (default sweeps/paper.toml)")
+  e.add_argument("--out", default="runs/experiment", help="output directory")
+  e.add_argument("--json", action="store_true", help="print the summary rows as JSON")
+  e.set_defaults(func=cmd_experiment)
   return ap
 
 

@@ -134,3 +134,102 @@ def summary_from_trace(trace, finite: bool, t_start: float = 2.0) -> dict:
   return tied_summary(np.asarray(trace.time), np.asarray(trace.contact),
                       np.asarray(trace.toe)[..., 0], np.asarray(trace.belt_speed),
                       np.asarray(trace.n_resets), t_start=t_start, finite=bool(finite))
+
+
+# --- Per-stride parameters from the online recorder (Appendix A) ------------------------
+
+STRIDE_FIELDS = ("t_touchdown", "t_liftoff", "stance_time", "stance_length", "step_time",
+                 "step_length", "double_support", "ds_online", "e_t", "y")
+
+
+def stride_parameters(td_t, td_x, td_x_other, lo_t, lo_x, ds_online, e_t, y) -> dict:
+  """Appendix A parameters per leg and stride from the recorder buffers (2, K) each.
+
+  Stride k of a leg starts at its k-th touchdown. With o the other leg:
+    stance_time = t_LO - t_TD;  stance_length = x(t_TD) - x(t_LO);
+    step_length = x_self(t_TD,self) - x_other(t_TD,self);
+    step_time   = t_TD,self - (latest t_TD,o before it);
+    double_support (DS ending with this leg's liftoff) = t_LO,self - t_TD,o for the first
+      t_TD,o after t_TD,self (the other leg's touchdown during this stance); negative when
+      that touchdown comes after the liftoff (no double support); NaN if it never comes.
+  ``ds_online`` is the cerebellum's timer estimate (0 instead of negative). Missing events
+  (NaN in the buffers, e.g. a stance without a recorded liftoff) give NaN, never a wrong pair.
+  """
+  td_t, lo_t = np.asarray(td_t, float), np.asarray(lo_t, float)
+  out = {"t_touchdown": td_t, "t_liftoff": lo_t,
+         "stance_time": lo_t - td_t,
+         "stance_length": np.asarray(td_x, float) - np.asarray(lo_x, float),
+         "step_length": np.asarray(td_x, float) - np.asarray(td_x_other, float),
+         "ds_online": np.asarray(ds_online, float), "e_t": np.asarray(e_t, float),
+         "y": np.asarray(y, float)}
+  step_time = np.full(td_t.shape, np.nan)
+  ds = np.full(td_t.shape, np.nan)
+  for leg in range(2):
+    other = td_t[1 - leg]
+    other = np.sort(other[np.isfinite(other)])
+    for k, t in enumerate(td_t[leg]):
+      if not np.isfinite(t):
+        continue
+      before = other[other < t]
+      if before.size:
+        step_time[leg, k] = t - before[-1]
+      after = other[other > t]
+      if after.size and np.isfinite(lo_t[leg, k]):
+        # the other leg's next touchdown must belong to this stride (before our next TD)
+        nxt = td_t[leg, k + 1] if k + 1 < td_t.shape[1] else np.inf
+        if not np.isfinite(nxt) or after[0] < nxt:
+          ds[leg, k] = lo_t[leg, k] - after[0]
+  out["step_time"] = step_time
+  out["double_support"] = ds
+  return out
+
+
+def recorder_strides(rec) -> dict:
+  """:func:`stride_parameters` of one (unbatched) ``recorder.RecorderState``."""
+  return stride_parameters(rec.td_t, rec.td_x, rec.td_x_other, rec.lo_t, rec.lo_x, rec.ds,
+                           rec.e_t, rec.y)
+
+
+# --- Split-belt metrics ------------------------------------------------------------------
+
+EARLY_STRIDES = 5    # first strides of a period
+LATE_STRIDES = 10    # last strides of a period
+ADAPT_TOL_S = 0.002  # |e_t| tolerance that counts as adapted, s
+ADAPT_RUN = 5        # consecutive strides within the tolerance
+
+
+def strides_within(e: np.ndarray, tol: float = ADAPT_TOL_S, run: int = ADAPT_RUN) -> float:
+  """Strides until |e| stays within ``tol`` for ``run`` consecutive strides (NaN if never)."""
+  ok = np.abs(np.asarray(e)) <= tol
+  for k in range(len(ok) - run + 1):
+    if np.all(ok[k:k + run]):
+      return float(k)
+  return float("nan")
+
+
+def split_metrics(strides: dict, fast: int, t_split: float, t_post: float) -> dict:
+  """Per-run summary from the fast leg's strides (e_t recorded at each fast-leg liftoff).
+
+  Windows (fixed up front): early = first 5 strides of a period, late = last 10 strides.
+  ``strides_to_adapt``: split strides until |e_t| <= 2 ms for 5 consecutive strides;
+  ``strides_to_deadapt``: the same in post; ``aftereffect_s``: mean e_t of early post.
+  """
+  t = strides["t_liftoff"][fast]
+  e = strides["e_t"][fast]
+  ok = np.isfinite(t) & np.isfinite(e)
+  t, e = t[ok], e[ok]
+  base = e[t < t_split]
+  split = e[(t >= t_split) & (t < t_post)]
+  post = e[t >= t_post]
+  mean = lambda x: float(np.mean(x)) if len(x) else float("nan")
+  return {
+      "baseline_asym_s": mean(base[-LATE_STRIDES:]),
+      "early_split_asym_s": mean(split[:EARLY_STRIDES]),
+      "late_split_asym_s": mean(split[-LATE_STRIDES:]),
+      "strides_to_adapt": strides_within(split),
+      "aftereffect_s": mean(post[:EARLY_STRIDES]),
+      "late_post_asym_s": mean(post[-LATE_STRIDES:]),
+      "strides_to_deadapt": strides_within(post),
+      "n_split_strides": int(len(split)),
+      "n_post_strides": int(len(post)),
+  }

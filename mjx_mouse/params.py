@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_mouse import cpg, muscles
+from mjx_mouse import cerebellum, cpg, muscles, protocol
 from mjx_mouse.model import MODELS_DIR
 
 M_PER_MIN = 1.0 / 60.0  # m/s per m/min
@@ -25,7 +25,8 @@ M_PER_MIN = 1.0 / 60.0  # m/s per m/min
 class Params(NamedTuple):
   muscle: muscles.MuscleParams
   cpg: cpg.CpgParams
-  belt_speed: jax.Array     # (2,) m/s, left and right belt surface speeds (tied trials)
+  cerebellum: cerebellum.CerebellumParams
+  protocol: protocol.ProtocolParams
   phase0: jax.Array         # (2,) rad, initial oscillator phases
   reset_enabled: jax.Array  # () bool, hip-reflex phase reset on/off
 
@@ -34,8 +35,9 @@ def _f32(x) -> jax.Array:
   return jnp.asarray(x, jnp.float32)
 
 
-def load_controller(path: str | Path, muscle_names: tuple[str, ...]) -> tuple[cpg.CpgParams, dict]:
-  """Reads ``controller.toml``; returns CPG params and the ``[sim]`` table."""
+def load_controller(path: str | Path, muscle_names: tuple[str, ...]
+                    ) -> tuple[cpg.CpgParams, cerebellum.CerebellumParams, dict]:
+  """Reads ``controller.toml``; returns CPG and cerebellum params and the ``[sim]`` table."""
   with open(path, "rb") as f:
     raw = tomllib.load(f)
   c = raw["cpg"]
@@ -52,18 +54,22 @@ def load_controller(path: str | Path, muscle_names: tuple[str, ...]) -> tuple[cp
       duration=_f32(c["duration"]), weights=_f32(weights), hip_threshold=_f32(c["hip_threshold"]),
       reset_phase=_f32(c["reset_phase"]), reset_window=_f32(c["reset_window"]),
       edge_width=_f32(c["edge_width"]))
-  return params, raw.get("sim", {})
+  cb = raw.get("cerebellum", {})
+  cparams = cerebellum.CerebellumParams(alpha=_f32(cb.get("alpha", 0.0)),
+                                        enabled=jnp.asarray(bool(cb.get("enabled", False))),
+                                        y_max=_f32(cb.get("y_max", 1.0)))
+  return params, cparams, raw.get("sim", {})
 
 
 def default_params(muscle_file: str | Path | None = None,
                    controller_file: str | Path | None = None,
                    belt_speed_m_per_min: float = 6.0) -> tuple[Params, dict]:
-  """Params from the files under ``models/``; returns (params, sim table)."""
+  """Params from the files under ``models/`` for a tied trial; returns (params, sim table)."""
   mp, names = muscles.load_params(muscle_file or MODELS_DIR / "muscles.toml")
-  cp, sim = load_controller(controller_file or MODELS_DIR / "controller.toml", names)
-  v = belt_speed_m_per_min * M_PER_MIN
-  params = Params(muscle=mp, cpg=cp, belt_speed=_f32([v, v]), phase0=_f32([0.0, math.pi]),
-                  reset_enabled=jnp.asarray(True))
+  cp, cb, sim = load_controller(controller_file or MODELS_DIR / "controller.toml", names)
+  params = Params(muscle=mp, cpg=cp, cerebellum=cb,
+                  protocol=protocol.tied(belt_speed_m_per_min * M_PER_MIN),
+                  phase0=_f32([0.0, math.pi]), reset_enabled=jnp.asarray(True))
   return params, sim
 
 
@@ -108,6 +114,11 @@ def replace(params: Params, name: str, value) -> Params:
     return node._replace(**{parts[0]: rec(getattr(node, parts[0]), parts[1:])})
 
   return rec(params, name.split("."))
+
+
+def with_tied_speed(params: Params, speed_m_per_min: float) -> Params:
+  """A tied trial at ``speed_m_per_min``."""
+  return params._replace(protocol=protocol.tied(speed_m_per_min * M_PER_MIN))
 
 
 def stack(params_list: list[Params]) -> Params:

@@ -53,3 +53,93 @@ def plot_trial(trace, muscle_names, path: str | Path, window_s: float = 2.0) -> 
   fig.savefig(path.with_suffix(".pdf"))
   plt.close(fig)
   return path.with_suffix(".png")
+
+
+# --- Split-belt experiment figures --------------------------------------------------------
+
+LIMB_COLORS = {"slow": "tab:green", "fast": "tab:purple"}
+CEREBELLUM_STYLE = {False: dict(ls="--", alpha=0.8), True: dict(ls="-")}
+
+
+def _shade_split(ax, t_split, t_post):
+  ax.axvspan(t_split, t_post, color="0.85", zorder=0)
+
+
+def _save(fig, path: Path) -> Path:
+  fig.tight_layout()
+  fig.savefig(path.with_suffix(".png"), dpi=100)
+  fig.savefig(path.with_suffix(".pdf"))
+  plt.close(fig)
+  return path.with_suffix(".png")
+
+
+def plot_learning(result: dict, out: Path) -> Path:
+  """e_t and y_fast over time (fast-limb liftoffs), every ratio, split shaded."""
+  pr = result["config"]["protocol"]
+  fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+  cmap = {1.5: "tab:blue", 1.7: "tab:orange", 2.0: "tab:red"}
+  for lab, s in zip(result["labels"], result["strides"]):
+    t = s["t_liftoff"][1]
+    color = cmap.get(round(lab["ratio"], 2), None)
+    style = CEREBELLUM_STYLE[lab["cerebellum"]]
+    name = f"{lab['ratio']:g}x, cerebellum {'on' if lab['cerebellum'] else 'off'}"
+    axes[0].plot(t, 1000 * s["e_t"][1], color=color, label=name, **style)
+    if lab["cerebellum"]:
+      axes[1].plot(t, s["y"][1], color=color, label=name, **style)
+  for ax in axes:
+    _shade_split(ax, pr["t_split_s"], pr["t_post_s"])
+  axes[0].axhline(0, color="k", lw=0.5)
+  axes[0].set_ylabel("e_t = DS_s - DS_f (ms)")
+  axes[1].set_ylabel("y_fast (rad)")
+  axes[1].set_xlabel("time (s)")
+  axes[0].legend(fontsize=7, ncol=2)
+  fig.suptitle("Cerebellar error and output (split period shaded)")
+  return _save(fig, out / "learning")
+
+
+def plot_gait_parameters(result: dict, out: Path, ratio: float = 1.5) -> Path:
+  """Step length, step time, stance length, stance time, DS per stride; without | with."""
+  pr = result["config"]["protocol"]
+  rows = [("step_length", 1000, "step length (mm)"), ("step_time", 1000, "step time (ms)"),
+          ("stance_length", 1000, "stance length (mm)"), ("stance_time", 1000, "stance time (ms)"),
+          ("double_support", 1000, "double support (ms)")]
+  fig, axes = plt.subplots(len(rows), 2, figsize=(11, 12), sharex=True, sharey="row")
+  for lab, s in zip(result["labels"], result["strides"]):
+    if abs(lab["ratio"] - ratio) > 1e-6:
+      continue
+    col = int(lab["cerebellum"])
+    for r, (key, scale, label) in enumerate(rows):
+      ax = axes[r, col]
+      for j, limb in enumerate(("slow", "fast")):
+        ax.plot(s["t_touchdown"][j], scale * s[key][j], ".-", ms=3, lw=0.8,
+                color=LIMB_COLORS[limb], label=limb)
+      _shade_split(ax, pr["t_split_s"], pr["t_post_s"])
+      ax.set_ylabel(label)
+  axes[0, 0].set_title(f"{ratio:g}x without cerebellum")
+  axes[0, 1].set_title(f"{ratio:g}x with cerebellum")
+  axes[0, 0].legend(fontsize=8)
+  for ax in axes[-1]:
+    ax.set_xlabel("time of touchdown (s)")
+  return _save(fig, out / f"gait_parameters_{ratio:g}x")
+
+
+def plot_double_support(result: dict, out: Path, ratios=(1.7, 2.0)) -> Path:
+  """Double-support time per stride of both limbs at the given ratios, without | with."""
+  pr = result["config"]["protocol"]
+  fig, axes = plt.subplots(len(ratios), 2, figsize=(11, 3.2 * len(ratios)), sharex=True,
+                           sharey=True, squeeze=False)
+  for lab, s in zip(result["labels"], result["strides"]):
+    if not any(abs(lab["ratio"] - q) < 1e-6 for q in ratios):
+      continue
+    r = [abs(lab["ratio"] - q) < 1e-6 for q in ratios].index(True)
+    ax = axes[r, int(lab["cerebellum"])]
+    for j, limb in enumerate(("slow", "fast")):
+      ax.plot(s["t_touchdown"][j], 1000 * s["double_support"][j], ".-", ms=3, lw=0.8,
+              color=LIMB_COLORS[limb], label=f"DS_{limb[0]}")
+    _shade_split(ax, pr["t_split_s"], pr["t_post_s"])
+    ax.set_title(f"{lab['ratio']:g}x {'with' if lab['cerebellum'] else 'without'} cerebellum")
+    ax.set_ylabel("double support (ms)")
+  axes[0, 0].legend(fontsize=8)
+  for ax in axes[-1]:
+    ax.set_xlabel("time of touchdown (s)")
+  return _save(fig, out / "double_support")

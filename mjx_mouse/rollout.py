@@ -13,7 +13,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from mjx_mouse import cpg, muscles
+from mjx_mouse import cerebellum, cpg, muscles, protocol, recorder
 from mjx_mouse.model import Hindlimb, drive_belts, initial_data, joint_angles, mjx, toe_contact, toe_position
 from mjx_mouse.params import Params
 
@@ -26,6 +26,8 @@ class SimConfig:
   record_every: int = 0           # physics steps between trace records; 0 = no traces
   smooth_pulses: bool = False
   contact_threshold: float = 1e-5  # m
+  debounce_s: float = 0.01         # s a contact change must persist to count as an event
+  max_strides: int = 512           # per-leg stride buffer length
 
   def n_steps(self, dt: float) -> int:
     return int(round(self.duration / dt))
@@ -53,6 +55,13 @@ class SimConfig:
       raise ValueError(f"record_every = {self.record_every!r}: must be an integer >= 0")
     if not (math.isfinite(self.contact_threshold) and self.contact_threshold >= 0):
       raise ValueError(f"contact_threshold = {self.contact_threshold!r}: must be >= 0 m")
+    if not (math.isfinite(self.debounce_s) and self.debounce_s >= 0):
+      raise ValueError(f"debounce_s = {self.debounce_s!r}: must be >= 0 s")
+    if not (isinstance(self.max_strides, int) and self.max_strides >= 1):
+      raise ValueError(f"max_strides = {self.max_strides!r}: must be an integer >= 1")
+
+  def n_debounce(self, dt: float) -> int:
+    return max(1, int(round(self.debounce_s / dt)))
 
 
 class State(NamedTuple):
@@ -62,7 +71,9 @@ class State(NamedTuple):
   step: jax.Array              # () int32, physics steps taken
   finite: jax.Array            # () bool, False once any state became non-finite
   n_resets: jax.Array          # (2,) int32, phase resets fired so far
-  contact: jax.Array           # (2,) bool, toe contact at the last step
+  contact: jax.Array           # (2,) bool, raw toe contact at the last step
+  cerebellum: cerebellum.CerebellumState
+  recorder: recorder.RecorderState
 
 
 class Trace(NamedTuple):
@@ -76,21 +87,25 @@ class Trace(NamedTuple):
   force: jax.Array       # (2, M) N
   n_resets: jax.Array    # (2,) cumulative
   belt_speed: jax.Array  # (2,) m/s
+  y: jax.Array           # (2,) rad, cerebellar output
+  e_t: jax.Array         # () s, latest double-support error
 
 
-def init(hl: Hindlimb, params: Params) -> State:
+def init(hl: Hindlimb, params: Params, cfg: SimConfig | None = None) -> State:
   d = initial_data(hl)
   ang = joint_angles(hl, d.qpos)
   ms = muscles.init(params.muscle, muscles.mtu_length(params.muscle, ang))
   cs = cpg.init(params.cpg, params.phase0, ang[:, 0])
+  cfg = cfg or SimConfig()
   return State(data=d, muscle=ms, cpg=cs, step=jnp.int32(0), finite=jnp.asarray(True),
-               n_resets=jnp.zeros(2, jnp.int32), contact=jnp.zeros(2, bool))
+               n_resets=jnp.zeros(2, jnp.int32), contact=jnp.zeros(2, bool),
+               cerebellum=cerebellum.init(params.cerebellum),
+               recorder=recorder.init(cfg.max_strides))
 
 
 def belt_speed(params: Params, t: jax.Array) -> jax.Array:
-  """Belt surface speeds (2,) m/s at time t (tied trial: constant)."""
-  del t
-  return params.belt_speed
+  """Belt surface speeds (2,) m/s at time t, from the protocol."""
+  return protocol.belt_speed(params.protocol, t)
 
 
 def _all_finite(tree) -> jax.Array:
@@ -106,9 +121,13 @@ def step(hl: Hindlimb, cfg: SimConfig, params: Params, state: State) -> tuple[St
   t = state.step.astype(jnp.float32) * dt
   ang = joint_angles(hl, d.qpos)
   contact = toe_contact(hl, d, cfg.contact_threshold)
+  rec, _, _ = recorder.step(state.recorder, contact, t, toe_position(hl, d)[:, 0],
+                            cfg.n_debounce(dt))
+  slow, fast = protocol.slow_fast(params.protocol)
+  cb, liftoff = cerebellum.step(params.cerebellum, state.cerebellum, rec.contact, dt, slow, fast)
+  rec = recorder.record_learning(rec, liftoff, cb.ds, cb.e_t, cb.y)
   cs = cpg.step(params.cpg, state.cpg, ang[:, 0], dt, params.reset_enabled)
-  y = jnp.zeros(2)
-  pulse = cpg.pulses(params.cpg, cs.phase, y, cfg.smooth_pulses)
+  pulse = cpg.pulses(params.cpg, cs.phase, cb.y, cfg.smooth_pulses)
   stim = muscles.stimulation(params.muscle, cpg.motor_command(params.cpg, pulse))
   l_mtu = muscles.mtu_length(params.muscle, ang)
   ms, force = muscles.step(params.muscle, state.muscle, stim, l_mtu, dt, cfg.muscle_substeps)
@@ -117,7 +136,8 @@ def step(hl: Hindlimb, cfg: SimConfig, params: Params, state: State) -> tuple[St
   d = drive_belts(hl, d.replace(qfrc_applied=qfrc), belt_speed(params, t))
   d = mjx.step(hl.mjx_model, d)
   new = State(data=d, muscle=ms, cpg=cs, step=state.step + 1, finite=state.finite,
-              n_resets=state.n_resets + cs.reset.astype(jnp.int32), contact=contact)
+              n_resets=state.n_resets + cs.reset.astype(jnp.int32), contact=contact,
+              cerebellum=cb, recorder=rec)
   ok = _all_finite((d.qpos, d.qvel, ms))
   # A diverged world is frozen at its last finite state and flagged; it never spreads NaN.
   new = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new, state)
@@ -130,7 +150,7 @@ def _record(hl: Hindlimb, params: Params, state: State, force: jax.Array) -> Tra
   return Trace(time=t, contact=state.contact, toe=toe_position(hl, state.data),
                angles=joint_angles(hl, state.data.qpos), phase=state.cpg.phase,
                act=state.muscle.act, force=force, n_resets=state.n_resets,
-               belt_speed=belt_speed(params, t))
+               belt_speed=belt_speed(params, t), y=state.cerebellum.y, e_t=state.cerebellum.e_t)
 
 
 def rollout(hl: Hindlimb, cfg: SimConfig, params: Params,
@@ -141,7 +161,7 @@ def rollout(hl: Hindlimb, cfg: SimConfig, params: Params,
   ``params``.
   """
   if state is None:
-    state = init(hl, params)
+    state = init(hl, params, cfg)
   n = cfg.n_steps(hl.timestep)
   one = lambda s, _: (step(hl, cfg, params, s)[0], None)
   if cfg.record_every <= 0:

@@ -39,7 +39,7 @@ def muscle_table():
 
 
 def _batched_trials(hl, base, sim, speeds, duration, record_every):
-  plist = [P.replace(base, "belt_speed", [v * P.M_PER_MIN] * 2) for v in speeds]
+  plist = [P.with_tied_speed(base, v) for v in speeds]
   cfg = R.SimConfig.from_table(sim, duration=duration, record_every=record_every)
   state, trace = jax.jit(jax.vmap(functools.partial(R.rollout, hl, cfg)))(P.stack(plist))
   trace = jax.tree.map(np.asarray, trace)

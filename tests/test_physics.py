@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from mjx_mouse import gait, model, params as P, posture, rollout as R
+from mjx_mouse import gait, model, params as P, posture, protocol, rollout as R
 from mjx_mouse.model import mjx
 
 N_STEPS = 1000
@@ -91,8 +91,9 @@ def test_vmap_rollout_equals_single(hindlimb, default):
   """
   params, sim = default
   cfg = R.SimConfig.from_table(sim, duration=0.4, record_every=1)
-  plist = [P.replace(params, "belt_speed", [0.1, 0.1]),
-           P.replace(P.replace(params, "belt_speed", [0.15, 0.1]), "cpg.omega", 21.0),
+  plist = [P.with_tied_speed(params, 6.0),
+           P.replace(params._replace(protocol=protocol.split_belt(0.1, 1.5, 0.0, 10.0)),
+                     "cpg.omega", 21.0),
            P.replace(params, "cpg.weights", params.cpg.weights * 1.2)]
   _, tb = jax.jit(jax.vmap(functools.partial(R.rollout, hindlimb, cfg)))(P.stack(plist))
   single = jax.jit(functools.partial(R.rollout, hindlimb, cfg))

@@ -65,11 +65,11 @@ def apply(base: P.Params, cand: dict, speed: float) -> P.Params:
   p = P.replace(p, "cpg.onset", cand["onset"])
   p = P.replace(p, "cpg.duration", cand["duration"])
   p = P.replace(p, "cpg.hip_threshold", cand["hip_threshold"])
-  v = speed * P.M_PER_MIN
-  return P.replace(p, "belt_speed", [v, v])
+  return P.with_tied_speed(p, speed)
 
 
-def score(g6: dict, g12: dict, angle_excess_deg: float) -> float:
+def score(g6: dict, g12: dict, angle_excess_deg: float, duty: float = 0.625,
+          duty_halfwidth: float = 0.125) -> float:
   """Lower is better; 0 would meet every target at its centre."""
   def sq(x, lo, hi):
     if not np.isfinite(x):
@@ -77,7 +77,8 @@ def score(g6: dict, g12: dict, angle_excess_deg: float) -> float:
     c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
     return ((x - c) / h) ** 2
   s = sq(g6["stride_frequency_hz"], 2.0, 4.0)
-  s += sq(g6["duty_factor_left"], 0.5, 0.75) + sq(g6["duty_factor_right"], 0.5, 0.75)
+  d0, d1 = duty - duty_halfwidth, duty + duty_halfwidth
+  s += sq(g6["duty_factor_left"], d0, d1) + sq(g6["duty_factor_right"], d0, d1)
   s += sq(g6["relative_phase_rad"], math.pi - 0.4, math.pi + 0.4)
   s += sq(g6["stance_toe_speed_ratio_left"], 0.85, 1.15) + sq(g6["stance_toe_speed_ratio_right"], 0.85, 1.15)
   s += sq(g6.get("resets_per_stride", 0.0), 0.8, 1.2)
@@ -100,6 +101,8 @@ def main(argv=None):
   ap.add_argument("--w-sigma", type=float, default=0.35, help="log-normal sigma of the weights")
   ap.add_argument("--t-sigma", type=float, default=0.25, help="rad, sigma of the pulse onsets")
   ap.add_argument("--controller", default=None, help="controller.toml to start from")
+  ap.add_argument("--duty", type=float, default=0.625, help="target duty factor at 6 m/min")
+  ap.add_argument("--duty-halfwidth", type=float, default=0.125)
   ap.add_argument("--start", default=None, help="a previous --out JSON: start from its best")
   ap.add_argument("--out", default="runs/gait_search.json")
   args = ap.parse_args(argv)
@@ -138,7 +141,8 @@ def main(argv=None):
   rows = []
   for i, c in enumerate(cands):
     g6, g12 = results[2 * i], results[2 * i + 1]
-    sc = score(g6, g12, max(g6["angle_excess_deg"], g12["angle_excess_deg"]))
+    sc = score(g6, g12, max(g6["angle_excess_deg"], g12["angle_excess_deg"]), args.duty,
+               args.duty_halfwidth)
     rows.append({"score": sc, "candidate": {k: np.asarray(v).tolist() for k, v in c.items()},
                  "gait_6": g6, "gait_12": g12})
   rows.sort(key=lambda r: r["score"])

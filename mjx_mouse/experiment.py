@@ -1,0 +1,188 @@
+"""The paper's split-belt experiment: speed ratios x cerebellum on/off as one batched run.
+
+``run_experiment(config)`` builds one ``Params`` per run (leading batch axis), runs them in a
+single jitted, vmapped rollout, and turns each run's recorder buffers into per-stride Appendix A
+parameters and a summary row. Config: ``sweeps/paper.toml`` (validated by ``load_config``).
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import math
+import time
+import tomllib
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_mouse import cerebellum, gait, model, params as P, protocol, rollout as R
+
+LIMBS = ("slow", "fast")
+PERIOD_NAMES = ("baseline", "early_split", "split", "late_split", "early_post", "post",
+                "late_post")
+
+_SCHEMA = {
+    "protocol": {"base_speed_m_per_min": float, "t_split_s": float, "t_post_s": float,
+                 "duration_s": float, "fast_side": str},
+    "runs": {"ratio": list, "cerebellum": list},
+    "cerebellum": {"alpha": float, "y_max": float},
+}
+
+
+class ConfigError(ValueError):
+  pass
+
+
+def _check(cond: bool, key: str, value, allowed: str):
+  if not cond:
+    raise ConfigError(f"{key} = {value!r}: {allowed}")
+
+
+def load_config(path: str | Path) -> dict:
+  """Reads and validates an experiment TOML; raises ConfigError naming key, value, allowed."""
+  path = Path(path)
+  if not path.is_file():
+    raise ConfigError(f"config = {str(path)!r}: no such file")
+  with open(path, "rb") as f:
+    try:
+      raw = tomllib.load(f)
+    except tomllib.TOMLDecodeError as e:
+      raise ConfigError(f"config = {str(path)!r}: not valid TOML ({e})") from None
+  for table in raw:
+    _check(table in _SCHEMA, table, "[table]", f"unknown table; allowed: {sorted(_SCHEMA)}")
+  for table, keys in _SCHEMA.items():
+    got = raw.get(table, {})
+    for k, v in got.items():
+      _check(k in keys, f"{table}.{k}", v, f"unknown key; allowed: {sorted(keys)}")
+      typ = keys[k]
+      ok = isinstance(v, typ) or (typ is float and isinstance(v, int) and not isinstance(v, bool))
+      _check(ok, f"{table}.{k}", v, f"must be a {typ.__name__}")
+      if typ is float:
+        _check(math.isfinite(v), f"{table}.{k}", v, "must be finite")
+    for k in keys:
+      _check(k in got, f"{table}.{k}", None, "required")
+  p, c, r = raw["protocol"], raw["cerebellum"], raw["runs"]
+  _check(p["base_speed_m_per_min"] > 0, "protocol.base_speed_m_per_min", p["base_speed_m_per_min"], "must be > 0")
+  _check(p["duration_s"] > 0, "protocol.duration_s", p["duration_s"], "must be > 0")
+  _check(0 <= p["t_split_s"] < p["t_post_s"] <= p["duration_s"], "protocol.t_split_s / t_post_s",
+         (p["t_split_s"], p["t_post_s"]), "need 0 <= t_split_s < t_post_s <= duration_s")
+  _check(p["fast_side"] in ("left", "right"), "protocol.fast_side", p["fast_side"], "'left' or 'right'")
+  _check(c["alpha"] >= 0, "cerebellum.alpha", c["alpha"], "must be >= 0")
+  _check(c["y_max"] > 0, "cerebellum.y_max", c["y_max"], "must be > 0")
+  _check(len(r["ratio"]) > 0, "runs.ratio", r["ratio"], "must be a non-empty list")
+  for q in r["ratio"]:
+    _check(isinstance(q, (int, float)) and math.isfinite(q) and q >= 1, "runs.ratio", q,
+           "each ratio must be a finite number >= 1 (fast / slow belt speed)")
+  for b in r["cerebellum"]:
+    _check(isinstance(b, bool), "runs.cerebellum", b, "each entry must be true or false")
+  return raw
+
+
+def build_runs(cfg: dict, base: P.Params) -> tuple[list[dict], P.Params]:
+  """One run per (ratio, cerebellum); returns their labels and the stacked Params."""
+  pr, cb = cfg["protocol"], cfg["cerebellum"]
+  fast = 0 if pr["fast_side"] == "left" else 1
+  labels, plist = [], []
+  for q in cfg["runs"]["ratio"]:
+    for on in cfg["runs"]["cerebellum"]:
+      p = base._replace(
+          protocol=protocol.split_belt(pr["base_speed_m_per_min"] * P.M_PER_MIN, q,
+                                       pr["t_split_s"], pr["t_post_s"], fast),
+          cerebellum=cerebellum.CerebellumParams(alpha=jnp.float32(cb["alpha"]),
+                                                 enabled=jnp.asarray(on),
+                                                 y_max=jnp.float32(cb["y_max"])))
+      labels.append({"ratio": float(q), "cerebellum": bool(on), "fast": fast})
+      plist.append(p)
+  return labels, P.stack(plist)
+
+
+def period_labels(t: np.ndarray, t_split: float, t_post: float) -> np.ndarray:
+  """Period name per stride (by touchdown time); early/late = first 5 / last 10 strides."""
+  per = np.array(["baseline"] * len(t), dtype=object)
+  for lo, hi, name in ((t_split, t_post, "split"), (t_post, np.inf, "post")):
+    idx = np.flatnonzero((t >= lo) & (t < hi))
+    per[idx] = name
+    per[idx[:gait.EARLY_STRIDES]] = f"early_{name}"
+    if len(idx) > gait.EARLY_STRIDES:
+      per[idx[-gait.LATE_STRIDES:]] = f"late_{name}"
+  per[~np.isfinite(t)] = ""
+  return per
+
+
+def run_experiment(cfg: dict, progress=print) -> dict:
+  """Runs every run of ``cfg`` in one batch; returns labels, strides, summary rows, timing."""
+  hl = model.load()
+  base, sim = P.default_params()
+  labels, batch = build_runs(cfg, base)
+  pr = cfg["protocol"]
+  sc = R.SimConfig.from_table(sim, duration=pr["duration_s"], record_every=0)
+  progress(f"{len(labels)} runs x {pr['duration_s']:g} s in one batch "
+           f"({sc.n_steps(hl.timestep)} steps each)")
+  t0 = time.time()
+  state, _ = jax.jit(jax.vmap(functools.partial(R.rollout, hl, sc)))(batch)
+  jax.block_until_ready(state)
+  wall = time.time() - t0
+  rec = jax.tree.map(np.asarray, state.recorder)
+  finite = np.asarray(state.finite)
+  strides, rows = [], []
+  for i, lab in enumerate(labels):
+    one = jax.tree.map(lambda x: x[i], rec)
+    s = gait.recorder_strides(one)
+    # reorder legs to (slow, fast)
+    order = [1 - lab["fast"], lab["fast"]]
+    s = {k: v[order] for k, v in s.items()}
+    s["period"] = np.stack([period_labels(s["t_touchdown"][j], pr["t_split_s"], pr["t_post_s"])
+                            for j in range(2)])
+    strides.append(s)
+    m = gait.split_metrics(s, 1, pr["t_split_s"], pr["t_post_s"])
+    status = "ok" if finite[i] and not bool(one.overflow) else (
+        "diverged" if not finite[i] else "buffer_overflow")
+    rows.append({**{k: lab[k] for k in ("ratio", "cerebellum")}, **m, "status": status})
+  progress(f"done in {wall:.1f} s")
+  return {"labels": labels, "strides": strides, "summary": rows, "wall_s": wall,
+          "config": cfg, "device": str(jax.devices()[0])}
+
+
+SUMMARY_COLUMNS = ("ratio", "cerebellum", "early_split_asym_s", "late_split_asym_s",
+                   "strides_to_adapt", "aftereffect_s", "strides_to_deadapt")
+
+
+def write_results(result: dict, out: Path) -> dict[str, Path]:
+  """Writes summary.csv, strides.csv (long format: one row per run, limb and stride)."""
+  out.mkdir(parents=True, exist_ok=True)
+  paths = {"summary": out / "summary.csv", "strides": out / "strides.csv"}
+  extra = [k for k in result["summary"][0] if k not in SUMMARY_COLUMNS]
+  with open(paths["summary"], "w", newline="") as f:
+    w = csv.DictWriter(f, fieldnames=list(SUMMARY_COLUMNS) + extra)
+    w.writeheader()
+    for r in result["summary"]:
+      w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+  fields = ["ratio", "cerebellum", "limb", "stride", "period"] + list(gait.STRIDE_FIELDS)
+  with open(paths["strides"], "w", newline="") as f:
+    w = csv.writer(f)
+    w.writerow(fields)
+    for lab, s in zip(result["labels"], result["strides"]):
+      for j, limb in enumerate(LIMBS):
+        for k in range(s["t_touchdown"].shape[1]):
+          if not np.isfinite(s["t_touchdown"][j, k]):
+            continue
+          w.writerow([lab["ratio"], lab["cerebellum"], limb, k, s["period"][j, k]]
+                     + [f"{s[n][j, k]:.6g}" for n in gait.STRIDE_FIELDS])
+  return paths
+
+
+def format_summary(rows: list[dict]) -> str:
+  head = (f"{'ratio':>5} {'cereb':>5} {'early split':>11} {'late split':>10} {'adapt':>6} "
+          f"{'after-effect':>12} {'de-adapt':>8}  status")
+  lines = [head, "-" * len(head)]
+  for r in rows:
+    lines.append(f"{r['ratio']:5.2f} {'on' if r['cerebellum'] else 'off':>5} "
+                 f"{1000 * r['early_split_asym_s']:9.1f}ms {1000 * r['late_split_asym_s']:8.1f}ms "
+                 f"{r['strides_to_adapt']:6.0f} {1000 * r['aftereffect_s']:10.1f}ms "
+                 f"{r['strides_to_deadapt']:8.0f}  {r['status']}")
+  lines.append("asymmetry e_t = DS_slow - DS_fast (mean over the period window); adapt/de-adapt:"
+               f" strides until |e_t| <= {1000 * gait.ADAPT_TOL_S:g} ms for {gait.ADAPT_RUN} strides")
+  return "\n".join(lines)

@@ -1,0 +1,101 @@
+"""Online gait-event recorder with fixed-size per-stride buffers (runs inside the scan).
+
+Contacts are debounced causally: a counter rises on each step at which the raw toe contact
+disagrees with the debounced one and falls on each step it agrees; a change counts once the
+counter reaches ``n_debounce`` steps, and the event is dated back to the step at which the
+counter left zero (the toe positions are those of that step). Memory is fixed by ``max_strides`` and does
+not grow with the number of steps; events past the buffer end are dropped and flagged.
+
+Per leg and stride k (k-th touchdown of that leg): touchdown time and toe x (own and other
+leg), the liftoff ending that stance (time, toe x), and, written at that liftoff by the
+rollout, the cerebellum's DS estimate, e_t and y.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+NAN = float("nan")
+
+
+class RecorderState(NamedTuple):
+  contact: jax.Array      # (2,) bool, debounced contact
+  pending: jax.Array      # (2,) int32, steps the raw contact has disagreed with it
+  pending_t: jax.Array    # (2,) s, time the disagreement began
+  pending_x: jax.Array    # (2, 2) m, toe x (own, other) when it began
+  n_td: jax.Array         # (2,) int32 touchdowns recorded (may exceed the buffer)
+  n_lo: jax.Array         # (2,) int32 liftoffs recorded
+  td_t: jax.Array         # (2, K) s
+  td_x: jax.Array         # (2, K) m, own toe x at touchdown
+  td_x_other: jax.Array   # (2, K) m, other toe x at that touchdown
+  lo_t: jax.Array         # (2, K) s, liftoff ending stance k
+  lo_x: jax.Array         # (2, K) m
+  ds: jax.Array           # (2, K) s, cerebellum's DS ending with liftoff k
+  e_t: jax.Array          # (2, K) s, error after liftoff k
+  y: jax.Array            # (2, K) rad, this leg's y after liftoff k
+  overflow: jax.Array     # () bool
+
+
+def init(max_strides: int) -> RecorderState:
+  nan = jnp.full((2, max_strides), NAN, jnp.float32)
+  z2 = jnp.zeros(2, jnp.int32)
+  return RecorderState(contact=jnp.zeros(2, bool), pending=z2, pending_t=jnp.zeros(2),
+                       pending_x=jnp.zeros((2, 2)), n_td=z2, n_lo=z2, td_t=nan, td_x=nan,
+                       td_x_other=nan, lo_t=nan, lo_x=nan, ds=nan, e_t=nan, y=nan,
+                       overflow=jnp.asarray(False))
+
+
+def _write(buf: jax.Array, idx: jax.Array, mask: jax.Array, value: jax.Array) -> jax.Array:
+  """buf[leg, idx[leg]] = value[leg] where mask[leg] (and idx in range)."""
+  k = buf.shape[1]
+  ok = mask & (idx < k)
+  cols = jnp.clip(idx, 0, k - 1)
+  rows = jnp.arange(2)
+  return buf.at[rows, cols].set(jnp.where(ok, value, buf[rows, cols]))
+
+
+def step(state: RecorderState, raw_contact: jax.Array, t: jax.Array, toe_x: jax.Array,
+         n_debounce: int) -> tuple[RecorderState, jax.Array, jax.Array]:
+  """One step: raw contacts (2,) bool, time t (s), toe x (2,) m.
+
+  Returns (state, touchdown (2,) bool, liftoff (2,) bool) confirmed at this step.
+  """
+  differs = raw_contact != state.contact
+  x_pair = jnp.stack([toe_x, toe_x[::-1]], -1)  # (leg, own/other)
+  starting = differs & (state.pending == 0)
+  pending_t = jnp.where(starting, t, state.pending_t)
+  pending_x = jnp.where(starting[:, None], x_pair, state.pending_x)
+  # Integrating debounce: agreeing steps count the evidence down instead of resetting it, so
+  # a bounce inside a touchdown keeps the first contact as the event time.
+  pending = jnp.where(differs, state.pending + 1, jnp.maximum(state.pending - 1, 0))
+  flip = pending >= n_debounce
+  contact = jnp.where(flip, ~state.contact, state.contact)
+  pending = jnp.where(flip, 0, pending)
+  td = flip & contact
+  lo = flip & ~contact
+  s = state._replace(contact=contact, pending=pending, pending_t=pending_t, pending_x=pending_x)
+  # Touchdowns open stride n_td; liftoffs close the stance of the latest touchdown.
+  s = s._replace(td_t=_write(s.td_t, s.n_td, td, pending_t),
+                 td_x=_write(s.td_x, s.n_td, td, pending_x[:, 0]),
+                 td_x_other=_write(s.td_x_other, s.n_td, td, pending_x[:, 1]))
+  n_td = s.n_td + td.astype(jnp.int32)
+  lo_idx = n_td - 1  # a liftoff before any touchdown is dropped (index -1)
+  lo_ok = lo & (lo_idx >= 0)
+  s = s._replace(lo_t=_write(s.lo_t, lo_idx, lo_ok, pending_t),
+                 lo_x=_write(s.lo_x, lo_idx, lo_ok, pending_x[:, 0]))
+  k = s.td_t.shape[1]
+  overflow = s.overflow | jnp.any(td & (s.n_td >= k))
+  s = s._replace(n_td=n_td, n_lo=s.n_lo + lo_ok.astype(jnp.int32), overflow=overflow)
+  return s, td, lo_ok
+
+
+def record_learning(state: RecorderState, liftoff: jax.Array, ds: jax.Array, e_t: jax.Array,
+                    y: jax.Array) -> RecorderState:
+  """Stores the cerebellum's DS (2,), e_t () and y (2,) at the stance closed by ``liftoff``."""
+  idx = state.n_td - 1
+  return state._replace(ds=_write(state.ds, idx, liftoff, ds),
+                        e_t=_write(state.e_t, idx, liftoff, jnp.broadcast_to(e_t, (2,))),
+                        y=_write(state.y, idx, liftoff, y))

@@ -1,0 +1,77 @@
+"""Cerebellar module: DS state machine on hand-made contact sequences, learning-rule signs."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_mouse import cerebellum as cb
+
+DT = 1e-3
+SLOW, FAST = 0, 1
+
+
+def _run(contacts, alpha=0.0, enabled=False):
+  p = cb.CerebellumParams(alpha=jnp.float32(alpha), enabled=jnp.asarray(enabled),
+                          y_max=jnp.float32(1.0))
+
+  def body(s, c):
+    s, lo = cb.step(p, s, c, DT, jnp.int32(SLOW), jnp.int32(FAST))
+    return s, (lo, s.ds, s.e_t, s.y)
+
+  return jax.lax.scan(body, cb.init(p), jnp.asarray(contacts, bool))
+
+
+def _sequence(segments):
+  """[(n_steps, slow_contact, fast_contact), ...] -> (T, 2) bool."""
+  return np.concatenate([np.tile([s, f], (n, 1)) for n, s, f in segments]).astype(bool)
+
+
+def test_double_support_durations():
+  # slow stance with the fast foot landing: DS that ends with the slow liftoff lasts 30 steps;
+  # then the fast leg stands alone, the slow lands, DS of 12 steps ends with the fast liftoff.
+  seq = _sequence([(20, 1, 0), (30, 1, 1), (40, 0, 1), (12, 1, 1), (25, 1, 0)])
+  state, (lo, ds, e, _) = _run(seq)
+  lo = np.asarray(lo)
+  assert np.flatnonzero(lo[:, SLOW]).tolist() == [50]
+  assert np.flatnonzero(lo[:, FAST]).tolist() == [102]
+  np.testing.assert_allclose(np.asarray(state.ds), [30 * DT, 12 * DT], atol=1e-7)
+  np.testing.assert_allclose(float(state.e_t), 30 * DT - 12 * DT, atol=1e-7)
+
+
+def test_liftoff_without_double_support_gives_zero():
+  # the fast leg lifts off while the slow foot is in the air: no fast DS period (as at 2.0x)
+  seq = _sequence([(10, 1, 1), (10, 0, 1), (10, 0, 0), (10, 1, 0), (5, 1, 1), (5, 0, 1)])
+  state, (lo, ds, _, _) = _run(seq)
+  np.testing.assert_allclose(np.asarray(state.ds), [5 * DT, 0.0], atol=1e-7)
+  assert np.asarray(state.have_ds).all()
+
+
+def test_learning_rule_signs():
+  """e_t > 0 (slow DS longer): the fast leg's y grows, the slow leg's shrinks, mirror-symmetric."""
+  y = cb.update(jnp.zeros(2), jnp.float32(0.01), jnp.float32(2.0), jnp.int32(SLOW),
+                jnp.int32(FAST), jnp.float32(1.0))
+  np.testing.assert_allclose(np.asarray(y), [-0.02, 0.02], atol=1e-7)
+  y = cb.update(jnp.array([0.9, -0.9]), jnp.float32(-1.0), jnp.float32(1.0), jnp.int32(SLOW),
+                jnp.int32(FAST), jnp.float32(1.0))
+  np.testing.assert_allclose(np.asarray(y), [1.0, -1.0])  # clipped at y_max
+
+
+def test_updates_only_at_ds_ends_when_enabled():
+  seq = _sequence([(20, 1, 0), (30, 1, 1), (40, 0, 1), (12, 1, 1), (25, 1, 0)] * 2)
+  _, (lo, _, e, y) = _run(seq, alpha=1.0, enabled=True)
+  y, lo = np.asarray(y), np.asarray(lo)
+  changed = np.flatnonzero(np.any(np.diff(y, axis=0) != 0, axis=1)) + 1
+  # the first update needs a DS of both legs: from the first fast liftoff on, at every liftoff
+  ends = np.flatnonzero(lo.any(axis=1))
+  assert set(changed) <= set(ends) and len(changed) >= 2
+  assert np.all(y[:, FAST] >= 0) and np.allclose(y[:, SLOW], -y[:, FAST])
+  _, (_, _, _, y_off) = _run(seq, alpha=1.0, enabled=False)
+  assert not np.any(np.asarray(y_off))
+
+
+@pytest.mark.parametrize("alpha", [0.5, 2.0])
+def test_error_of_latest_values(alpha):
+  seq = _sequence([(5, 1, 1), (10, 0, 1), (7, 1, 1), (9, 1, 0), (3, 1, 1), (4, 0, 1)])
+  state, _ = _run(seq, alpha=alpha, enabled=True)
+  np.testing.assert_allclose(np.asarray(state.ds), [3 * DT, 7 * DT], atol=1e-7)
