@@ -1,9 +1,10 @@
 """Cerebellar-like module: online double-support estimate, error and learning rule.
 
 Jensen et al. 2020 (shared/reference/cpg_cerebellum_gait.md §4):
-- inferior olive: a state machine with a timer measures each double-support (DS) period from
-  the (debounced) foot contacts; the period ending with the liftoff of leg i is DS_i (0 when
-  leg i lifts off while the other foot is in the air: no double support);
+- inferior olive: each double-support (DS) period is timed from the debounced, back-dated
+  contact events of ``recorder`` (the time from the later of the two touchdowns to the
+  liftoff that ends it); the period ending with the liftoff of leg i is DS_i (0 when leg i lifts
+  off while the other foot is in the air: no double support);
 - error e_t = DS_s - DS_f (slow minus fast), from the latest DS of each leg;
 - Purkinje output, at the end of every DS period: y_s <- y_s - alpha e_t, y_f <- y_f + alpha e_t
   (alpha = the paper's alpha*, rad/s), clipped to [-y_max, y_max]; y is added to the flexion
@@ -25,8 +26,6 @@ class CerebellumParams(NamedTuple):
 
 
 class CerebellumState(NamedTuple):
-  contact_prev: jax.Array  # (2,) bool
-  timer: jax.Array         # () s, time both feet have been in contact
   ds: jax.Array            # (2,) s, latest DS ending with each leg's liftoff
   have_ds: jax.Array       # (2,) bool, a DS of that leg has been measured
   e_t: jax.Array           # () s, latest error
@@ -36,9 +35,22 @@ class CerebellumState(NamedTuple):
 
 def init(params: CerebellumParams) -> CerebellumState:
   del params  # Unused.
-  return CerebellumState(contact_prev=jnp.zeros(2, bool), timer=jnp.float32(0.0),
-                         ds=jnp.zeros(2), have_ds=jnp.zeros(2, bool), e_t=jnp.float32(0.0),
+  return CerebellumState(ds=jnp.zeros(2), have_ds=jnp.zeros(2, bool), e_t=jnp.float32(0.0),
                          y=jnp.zeros(2), n_updates=jnp.int32(0))
+
+
+def double_support(liftoff: jax.Array, last_td: jax.Array, last_lo: jax.Array) -> jax.Array:
+  """DS (2,) s ending with each leg's liftoff (valid where ``liftoff``).
+
+  ``last_td``/``last_lo`` (2,) are the latest event times including this step's liftoffs. The
+  other leg o is in stance at leg i's liftoff t_i if it touched down before t_i and has not
+  lifted off since; the DS then lasts from the later touchdown to t_i, else it is 0.
+  """
+  t_lo = last_lo
+  o_td, o_lo = last_td[::-1], last_lo[::-1]
+  other_down = (o_td <= t_lo) & ((o_lo < o_td) | (o_lo > t_lo))
+  start = jnp.maximum(o_td, last_td)
+  return jnp.where(liftoff & other_down, jnp.maximum(t_lo - start, 0.0), 0.0)
 
 
 def error(ds: jax.Array, slow: jax.Array, fast: jax.Array) -> jax.Array:
@@ -53,25 +65,15 @@ def update(y: jax.Array, e_t: jax.Array, alpha: jax.Array, slow: jax.Array, fast
   return jnp.clip(y + sign * alpha * e_t, -y_max, y_max)
 
 
-def step(params: CerebellumParams, state: CerebellumState, contact: jax.Array, dt: float,
-         slow: jax.Array, fast: jax.Array) -> tuple[CerebellumState, jax.Array]:
-  """Advances the DS timer by one step of ``dt`` s with contacts (2,) bool.
-
-  Returns (state, liftoff (2,) bool: which legs ended a stance at this step).
-  """
-  prev = state.contact_prev
-  both_prev = prev[0] & prev[1]
-  liftoff = prev & ~contact
-  # A liftoff ends a DS period (of length timer) only if both feet were down just before.
-  ds = jnp.where(liftoff, jnp.where(both_prev, state.timer, 0.0), state.ds)
+def step(params: CerebellumParams, state: CerebellumState, liftoff: jax.Array,
+         last_td: jax.Array, last_lo: jax.Array, slow: jax.Array,
+         fast: jax.Array) -> CerebellumState:
+  """Processes this step's confirmed liftoffs (2,) bool: DS, error and (if enabled) learning."""
+  ds = jnp.where(liftoff, double_support(liftoff, last_td, last_lo), state.ds)
   have = state.have_ds | liftoff
-  both = contact[0] & contact[1]
-  timer = jnp.where(both, jnp.where(both_prev, state.timer + dt, dt), 0.0)
   e_t = error(ds, slow, fast)
   ready = jnp.any(liftoff) & have[0] & have[1]
   learn = ready & params.enabled
   y = jnp.where(learn, update(state.y, e_t, params.alpha, slow, fast, params.y_max), state.y)
-  new = CerebellumState(contact_prev=contact, timer=timer, ds=ds, have_ds=have,
-                        e_t=jnp.where(ready, e_t, state.e_t), y=y,
-                        n_updates=state.n_updates + learn.astype(jnp.int32))
-  return new, liftoff
+  return CerebellumState(ds=ds, have_ds=have, e_t=jnp.where(ready, e_t, state.e_t), y=y,
+                         n_updates=state.n_updates + learn.astype(jnp.int32))

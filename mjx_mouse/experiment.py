@@ -100,14 +100,17 @@ def build_runs(cfg: dict, base: P.Params) -> tuple[list[dict], P.Params]:
 
 
 def period_labels(t: np.ndarray, t_split: float, t_post: float) -> np.ndarray:
-  """Period name per stride (by touchdown time); early/late = first 5 / last 10 strides."""
+  """Period name per stride (by touchdown time); early/late = first 5 / last 10 strides.
+
+  Labels are exclusive: in a period of fewer than 15 strides, late takes what early leaves.
+  """
   per = np.array(["baseline"] * len(t), dtype=object)
   for lo, hi, name in ((t_split, t_post, "split"), (t_post, np.inf, "post")):
     idx = np.flatnonzero((t >= lo) & (t < hi))
     per[idx] = name
     per[idx[:gait.EARLY_STRIDES]] = f"early_{name}"
-    if len(idx) > gait.EARLY_STRIDES:
-      per[idx[-gait.LATE_STRIDES:]] = f"late_{name}"
+    late = idx[max(gait.EARLY_STRIDES, len(idx) - gait.LATE_STRIDES):]  # never overlaps early
+    per[late] = f"late_{name}"
   per[~np.isfinite(t)] = ""
   return per
 

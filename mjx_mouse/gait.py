@@ -210,11 +210,13 @@ def strides_within(e: np.ndarray, tol: float = ADAPT_TOL_S, run: int = ADAPT_RUN
 def split_metrics(strides: dict, fast: int, t_split: float, t_post: float) -> dict:
   """Per-run summary from the fast leg's strides (e_t recorded at each fast-leg liftoff).
 
-  Windows (fixed up front): early = first 5 strides of a period, late = last 10 strides.
+  A stride belongs to the period in which its touchdown falls (so the stride during which the
+  belts change speed counts to the period before). Windows (fixed up front): early = first 5
+  strides of a period, late = last 10 strides.
   ``strides_to_adapt``: split strides until |e_t| <= 2 ms for 5 consecutive strides;
   ``strides_to_deadapt``: the same in post; ``aftereffect_s``: mean e_t of early post.
   """
-  t = strides["t_liftoff"][fast]
+  t = strides["t_touchdown"][fast]
   e = strides["e_t"][fast]
   ok = np.isfinite(t) & np.isfinite(e)
   t, e = t[ok], e[ok]

@@ -65,12 +65,14 @@ def _shade_split(ax, t_split, t_post):
   ax.axvspan(t_split, t_post, color="0.85", zorder=0)
 
 
-def _save(fig, path: Path) -> Path:
+def _save(fig, stem: Path) -> Path:
+  """Saves ``stem``.png and ``stem``.pdf (the stem may contain dots, e.g. '1.5x')."""
   fig.tight_layout()
-  fig.savefig(path.with_suffix(".png"), dpi=100)
-  fig.savefig(path.with_suffix(".pdf"))
+  png = stem.parent / f"{stem.name}.png"
+  fig.savefig(png, dpi=100)
+  fig.savefig(stem.parent / f"{stem.name}.pdf")
   plt.close(fig)
-  return path.with_suffix(".png")
+  return png
 
 
 def plot_learning(result: dict, out: Path) -> Path:

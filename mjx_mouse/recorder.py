@@ -26,6 +26,8 @@ class RecorderState(NamedTuple):
   pending: jax.Array      # (2,) int32, steps the raw contact has disagreed with it
   pending_t: jax.Array    # (2,) s, time the disagreement began
   pending_x: jax.Array    # (2, 2) m, toe x (own, other) when it began
+  last_td: jax.Array      # (2,) s, time of the latest touchdown (-inf before any)
+  last_lo: jax.Array      # (2,) s, time of the latest liftoff (-inf before any)
   n_td: jax.Array         # (2,) int32 touchdowns recorded (may exceed the buffer)
   n_lo: jax.Array         # (2,) int32 liftoffs recorded
   td_t: jax.Array         # (2, K) s
@@ -42,8 +44,9 @@ class RecorderState(NamedTuple):
 def init(max_strides: int) -> RecorderState:
   nan = jnp.full((2, max_strides), NAN, jnp.float32)
   z2 = jnp.zeros(2, jnp.int32)
+  never = jnp.full(2, -jnp.inf)
   return RecorderState(contact=jnp.zeros(2, bool), pending=z2, pending_t=jnp.zeros(2),
-                       pending_x=jnp.zeros((2, 2)), n_td=z2, n_lo=z2, td_t=nan, td_x=nan,
+                       pending_x=jnp.zeros((2, 2)), last_td=never, last_lo=never, n_td=z2, n_lo=z2, td_t=nan, td_x=nan,
                        td_x_other=nan, lo_t=nan, lo_x=nan, ds=nan, e_t=nan, y=nan,
                        overflow=jnp.asarray(False))
 
@@ -88,7 +91,9 @@ def step(state: RecorderState, raw_contact: jax.Array, t: jax.Array, toe_x: jax.
                  lo_x=_write(s.lo_x, lo_idx, lo_ok, pending_x[:, 0]))
   k = s.td_t.shape[1]
   overflow = s.overflow | jnp.any(td & (s.n_td >= k))
-  s = s._replace(n_td=n_td, n_lo=s.n_lo + lo_ok.astype(jnp.int32), overflow=overflow)
+  s = s._replace(n_td=n_td, n_lo=s.n_lo + lo_ok.astype(jnp.int32), overflow=overflow,
+                 last_td=jnp.where(td, pending_t, s.last_td),
+                 last_lo=jnp.where(lo_ok, pending_t, s.last_lo))
   return s, td, lo_ok
 
 

@@ -121,10 +121,11 @@ def step(hl: Hindlimb, cfg: SimConfig, params: Params, state: State) -> tuple[St
   t = state.step.astype(jnp.float32) * dt
   ang = joint_angles(hl, d.qpos)
   contact = toe_contact(hl, d, cfg.contact_threshold)
-  rec, _, _ = recorder.step(state.recorder, contact, t, toe_position(hl, d)[:, 0],
-                            cfg.n_debounce(dt))
+  rec, _, liftoff = recorder.step(state.recorder, contact, t, toe_position(hl, d)[:, 0],
+                                  cfg.n_debounce(dt))
   slow, fast = protocol.slow_fast(params.protocol)
-  cb, liftoff = cerebellum.step(params.cerebellum, state.cerebellum, rec.contact, dt, slow, fast)
+  cb = cerebellum.step(params.cerebellum, state.cerebellum, liftoff, rec.last_td, rec.last_lo,
+                       slow, fast)
   rec = recorder.record_learning(rec, liftoff, cb.ds, cb.e_t, cb.y)
   cs = cpg.step(params.cpg, state.cpg, ang[:, 0], dt, params.reset_enabled)
   pulse = cpg.pulses(params.cpg, cs.phase, cb.y, cfg.smooth_pulses)

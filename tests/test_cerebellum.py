@@ -1,4 +1,8 @@
-"""Cerebellar module: DS state machine on hand-made contact sequences, learning-rule signs."""
+"""Cerebellar module: DS estimate on hand-made contact sequences, learning-rule signs.
+
+Contacts go through the online recorder (debounce of 1 step, so events are exact) and then
+the cerebellum, as in the rollout.
+"""
 
 import jax
 import jax.numpy as jnp
@@ -6,6 +10,7 @@ import numpy as np
 import pytest
 
 from mjx_mouse import cerebellum as cb
+from mjx_mouse import recorder
 
 DT = 1e-3
 SLOW, FAST = 0, 1
@@ -15,11 +20,17 @@ def _run(contacts, alpha=0.0, enabled=False):
   p = cb.CerebellumParams(alpha=jnp.float32(alpha), enabled=jnp.asarray(enabled),
                           y_max=jnp.float32(1.0))
 
-  def body(s, c):
-    s, lo = cb.step(p, s, c, DT, jnp.int32(SLOW), jnp.int32(FAST))
-    return s, (lo, s.ds, s.e_t, s.y)
+  def body(carry, inp):
+    rec, s = carry
+    i, c = inp
+    rec, _, lo = recorder.step(rec, c, i * DT, jnp.zeros(2), 1)
+    s = cb.step(p, s, lo, rec.last_td, rec.last_lo, jnp.int32(SLOW), jnp.int32(FAST))
+    return (rec, s), (lo, s.ds, s.e_t, s.y)
 
-  return jax.lax.scan(body, cb.init(p), jnp.asarray(contacts, bool))
+  c = jnp.asarray(contacts, bool)
+  (_, state), out = jax.lax.scan(body, (recorder.init(8), cb.init(p)),
+                                 (jnp.arange(len(c), dtype=jnp.float32), c))
+  return state, out
 
 
 def _sequence(segments):
@@ -35,16 +46,27 @@ def test_double_support_durations():
   lo = np.asarray(lo)
   assert np.flatnonzero(lo[:, SLOW]).tolist() == [50]
   assert np.flatnonzero(lo[:, FAST]).tolist() == [102]
-  np.testing.assert_allclose(np.asarray(state.ds), [30 * DT, 12 * DT], atol=1e-7)
-  np.testing.assert_allclose(float(state.e_t), 30 * DT - 12 * DT, atol=1e-7)
+  np.testing.assert_allclose(np.asarray(state.ds), [30 * DT, 12 * DT], atol=1e-6)
+  np.testing.assert_allclose(float(state.e_t), 30 * DT - 12 * DT, atol=1e-6)
 
 
 def test_liftoff_without_double_support_gives_zero():
   # the fast leg lifts off while the slow foot is in the air: no fast DS period (as at 2.0x)
   seq = _sequence([(10, 1, 1), (10, 0, 1), (10, 0, 0), (10, 1, 0), (5, 1, 1), (5, 0, 1)])
-  state, (lo, ds, _, _) = _run(seq)
-  np.testing.assert_allclose(np.asarray(state.ds), [5 * DT, 0.0], atol=1e-7)
+  state, _ = _run(seq)
+  np.testing.assert_allclose(np.asarray(state.ds), [5 * DT, 0.0], atol=1e-6)
   assert np.asarray(state.have_ds).all()
+
+
+def test_double_support_formula():
+  """The other leg landed at 0.30 during this leg's stance (from 0.10), liftoff at 0.42."""
+  ds = cb.double_support(jnp.array([True, False]), jnp.array([0.10, 0.30]),
+                         jnp.array([0.42, 0.05]))
+  np.testing.assert_allclose(np.asarray(ds), [0.12, 0.0], atol=1e-7)
+  # the other leg lifted off at 0.35, before this liftoff: no double support at 0.42
+  ds = cb.double_support(jnp.array([True, False]), jnp.array([0.10, 0.30]),
+                         jnp.array([0.42, 0.35]))
+  np.testing.assert_allclose(np.asarray(ds), [0.0, 0.0], atol=1e-7)
 
 
 def test_learning_rule_signs():
@@ -62,7 +84,6 @@ def test_updates_only_at_ds_ends_when_enabled():
   _, (lo, _, e, y) = _run(seq, alpha=1.0, enabled=True)
   y, lo = np.asarray(y), np.asarray(lo)
   changed = np.flatnonzero(np.any(np.diff(y, axis=0) != 0, axis=1)) + 1
-  # the first update needs a DS of both legs: from the first fast liftoff on, at every liftoff
   ends = np.flatnonzero(lo.any(axis=1))
   assert set(changed) <= set(ends) and len(changed) >= 2
   assert np.all(y[:, FAST] >= 0) and np.allclose(y[:, SLOW], -y[:, FAST])
@@ -74,4 +95,4 @@ def test_updates_only_at_ds_ends_when_enabled():
 def test_error_of_latest_values(alpha):
   seq = _sequence([(5, 1, 1), (10, 0, 1), (7, 1, 1), (9, 1, 0), (3, 1, 1), (4, 0, 1)])
   state, _ = _run(seq, alpha=alpha, enabled=True)
-  np.testing.assert_allclose(np.asarray(state.ds), [3 * DT, 7 * DT], atol=1e-7)
+  np.testing.assert_allclose(np.asarray(state.ds), [3 * DT, 7 * DT], atol=1e-6)

@@ -1,0 +1,110 @@
+"""Split-belt experiment: config validation, protocol, and a short batched end-to-end run."""
+
+import math
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_mouse import cli, experiment as X, gait, protocol
+
+PAPER = Path(__file__).resolve().parent.parent / "sweeps" / "paper.toml"
+
+
+def _write(tmp_path, text):
+  p = tmp_path / "c.toml"
+  p.write_text(text)
+  return p
+
+
+def _paper_with(**edits):
+  text = PAPER.read_text()
+  for old, new in edits.items():
+    assert old in text
+    text = text.replace(old, new)
+  return text
+
+
+def test_paper_config_is_valid():
+  cfg = X.load_config(PAPER)
+  assert cfg["runs"]["ratio"] == [1.5, 1.7, 2.0] and cfg["runs"]["cerebellum"] == [False, True]
+
+
+@pytest.mark.parametrize("old, new, needle", [
+    ("base_speed_m_per_min = 6.0", "base_speed_m_per_min = -6.0", "protocol.base_speed_m_per_min = -6.0: must be > 0"),
+    ("ratio = [1.5, 1.7, 2.0]", "ratio = [0.8, 1.7]", "runs.ratio = 0.8: each ratio must be a finite number >= 1"),
+    ("t_split_s = 10.0", "t_split_s = 40.0", "need 0 <= t_split_s < t_post_s <= duration_s"),
+    ('fast_side = "right"', 'fast_side = "up"', "protocol.fast_side = 'up'"),
+    ("alpha = 0.3", 'alpha = "fast"', "cerebellum.alpha = 'fast': must be a float"),
+    ("alpha = 0.3", "alpha = nan", "cerebellum.alpha = nan: must be finite"),
+    ("y_max = 1.0", "y_max = 1.0\nbeta = 2", "cerebellum.beta = 2: unknown key"),
+])
+def test_bad_config_is_refused(tmp_path, old, new, needle):
+  path = _write(tmp_path, _paper_with(**{old: new}))
+  with pytest.raises(X.ConfigError) as e:
+    X.load_config(path)
+  assert needle in str(e.value)
+  assert cli.main(["experiment", "--config", str(path)]) == 2
+
+
+def test_protocol_schedule():
+  p = protocol.split_belt(0.1, 1.5, 10.0, 30.0, fast_side=protocol.RIGHT)
+  for t, want in ((5.0, [0.1, 0.1]), (10.0, [0.1, 0.15]), (29.9, [0.1, 0.15]), (30.0, [0.1, 0.1])):
+    np.testing.assert_allclose(np.asarray(protocol.belt_speed(p, jnp.float32(t))), want, rtol=1e-6)
+  p = protocol.split_belt(0.1, 2.0, 1.0, 2.0, fast_side=protocol.LEFT)
+  np.testing.assert_allclose(np.asarray(protocol.belt_speed(p, jnp.float32(1.5))), [0.2, 0.1])
+  s, f = protocol.slow_fast(p)
+  assert int(s) == 1 and int(f) == 0
+
+
+def test_period_labels():
+  t = np.arange(20.0)
+  lab = X.period_labels(t, 5.0, 15.0)
+  assert list(lab[:5]) == ["baseline"] * 5
+  assert list(lab[5:10]) == ["early_split"] * 5 and list(lab[10:15]) == ["late_split"] * 5
+  assert list(lab[15:20]) == ["early_post"] * 5
+
+
+@pytest.fixture(scope="module")
+def short_experiment(tmp_path_factory):
+  """1.5x and 2.0x, with and without cerebellum: 4 s baseline, 10 s split, 6 s post."""
+  text = _paper_with(**{"t_split_s = 10.0": "t_split_s = 4.0", "t_post_s = 30.0": "t_post_s = 14.0",
+                        "duration_s = 50.0": "duration_s = 20.0",
+                        "ratio = [1.5, 1.7, 2.0]": "ratio = [1.5, 2.0]"})
+  path = _write(tmp_path_factory.mktemp("cfg"), text)
+  cfg = X.load_config(path)
+  res = X.run_experiment(cfg, progress=lambda *a: None)
+  out = tmp_path_factory.mktemp("exp")
+  X.write_results(res, out)
+  return res, out
+
+
+def test_short_experiment_shapes_and_signs(short_experiment):
+  res, out = short_experiment
+  rows = {(r["ratio"], r["cerebellum"]): r for r in res["summary"]}
+  assert all(r["status"] == "ok" for r in rows.values())
+  for q in (1.5, 2.0):
+    off, on = rows[(q, False)], rows[(q, True)]
+    assert off["early_split_asym_s"] > 0.005          # the split creates a DS asymmetry
+    assert abs(off["baseline_asym_s"]) < 0.002        # none on tied belts
+    assert abs(on["late_split_asym_s"]) < abs(on["early_split_asym_s"])  # learning reduces it
+    assert on["aftereffect_s"] < 0                     # opposite sign after the split
+  # y is mirror-symmetric and grows for the fast leg
+  s = res["strides"][1]
+  ok = np.isfinite(s["y"][1])
+  assert np.nanmax(s["y"][1]) > 0.05
+  lines = (out / "summary.csv").read_text().splitlines()
+  assert lines[0].startswith("ratio,cerebellum,early_split_asym_s,late_split_asym_s,strides_to_adapt,aftereffect_s,strides_to_deadapt")
+  assert len(lines) == 5
+  assert (out / "strides.csv").stat().st_size > 1000
+
+
+def test_online_ds_matches_appendix_a(short_experiment):
+  """The cerebellum's timer DS equals the Appendix A DS (clipped at 0) for regular strides."""
+  res, _ = short_experiment
+  for s in res["strides"]:
+    ds, online = s["double_support"], s["ds_online"]
+    ok = np.isfinite(ds) & np.isfinite(online)
+    assert ok.sum() > 40
+    np.testing.assert_allclose(online[ok], np.maximum(ds[ok], 0.0), atol=2.6e-4)  # one step
