@@ -59,7 +59,7 @@ def cmd_run(args) -> int:
   import jax
   import numpy as np
 
-  from mjx_mouse import gait, model, params as P, plots, rollout as R
+  from mjx_mouse import gait, model, muscles, params as P, plots, rollout as R
 
   hl = model.load(timestep=args.timestep)
   params, sim = P.default_params(muscle_file=args.muscles, controller_file=args.controller,
@@ -78,8 +78,7 @@ def cmd_run(args) -> int:
   out = Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
   np.savez_compressed(out / "trace.npz", **{k: np.asarray(v) for k, v in trace._asdict().items()})
-  _, names = __import__("mjx_mouse.muscles", fromlist=["_"]).load_params(
-      args.muscles or model.MODELS_DIR / "muscles.toml")
+  _, names = muscles.load_params(args.muscles or model.MODELS_DIR / "muscles.toml")
   png = plots.plot_trial(trace, names, out / "trial")
   (out / "summary.json").write_text(json.dumps(summary, indent=1))
   if args.json:

@@ -16,13 +16,16 @@ import mujoco
 from mjx_mouse import muscles
 
 
+def _torques(mp: muscles.MuscleParams, angles: jax.Array, act: jax.Array) -> jax.Array:
+  l_mtu = muscles.mtu_length(mp, angles)
+  force = muscles.mtu_force(mp, muscles.init(mp, l_mtu, act=act).l_ce, l_mtu)
+  return muscles.joint_torques(mp, angles, force)
+
+
 def static_torques(mp: muscles.MuscleParams, angles: np.ndarray, act: np.ndarray) -> np.ndarray:
   """Joint torques (3,) N m of one leg holding ``angles`` (3,) rad isometrically at ``act`` (M,)."""
-  ang = jnp.asarray(angles, jnp.float32)
-  l_mtu = muscles.mtu_length(mp, ang)
-  st = muscles.init(mp, l_mtu, act=jnp.asarray(act, jnp.float32))
-  force = muscles.mtu_force(mp, st.l_ce, l_mtu)
-  return np.asarray(muscles.joint_torques(mp, ang, force), float)
+  return np.asarray(_torques(mp, jnp.asarray(angles, jnp.float32), jnp.asarray(act, jnp.float32)),
+                    float)
 
 
 def toe_jacobian(m: mujoco.MjModel, angles: np.ndarray, leg: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -49,11 +52,8 @@ def solve_activation(mp: muscles.MuscleParams, angles: np.ndarray, tau_target: n
   from scipy.optimize import least_squares
   n = mp.f_max.shape[0]
   s_min = float(mp.s_min)
-  fun_j = jax.jit(lambda a: muscles.joint_torques(
-      mp, jnp.asarray(angles, jnp.float32),
-      muscles.mtu_force(mp, muscles.init(mp, muscles.mtu_length(mp, jnp.asarray(angles, jnp.float32)),
-                                         act=a).l_ce,
-                        muscles.mtu_length(mp, jnp.asarray(angles, jnp.float32)))))
+  ang = jnp.asarray(angles, jnp.float32)
+  fun_j = jax.jit(lambda a: _torques(mp, ang, a))
 
   def resid(a):
     tau = np.asarray(fun_j(jnp.asarray(a, jnp.float32)), float)

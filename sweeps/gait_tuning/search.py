@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_mouse import gait, model, params as P, rollout as R
+from mjx_mouse import gait, model, muscles, params as P, rollout as R
 
 # Free weights (muscle, pulse) with anatomical meaning; all other weights stay as in the file.
 FREE_WEIGHTS = [
@@ -109,7 +109,7 @@ def main(argv=None):
 
   hl = model.load()
   base, _ = P.default_params(controller_file=args.controller)
-  _, names = __import__("mjx_mouse.muscles", fromlist=["x"]).load_params(model.MODELS_DIR / "muscles.toml")
+  _, names = muscles.load_params(model.MODELS_DIR / "muscles.toml")
   if args.start:
     best = json.loads(Path(args.start).read_text())["rows"][0]["candidate"]
     base = apply(base, {k: np.asarray(v) for k, v in best.items()}, 6.0)
