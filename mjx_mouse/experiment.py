@@ -28,7 +28,7 @@ _SCHEMA = {
     "protocol": {"base_speed_m_per_min": float, "t_split_s": float, "t_post_s": float,
                  "duration_s": float, "fast_side": str},
     "runs": {"ratio": list, "cerebellum": list},
-    "cerebellum": {"alpha": float, "y_max": float},
+    "cerebellum": {"alpha": float, "y_max": float, "signed_ds": bool},
 }
 
 
@@ -58,7 +58,8 @@ def load_config(path: str | Path) -> dict:
     for k, v in got.items():
       _check(k in keys, f"{table}.{k}", v, f"unknown key; allowed: {sorted(keys)}")
       typ = keys[k]
-      ok = isinstance(v, typ) or (typ is float and isinstance(v, int) and not isinstance(v, bool))
+      ok = (isinstance(v, typ) and (typ is bool or not isinstance(v, bool))) or (
+          typ is float and isinstance(v, int) and not isinstance(v, bool))
       _check(ok, f"{table}.{k}", v, f"must be a {typ.__name__}")
       if typ is float:
         _check(math.isfinite(v), f"{table}.{k}", v, "must be finite")
@@ -93,25 +94,28 @@ def build_runs(cfg: dict, base: P.Params) -> tuple[list[dict], P.Params]:
                                        pr["t_split_s"], pr["t_post_s"], fast),
           cerebellum=cerebellum.CerebellumParams(alpha=jnp.float32(cb["alpha"]),
                                                  enabled=jnp.asarray(on),
-                                                 y_max=jnp.float32(cb["y_max"])))
+                                                 y_max=jnp.float32(cb["y_max"]),
+                                                 signed=jnp.asarray(cb["signed_ds"])))
       labels.append({"ratio": float(q), "cerebellum": bool(on), "fast": fast})
       plist.append(p)
   return labels, P.stack(plist)
 
 
-def period_labels(t: np.ndarray, t_split: float, t_post: float) -> np.ndarray:
-  """Period name per stride (by touchdown time); early/late = first 5 / last 10 strides.
+def period_labels(t_td: np.ndarray, t_lo: np.ndarray, t_split: float, t_post: float) -> np.ndarray:
+  """Period name per stride (``gait.stride_period``); early/late = first 5 / last 10 strides.
 
-  Labels are exclusive: in a period of fewer than 15 strides, late takes what early leaves.
+  Strides straddling a speed change are labelled "transition"; labels are exclusive (in a
+  period of fewer than 15 strides, late takes what early leaves).
   """
-  per = np.array(["baseline"] * len(t), dtype=object)
-  for lo, hi, name in ((t_split, t_post, "split"), (t_post, np.inf, "post")):
-    idx = np.flatnonzero((t >= lo) & (t < hi))
+  per_idx = gait.stride_period(t_td, t_lo, t_split, t_post)
+  per = np.where(np.isfinite(t_td), "transition", "").astype(object)
+  per[per_idx == 0] = "baseline"
+  for k, name in ((1, "split"), (2, "post")):
+    idx = np.flatnonzero(per_idx == k)
     per[idx] = name
     per[idx[:gait.EARLY_STRIDES]] = f"early_{name}"
     late = idx[max(gait.EARLY_STRIDES, len(idx) - gait.LATE_STRIDES):]  # never overlaps early
     per[late] = f"late_{name}"
-  per[~np.isfinite(t)] = ""
   return per
 
 
@@ -137,8 +141,8 @@ def run_experiment(cfg: dict, progress=print) -> dict:
     # reorder legs to (slow, fast)
     order = [1 - lab["fast"], lab["fast"]]
     s = {k: v[order] for k, v in s.items()}
-    s["period"] = np.stack([period_labels(s["t_touchdown"][j], pr["t_split_s"], pr["t_post_s"])
-                            for j in range(2)])
+    s["period"] = np.stack([period_labels(s["t_touchdown"][j], s["t_liftoff"][j],
+                                          pr["t_split_s"], pr["t_post_s"]) for j in range(2)])
     strides.append(s)
     m = gait.split_metrics(s, 1, pr["t_split_s"], pr["t_post_s"])
     status = "ok" if finite[i] and not bool(one.overflow) else (

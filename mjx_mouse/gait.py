@@ -207,22 +207,30 @@ def strides_within(e: np.ndarray, tol: float = ADAPT_TOL_S, run: int = ADAPT_RUN
   return float("nan")
 
 
-def split_metrics(strides: dict, fast: int, t_split: float, t_post: float) -> dict:
-  """Per-run summary from the fast leg's strides (e_t recorded at each fast-leg liftoff).
+def stride_period(t_td: np.ndarray, t_lo: np.ndarray, t_split: float, t_post: float) -> np.ndarray:
+  """Period index per stride: 0 baseline, 1 split, 2 post, -1 transition or incomplete.
 
-  A stride belongs to the period in which its touchdown falls (so the stride during which the
-  belts change speed counts to the period before). Windows (fixed up front): early = first 5
-  strides of a period, late = last 10 strides.
-  ``strides_to_adapt``: split strides until |e_t| <= 2 ms for 5 consecutive strides;
-  ``strides_to_deadapt``: the same in post; ``aftereffect_s``: mean e_t of early post.
+  A stride belongs to a period only if its touchdown and its liftoff both fall inside it; the
+  stride during which the belts change speed is a transition stride, in no window.
   """
-  t = strides["t_touchdown"][fast]
+  p_td = np.where(t_td < t_split, 0, np.where(t_td < t_post, 1, 2))
+  p_lo = np.where(t_lo < t_split, 0, np.where(t_lo < t_post, 1, 2))
+  ok = np.isfinite(t_td) & np.isfinite(t_lo) & (p_td == p_lo)
+  return np.where(ok, p_td, -1)
+
+
+def split_metrics(strides: dict, fast: int, t_split: float, t_post: float) -> dict:
+  """Per-run summary from the fast leg's strides (e_t recorded with each fast-leg stride).
+
+  Strides are assigned to periods by :func:`stride_period`. Windows (fixed up front): early =
+  first 5 strides of a period, late = last 10 strides. ``strides_to_adapt``: split strides
+  until |e_t| <= 2 ms for 5 consecutive strides; ``strides_to_deadapt``: the same in post;
+  ``aftereffect_s``: mean e_t of early post.
+  """
+  per = stride_period(strides["t_touchdown"][fast], strides["t_liftoff"][fast], t_split, t_post)
   e = strides["e_t"][fast]
-  ok = np.isfinite(t) & np.isfinite(e)
-  t, e = t[ok], e[ok]
-  base = e[t < t_split]
-  split = e[(t >= t_split) & (t < t_post)]
-  post = e[t >= t_post]
+  ok = np.isfinite(e)
+  base, split, post = (e[ok & (per == k)] for k in (0, 1, 2))
   mean = lambda x: float(np.mean(x)) if len(x) else float("nan")
   return {
       "baseline_asym_s": mean(base[-LATE_STRIDES:]),

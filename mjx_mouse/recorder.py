@@ -97,10 +97,12 @@ def step(state: RecorderState, raw_contact: jax.Array, t: jax.Array, toe_x: jax.
   return s, td, lo_ok
 
 
-def record_learning(state: RecorderState, liftoff: jax.Array, ds: jax.Array, e_t: jax.Array,
+def record_learning(state: RecorderState, ended: jax.Array, ds: jax.Array, e_t: jax.Array,
                     y: jax.Array) -> RecorderState:
-  """Stores the cerebellum's DS (2,), e_t () and y (2,) at the stance closed by ``liftoff``."""
+  """Stores the cerebellum's DS (2,), e_t () and y (2,) with the latest stance of each leg whose
+  DS was completed at this step (``ended``: the leg has lifted off, so that stance is its
+  latest)."""
   idx = state.n_td - 1
-  return state._replace(ds=_write(state.ds, idx, liftoff, ds),
-                        e_t=_write(state.e_t, idx, liftoff, jnp.broadcast_to(e_t, (2,))),
-                        y=_write(state.y, idx, liftoff, y))
+  return state._replace(ds=_write(state.ds, idx, ended, ds),
+                        e_t=_write(state.e_t, idx, ended, jnp.broadcast_to(e_t, (2,))),
+                        y=_write(state.y, idx, ended, y))

@@ -121,12 +121,12 @@ def step(hl: Hindlimb, cfg: SimConfig, params: Params, state: State) -> tuple[St
   t = state.step.astype(jnp.float32) * dt
   ang = joint_angles(hl, d.qpos)
   contact = toe_contact(hl, d, cfg.contact_threshold)
-  rec, _, liftoff = recorder.step(state.recorder, contact, t, toe_position(hl, d)[:, 0],
-                                  cfg.n_debounce(dt))
+  rec, touchdown, liftoff = recorder.step(state.recorder, contact, t,
+                                          toe_position(hl, d)[:, 0], cfg.n_debounce(dt))
   slow, fast = protocol.slow_fast(params.protocol)
-  cb = cerebellum.step(params.cerebellum, state.cerebellum, liftoff, rec.last_td, rec.last_lo,
-                       slow, fast)
-  rec = recorder.record_learning(rec, liftoff, cb.ds, cb.e_t, cb.y)
+  cb, ended = cerebellum.step(params.cerebellum, state.cerebellum, liftoff, touchdown,
+                              rec.last_td, rec.last_lo, slow, fast)
+  rec = recorder.record_learning(rec, ended, cb.ds, cb.e_t, cb.y)
   cs = cpg.step(params.cpg, state.cpg, ang[:, 0], dt, params.reset_enabled)
   pulse = cpg.pulses(params.cpg, cs.phase, cb.y, cfg.smooth_pulses)
   stim = muscles.stimulation(params.muscle, cpg.motor_command(params.cpg, pulse))

@@ -16,15 +16,15 @@ DT = 1e-3
 SLOW, FAST = 0, 1
 
 
-def _run(contacts, alpha=0.0, enabled=False):
+def _run(contacts, alpha=0.0, enabled=False, signed=False):
   p = cb.CerebellumParams(alpha=jnp.float32(alpha), enabled=jnp.asarray(enabled),
-                          y_max=jnp.float32(1.0))
+                          y_max=jnp.float32(1.0), signed=jnp.asarray(signed))
 
   def body(carry, inp):
     rec, s = carry
     i, c = inp
-    rec, _, lo = recorder.step(rec, c, i * DT, jnp.zeros(2), 1)
-    s = cb.step(p, s, lo, rec.last_td, rec.last_lo, jnp.int32(SLOW), jnp.int32(FAST))
+    rec, td, lo = recorder.step(rec, c, i * DT, jnp.zeros(2), 1)
+    s, _ = cb.step(p, s, lo, td, rec.last_td, rec.last_lo, jnp.int32(SLOW), jnp.int32(FAST))
     return (rec, s), (lo, s.ds, s.e_t, s.y)
 
   c = jnp.asarray(contacts, bool)
@@ -60,13 +60,33 @@ def test_liftoff_without_double_support_gives_zero():
 
 def test_double_support_formula():
   """The other leg landed at 0.30 during this leg's stance (from 0.10), liftoff at 0.42."""
-  ds = cb.double_support(jnp.array([True, False]), jnp.array([0.10, 0.30]),
-                         jnp.array([0.42, 0.05]))
+  lo = jnp.array([True, False])
+  ds, pend = cb.double_support(lo, jnp.array([0.10, 0.30]), jnp.array([0.42, 0.05]))
   np.testing.assert_allclose(np.asarray(ds), [0.12, 0.0], atol=1e-7)
-  # the other leg lifted off at 0.35, before this liftoff: no double support at 0.42
-  ds = cb.double_support(jnp.array([True, False]), jnp.array([0.10, 0.30]),
-                         jnp.array([0.42, 0.35]))
+  assert not np.any(np.asarray(pend))
+  # the other leg lifted off at 0.35, before this liftoff, and is in the air: no double support
+  # (clipped), or pending until it lands (signed)
+  ds, pend = cb.double_support(lo, jnp.array([0.10, 0.30]), jnp.array([0.42, 0.35]))
   np.testing.assert_allclose(np.asarray(ds), [0.0, 0.0], atol=1e-7)
+  assert not np.any(np.asarray(pend))
+  ds, pend = cb.double_support(lo, jnp.array([0.10, 0.30]), jnp.array([0.42, 0.35]), True)
+  assert np.asarray(pend).tolist() == [True, False]
+  # the other leg's touchdown at 0.45 was confirmed before this liftoff at 0.42: DS = -0.03
+  ds, pend = cb.double_support(lo, jnp.array([0.10, 0.45]), jnp.array([0.42, 0.35]), True)
+  np.testing.assert_allclose(np.asarray(ds), [-0.03, 0.0], atol=1e-7)
+  assert not np.any(np.asarray(pend))
+
+
+def test_signed_double_support_is_negative_gap():
+  # the fast leg lifts off at step 20, the slow foot lands at step 30: signed DS_f = -10 steps,
+  # completed at the slow touchdown; the clipped variant gives 0 at the liftoff
+  seq = _sequence([(10, 1, 1), (10, 0, 1), (10, 0, 0), (10, 1, 0), (5, 1, 1), (5, 0, 1)])
+  state, (_, ds, _, _) = _run(seq, signed=True)
+  np.testing.assert_allclose(np.asarray(state.ds), [5 * DT, -10 * DT], atol=1e-6)
+  ds = np.asarray(ds)
+  assert ds[29, FAST] == 0.0 and abs(ds[30, FAST] + 10 * DT) < 1e-6  # pending until step 30
+  state, _ = _run(seq, signed=False)
+  np.testing.assert_allclose(np.asarray(state.ds), [5 * DT, 0.0], atol=1e-6)
 
 
 def test_learning_rule_signs():

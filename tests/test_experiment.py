@@ -39,6 +39,7 @@ def test_paper_config_is_valid():
     ("alpha = 0.3", 'alpha = "fast"', "cerebellum.alpha = 'fast': must be a float"),
     ("alpha = 0.3", "alpha = nan", "cerebellum.alpha = nan: must be finite"),
     ("y_max = 1.0", "y_max = 1.0\nbeta = 2", "cerebellum.beta = 2: unknown key"),
+    ("signed_ds = true", "signed_ds = 1", "cerebellum.signed_ds = 1: must be a bool"),
 ])
 def test_bad_config_is_refused(tmp_path, old, new, needle):
   path = _write(tmp_path, _paper_with(**{old: new}))
@@ -60,17 +61,20 @@ def test_protocol_schedule():
 
 def test_period_labels():
   t = np.arange(20.0)
-  lab = X.period_labels(t, 5.0, 15.0)
+  lab = X.period_labels(t, t + 0.5, 5.0, 15.0)
   assert list(lab[:5]) == ["baseline"] * 5
   assert list(lab[5:10]) == ["early_split"] * 5 and list(lab[10:15]) == ["late_split"] * 5
   assert list(lab[15:20]) == ["early_post"] * 5
+  # a stance that straddles the split onset belongs to no period
+  lab = X.period_labels(t, t + 0.5, 4.2, 15.0)
+  assert lab[4] == "transition" and lab[5] == "early_split" and lab[3] == "baseline"
 
 
 @pytest.fixture(scope="module")
 def short_experiment(tmp_path_factory):
-  """1.5x and 2.0x, with and without cerebellum: 4 s baseline, 10 s split, 6 s post."""
-  text = _paper_with(**{"t_split_s = 10.0": "t_split_s = 4.0", "t_post_s = 30.0": "t_post_s = 14.0",
-                        "duration_s = 50.0": "duration_s = 20.0",
+  """1.5x and 2.0x, with and without cerebellum: 6 s baseline, 10 s split, 6 s post."""
+  text = _paper_with(**{"t_split_s = 10.0": "t_split_s = 6.0", "t_post_s = 30.0": "t_post_s = 16.0",
+                        "duration_s = 50.0": "duration_s = 22.0",
                         "ratio = [1.5, 1.7, 2.0]": "ratio = [1.5, 2.0]"})
   path = _write(tmp_path_factory.mktemp("cfg"), text)
   cfg = X.load_config(path)
@@ -101,10 +105,17 @@ def test_short_experiment_shapes_and_signs(short_experiment):
 
 
 def test_online_ds_matches_appendix_a(short_experiment):
-  """The cerebellum's timer DS equals the Appendix A DS (clipped at 0) for regular strides."""
+  """The cerebellum's online DS equals the Appendix A DS of every stride (to a timestep).
+
+  The paper config uses the signed estimate; the clipped one is Appendix A clipped at 0.
+  """
   res, _ = short_experiment
+  signed = res["config"]["cerebellum"]["signed_ds"]
   for s in res["strides"]:
     ds, online = s["double_support"], s["ds_online"]
     ok = np.isfinite(ds) & np.isfinite(online)
     assert ok.sum() > 40
-    np.testing.assert_allclose(online[ok], np.maximum(ds[ok], 0.0), atol=2.6e-4)  # one step
+    want = ds[ok] if signed else np.maximum(ds[ok], 0.0)
+    np.testing.assert_allclose(online[ok], want, atol=2.6e-4)  # one step
+    if signed:
+      assert (ds[ok] < 0).any()  # the split really produces airborne gaps
