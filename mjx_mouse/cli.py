@@ -123,6 +123,51 @@ def cmd_experiment(args) -> int:
   return 0
 
 
+# Rough throughput used by --dry-run (closed-loop env-steps/s, batched), measured with
+# benchmarks/throughput.py on the 2-core CPU machine; no GPU calibration yet.
+CPU_STEPS_PER_S = 1.4e4
+
+
+def cmd_sweep(args) -> int:
+  from mjx_mouse import experiment as X
+  from mjx_mouse import sweep as S
+  try:
+    cfg = S.load_config(args.config)
+  except X.ConfigError as e:
+    raise UsageError(str(e)) from None
+  enable_compilation_cache()
+  pl = S.plan(cfg)
+  import jax
+  print(f"{cfg['raw']['sweep']['name']}: {pl['n_cells']} cells ("
+        + " x ".join(f"{len(v)} {k}" for k, v in cfg["axes"].items()) + f"), chunks of "
+        f"{pl['chunk']} on {pl['devices']} device(s): {pl['n_chunks']} chunks; about "
+        f"{pl['bytes_per_cell'] / 2**20:.2f} MiB per cell, {pl['chunk'] * pl['bytes_per_cell'] / 2**30:.2f} "
+        f"GiB per chunk; {pl['steps']} steps per cell", file=sys.stderr if args.json else sys.stdout)
+  if args.dry_run:
+    if jax.default_backend() == "cpu":
+      eta = pl["n_cells"] * pl["steps"] / CPU_STEPS_PER_S
+      print(f"estimated time on this CPU: {eta / 60:.1f} min (+ ~30 s compile), from "
+            f"{CPU_STEPS_PER_S:.3g} steps/s")
+    else:
+      print("estimated time: no calibration for this backend yet")
+    return 0
+  try:
+    path = S.run(cfg, resume=args.resume, progress=not args.no_progress)
+  except X.ConfigError as e:
+    raise UsageError(str(e)) from None
+  print(f"wrote {path}")
+  return 0
+
+
+def cmd_summarize(args) -> int:
+  from mjx_mouse import sweep as S
+  p = Path(args.results)
+  if not (p.is_file() or (p / "dataset.nc").is_file()):
+    raise UsageError(f"RESULTS = {args.results!r}: no dataset.nc there")
+  print(S.summary_table(S.load(p)))
+  return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
   ap = argparse.ArgumentParser(prog="mjx-mouse", description="Batched neuromechanical mouse "
                                "hindlimb simulations on a split-belt treadmill (MuJoCo MJX).")
@@ -145,6 +190,16 @@ def build_parser() -> argparse.ArgumentParser:
   e.add_argument("--out", default="runs/experiment", help="output directory")
   e.add_argument("--json", action="store_true", help="print the summary rows as JSON")
   e.set_defaults(func=cmd_experiment)
+  w = sub.add_parser("sweep", help="a batched parameter sweep from a TOML config")
+  w.add_argument("config")
+  w.add_argument("--resume", action="store_true", help="continue: compute only missing chunks")
+  w.add_argument("--dry-run", action="store_true", help="print cells, chunks, memory and time")
+  w.add_argument("--no-progress", action="store_true", help="no progress bar")
+  w.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
+  w.set_defaults(func=cmd_sweep)
+  m = sub.add_parser("summarize", help="print the per-cell summary table of a sweep result")
+  m.add_argument("results", help="sweep output directory or its dataset.nc")
+  m.set_defaults(func=cmd_summarize)
   return ap
 
 

@@ -1,0 +1,340 @@
+"""Batched parameter sweeps: validated TOML configs, chunked vmapped runs sharded over the
+local devices, atomic per-chunk files, resume, and a labelled xarray dataset.
+
+A config (``sweeps/*.toml``) has the tables ``[sweep]`` (name, output, chunk memory budget),
+``[protocol]`` (as ``sweeps/paper.toml``), ``[fixed]`` (overrides by dotted parameter name) and
+``[axes]`` (dotted name -> ``{list = [...]}``, ``{linear = [a, b, n]}`` or ``{log = [a, b, n]}``;
+the axis ``seed`` jitters the initial CPG phases). Everything is validated before anything is
+compiled.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import json
+import math
+import os
+import subprocess
+import time
+import tomllib
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_mouse import gait, model, params as P, protocol, rollout as R
+from mjx_mouse.experiment import ConfigError, _check
+
+STATUS = ("ok", "diverged", "no_gait", "buffer_overflow")
+NO_GAIT_S = 1.0  # a leg without touchdown for this long (s) means the gait broke down
+METRICS = ("early_split_asym_s", "late_split_asym_s", "strides_to_adapt", "aftereffect_s",
+           "strides_to_deadapt", "baseline_asym_s", "late_post_asym_s")
+STRIDE_VARS = ("t_touchdown", "t_liftoff", "stance_time", "stance_length", "step_time",
+               "step_length", "double_support", "e_t", "y")
+
+# Allowed ranges of sweepable leaves (inclusive lower, upper); others need only be finite.
+RANGES = {
+    "protocol.ratio": (1.0, 10.0), "protocol.base_speed": (1e-6, 2.0),
+    "protocol.t_split": (0.0, math.inf), "protocol.t_post": (0.0, math.inf),
+    "protocol.fast_side": (0, 1), "cerebellum.alpha": (0.0, 100.0),
+    "cerebellum.y_max": (1e-6, 10.0), "cpg.omega": (1e-3, 200.0), "cpg.k_phi": (0.0, 200.0),
+    "cpg.hip_threshold": (-1.0, 1.0), "muscle.f_max": (0.0, 100.0),
+}
+_TABLES = {"sweep": {"name": str, "output": str, "chunk_memory_mb": float},
+           "protocol": {"base_speed_m_per_min": float, "t_split_s": float, "t_post_s": float,
+                        "duration_s": float, "fast_side": str},
+           "fixed": None, "axes": None}
+
+
+def _axis_values(name: str, spec) -> list:
+  _check(isinstance(spec, dict) and len(spec) == 1, f"axes.{name}", spec,
+         "must be one of {list = [...]}, {linear = [start, stop, n]}, {log = [start, stop, n]}")
+  (kind, v), = spec.items()
+  _check(kind in ("list", "linear", "log"), f"axes.{name}", spec,
+         "kind must be list, linear or log")
+  if kind == "list":
+    _check(isinstance(v, list) and len(v) > 0, f"axes.{name}.list", v, "must be a non-empty list")
+    return list(v)
+  _check(isinstance(v, list) and len(v) == 3 and isinstance(v[2], int) and v[2] >= 1,
+         f"axes.{name}.{kind}", v, "must be [start, stop, n] with an integer n >= 1")
+  a, b, n = float(v[0]), float(v[1]), v[2]
+  if kind == "log":
+    _check(a > 0 and b > 0, f"axes.{name}.log", v, "start and stop must be > 0")
+    return list(np.geomspace(a, b, n))
+  return list(np.linspace(a, b, n))
+
+
+def _check_value(name: str, value, base: P.Params):
+  if name == "seed":
+    _check(isinstance(value, int) and not isinstance(value, bool) and value >= 0, "seed", value,
+           "seeds must be integers >= 0")
+    return
+  try:
+    leaf = P.get(base, name)
+  except KeyError as e:
+    raise ConfigError(f"{name} = {value!r}: {e.args[0]}") from None
+  arr = np.asarray(value, dtype=float) if not isinstance(value, bool) else np.asarray(value)
+  _check(arr.dtype != object, name, value, "must be a number, a bool or a list of numbers")
+  if arr.dtype.kind == "f":
+    _check(bool(np.all(np.isfinite(arr))), name, value, "must be finite (no NaN or inf)")
+  try:
+    np.broadcast_to(arr, np.shape(leaf))
+  except ValueError:
+    raise ConfigError(f"{name} = {value!r}: shape {arr.shape} does not fit the parameter's "
+                      f"shape {np.shape(leaf)}") from None
+  if name in RANGES:
+    lo, hi = RANGES[name]
+    _check(bool(np.all((arr >= lo) & (arr <= hi))), name, value, f"allowed range [{lo}, {hi}]")
+
+
+def load_config(path: str | Path) -> dict:
+  """Reads and validates a sweep TOML (errors name the key, the value and what is allowed)."""
+  path = Path(path)
+  _check(path.is_file(), "config", str(path), "no such file")
+  text = path.read_text()
+  try:
+    raw = tomllib.loads(text)
+  except tomllib.TOMLDecodeError as e:
+    raise ConfigError(f"config = {str(path)!r}: not valid TOML ({e})") from None
+  for t in raw:
+    _check(t in _TABLES, t, "[table]", f"unknown table; allowed: {sorted(_TABLES)}")
+  for t in ("sweep", "protocol", "axes"):
+    _check(t in raw, t, None, "required table")
+  for t, keys in _TABLES.items():
+    if keys is None:
+      continue
+    for k, v in raw.get(t, {}).items():
+      _check(k in keys, f"{t}.{k}", v, f"unknown key; allowed: {sorted(keys)}")
+      typ = keys[k]
+      ok = isinstance(v, typ) or (typ is float and isinstance(v, int) and not isinstance(v, bool))
+      _check(ok and not isinstance(v, bool), f"{t}.{k}", v, f"must be a {typ.__name__}")
+      if typ is float:
+        _check(math.isfinite(v), f"{t}.{k}", v, "must be finite")
+    for k in keys:
+      if t == "sweep" and k == "chunk_memory_mb":
+        continue
+      _check(k in raw[t], f"{t}.{k}", None, "required")
+  pr = raw["protocol"]
+  _check(pr["base_speed_m_per_min"] > 0, "protocol.base_speed_m_per_min",
+         pr["base_speed_m_per_min"], "must be > 0")
+  _check(pr["duration_s"] > 0, "protocol.duration_s", pr["duration_s"], "must be > 0")
+  _check(0 <= pr["t_split_s"] < pr["t_post_s"] <= pr["duration_s"], "protocol.t_split_s / t_post_s",
+         (pr["t_split_s"], pr["t_post_s"]), "need 0 <= t_split_s < t_post_s <= duration_s")
+  _check(pr["fast_side"] in ("left", "right"), "protocol.fast_side", pr["fast_side"],
+         "'left' or 'right'")
+  mb = raw["sweep"].get("chunk_memory_mb", 1024.0)
+  _check(mb > 0, "sweep.chunk_memory_mb", mb, "must be > 0")
+  base, _ = P.default_params()
+  for k, v in raw.get("fixed", {}).items():
+    _check_value(k, v, base)
+  axes = {}
+  _check(len(raw["axes"]) > 0, "axes", raw["axes"], "at least one axis")
+  for k, spec in raw["axes"].items():
+    vals = _axis_values(k, spec)
+    for v in vals:
+      _check_value(k, v, base)
+    axes[k] = vals
+  return {"raw": raw, "text": text, "axes": axes, "path": str(path)}
+
+
+def base_params(cfg: dict) -> P.Params:
+  """Default params with the config's protocol and fixed overrides."""
+  base, _ = P.default_params()
+  pr = cfg["raw"]["protocol"]
+  base = base._replace(protocol=protocol.split_belt(
+      pr["base_speed_m_per_min"] * P.M_PER_MIN, 1.0, pr["t_split_s"], pr["t_post_s"],
+      0 if pr["fast_side"] == "left" else 1))
+  for k, v in cfg["raw"].get("fixed", {}).items():
+    base = P.replace(base, k, v)
+  return base
+
+
+def cells(cfg: dict) -> list[tuple]:
+  """Grid cells as tuples of axis indices, C order (last axis fastest)."""
+  return list(itertools.product(*[range(len(v)) for v in cfg["axes"].values()]))
+
+
+def cell_params(cfg: dict, base: P.Params, idx: tuple) -> P.Params:
+  p = base
+  for (name, vals), i in zip(cfg["axes"].items(), idx):
+    v = vals[i]
+    if name == "seed":
+      jitter = np.random.default_rng(int(v)).normal(0.0, 0.3, 2) if v else np.zeros(2)
+      p = P.replace(p, "phase0", np.array([0.0, math.pi]) + jitter)
+    else:
+      p = P.replace(p, name, v)
+  return p
+
+
+def _state_bytes(hl, cfg_sim, base) -> int:
+  shapes = jax.eval_shape(lambda p: R.init(hl, p, cfg_sim), base)
+  return int(sum(np.prod(s.shape) * s.dtype.itemsize for s in jax.tree.leaves(shapes)))
+
+
+def plan(cfg: dict) -> dict:
+  """Cells, chunk size (from the memory budget and the device count) and a memory estimate."""
+  hl = model.load()
+  base = base_params(cfg)
+  _, sim = P.default_params()
+  cfg_sim = R.SimConfig.from_table(sim, duration=cfg["raw"]["protocol"]["duration_s"])
+  per_cell = 4 * _state_bytes(hl, cfg_sim, base)  # carry, its copy, params, outputs (estimate)
+  budget = cfg["raw"]["sweep"].get("chunk_memory_mb", 1024.0) * 2**20
+  n_dev = jax.local_device_count()
+  n_cells = len(cells(cfg))
+  chunk = max(1, int(budget // per_cell))
+  chunk = min(chunk, n_cells)
+  chunk = max(n_dev, chunk - chunk % n_dev)
+  return {"n_cells": n_cells, "chunk": chunk, "n_chunks": math.ceil(n_cells / chunk),
+          "bytes_per_cell": per_cell, "devices": n_dev, "hindlimb": hl, "base": base,
+          "sim": cfg_sim, "steps": cfg_sim.n_steps(hl.timestep)}
+
+
+def _status(finite: bool, rec, duration: float) -> int:
+  if not finite:
+    return STATUS.index("diverged")
+  if bool(rec.overflow):
+    return STATUS.index("buffer_overflow")
+  for leg in range(2):
+    t = np.asarray(rec.td_t[leg])
+    t = np.concatenate([[0.0], t[np.isfinite(t)], [duration]])
+    if np.max(np.diff(t)) > NO_GAIT_S:
+      return STATUS.index("no_gait")
+  return STATUS.index("ok")
+
+
+def _chunk_path(out: Path, k: int) -> Path:
+  return out / "chunks" / f"chunk_{k:05d}.npz"
+
+
+def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int | None = None
+        ) -> Path:
+  """Runs every missing chunk, then assembles ``dataset.nc``; returns the dataset path."""
+  from tqdm import tqdm
+  pl = plan(cfg)
+  out = Path(cfg["raw"]["sweep"]["output"])
+  (out / "chunks").mkdir(parents=True, exist_ok=True)
+  marker = out / "config.toml"
+  if marker.exists() and marker.read_text() != cfg["text"]:
+    raise ConfigError(f"sweep.output = {str(out)!r}: holds a sweep of another config; "
+                      "choose another output or delete it")
+  if not resume and any((out / "chunks").iterdir()):
+    raise ConfigError(f"sweep.output = {str(out)!r}: has results; pass --resume to continue")
+  marker.write_text(cfg["text"])
+  grid = cells(cfg)
+  hl, base, sim = pl["hindlimb"], pl["base"], pl["sim"]
+  duration = cfg["raw"]["protocol"]["duration_s"]
+  fast = 0 if cfg["raw"]["protocol"]["fast_side"] == "left" else 1
+  mesh = jax.sharding.Mesh(np.array(jax.local_devices()), ("batch",))
+  shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+  fn = jax.jit(jax.vmap(functools.partial(R.rollout, hl, sim)))
+  todo = [k for k in range(pl["n_chunks"]) if not _chunk_path(out, k).exists()]
+  bar = tqdm(total=pl["n_cells"], initial=pl["n_cells"] - sum(
+      len(grid[k * pl["chunk"]:(k + 1) * pl["chunk"]]) for k in todo), unit="cell",
+      disable=not progress, desc=cfg["raw"]["sweep"]["name"])
+  for n_done, k in enumerate(todo):
+    if stop_after is not None and n_done >= stop_after:
+      break
+    idx = grid[k * pl["chunk"]:(k + 1) * pl["chunk"]]
+    plist = [cell_params(cfg, base, i) for i in idx]
+    plist += [plist[-1]] * (pl["chunk"] - len(plist))  # pad the last chunk
+    batch = jax.device_put(P.stack(plist), shard)
+    state, _ = fn(batch)
+    rec = jax.tree.map(np.asarray, state.recorder)
+    finite = np.asarray(state.finite)
+    res = {name: [] for name in METRICS + ("status",)}
+    strides = {name: [] for name in STRIDE_VARS}
+    for c in range(len(idx)):
+      one = jax.tree.map(lambda x: x[c], rec)
+      s = gait.recorder_strides(one)
+      fs = int(np.asarray(plist[c].protocol.fast_side))
+      order = [1 - fs, fs]
+      s = {key: v[order] for key, v in s.items()}
+      st = _status(bool(finite[c]), one, duration)
+      m = gait.split_metrics(s, 1, float(plist[c].protocol.t_split), float(plist[c].protocol.t_post))
+      for name in METRICS:
+        res[name].append(m[name] if st == 0 else np.nan)
+      res["status"].append(st)
+      for name in STRIDE_VARS:
+        strides[name].append(s[name] if st == 0 else np.full_like(s[name], np.nan))
+    tmp = _chunk_path(out, k).with_suffix(".tmp.npz")
+    np.savez(tmp, index=np.array(idx, dtype=np.int64).reshape(len(idx), -1),
+             **{f"m_{n}": np.asarray(v, float) for n, v in res.items()},
+             **{f"s_{n}": np.stack(v) for n, v in strides.items()})
+    os.replace(tmp, _chunk_path(out, k))  # atomic: a killed sweep never leaves half a chunk
+    bar.update(len(idx))
+  bar.close()
+  if any(not _chunk_path(out, k).exists() for k in range(pl["n_chunks"])):
+    return out
+  return assemble(cfg, out, pl)
+
+
+def _git_commit() -> str:
+  try:
+    return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                          cwd=Path(__file__).parent, check=True).stdout.strip()
+  except Exception:  # noqa: BLE001 - not a checkout
+    return "unknown"
+
+
+def assemble(cfg: dict, out: Path, pl: dict) -> Path:
+  """All chunk files -> ``dataset.nc`` (netCDF via scipy) with labelled dims and attrs."""
+  import importlib.metadata as md
+
+  import mujoco
+  import xarray as xr
+  names = list(cfg["axes"])
+  shape = tuple(len(v) for v in cfg["axes"].values())
+  K = None
+  metrics = {n: np.full(shape, np.nan) for n in METRICS + ("status",)}
+  strides = {}
+  for k in range(pl["n_chunks"]):
+    z = np.load(_chunk_path(out, k))
+    idx = tuple(z["index"].T)
+    for n in METRICS + ("status",):
+      metrics[n][idx] = z[f"m_{n}"]
+    for n in STRIDE_VARS:
+      a = z[f"s_{n}"]
+      if n not in strides:
+        K = a.shape[-1]
+        strides[n] = np.full(shape + (2, K), np.nan)
+      strides[n][idx] = a
+  coords = {n: np.asarray(v, float) for n, v in cfg["axes"].items()}
+  coords.update(limb=["slow", "fast"], stride=np.arange(K))
+  data = {n: (names, metrics[n]) for n in METRICS}
+  data["status"] = (names, metrics["status"].astype(np.int8))
+  data.update({n: (names + ["limb", "stride"], strides[n]) for n in STRIDE_VARS})
+  ds = xr.Dataset(data, coords=coords)
+  ds["status"].attrs["meaning"] = ", ".join(f"{i} = {s}" for i, s in enumerate(STATUS))
+  ds.attrs.update({
+      "config": cfg["text"], "mjx_mouse_version": md.version("mjx-mouse"),
+      "git_commit": _git_commit(), "jax_version": jax.__version__,
+      "mujoco_version": mujoco.__version__, "device": str(jax.devices()[0].device_kind),
+      "n_devices": jax.local_device_count(),
+      "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+  })
+  path = out / "dataset.nc"
+  tmp = out / "dataset.tmp.nc"
+  ds.to_netcdf(tmp, engine="scipy")
+  os.replace(tmp, path)
+  return path
+
+
+def load(path: str | Path):
+  """Opens a sweep result (``dataset.nc`` or its directory) as an xarray Dataset."""
+  import xarray as xr
+  path = Path(path)
+  if path.is_dir():
+    path = path / "dataset.nc"
+  return xr.load_dataset(path, engine="scipy")
+
+
+def summary_table(ds) -> str:
+  """Per-cell metrics as a text table (milliseconds for asymmetries)."""
+  df = ds[list(METRICS) + ["status"]].to_dataframe().reset_index()
+  for c in METRICS:
+    if c.endswith("_s"):
+      df[c[:-2] + "_ms"] = 1000 * df.pop(c)
+  df["status"] = [STATUS[int(s)] if np.isfinite(s) else "missing" for s in df["status"]]
+  return df.to_string(index=False, float_format=lambda x: f"{x:.2f}")
