@@ -219,7 +219,7 @@ def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int 
   if marker.exists() and marker.read_text() != cfg["text"]:
     raise ConfigError(f"sweep.output = {str(out)!r}: holds a sweep of another config; "
                       "choose another output or delete it")
-  if not resume and any((out / "chunks").iterdir()):
+  if not resume and any((out / "chunks").glob("chunk_*.npz")):
     raise ConfigError(f"sweep.output = {str(out)!r}: has results; pass --resume to continue")
   marker.write_text(cfg["text"])
   grid = cells(cfg)
@@ -258,11 +258,13 @@ def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int 
       res["status"].append(st)
       for name in STRIDE_VARS:
         strides[name].append(s[name] if st == 0 else np.full_like(s[name], np.nan))
-    tmp = _chunk_path(out, k).with_suffix(".tmp.npz")
-    np.savez(tmp, index=np.array(idx, dtype=np.int64).reshape(len(idx), -1),
-             **{f"m_{n}": np.asarray(v, float) for n, v in res.items()},
-             **{f"s_{n}": np.stack(v) for n, v in strides.items()})
-    os.replace(tmp, _chunk_path(out, k))  # atomic: a killed sweep never leaves half a chunk
+    final = _chunk_path(out, k)
+    tmp = final.with_name(final.name + ".partial")
+    with open(tmp, "wb") as fh:
+      np.savez(fh, index=np.array(idx, dtype=np.int64).reshape(len(idx), -1),
+               **{f"m_{n}": np.asarray(v, float) for n, v in res.items()},
+               **{f"s_{n}": np.stack(v) for n, v in strides.items()})
+    os.replace(tmp, final)  # atomic: a killed sweep never leaves half a chunk
     bar.update(len(idx))
   bar.close()
   if any(not _chunk_path(out, k).exists() for k in range(pl["n_chunks"])):
