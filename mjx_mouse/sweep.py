@@ -183,9 +183,10 @@ def plan(cfg: dict) -> dict:
   budget = cfg["raw"]["sweep"].get("chunk_memory_mb", 1024.0) * 2**20
   n_dev = jax.local_device_count()
   n_cells = len(cells(cfg))
-  chunk = max(1, int(budget // per_cell))
-  chunk = min(chunk, n_cells)
-  chunk = max(n_dev, chunk - chunk % n_dev)
+  largest = max(n_dev, int(budget // per_cell) // n_dev * n_dev)
+  n_chunks = math.ceil(n_cells / largest)
+  # equal chunks (the last one padded by at most n_dev - 1 + rounding), a multiple of n_dev
+  chunk = math.ceil(math.ceil(n_cells / n_chunks) / n_dev) * n_dev
   return {"n_cells": n_cells, "chunk": chunk, "n_chunks": math.ceil(n_cells / chunk),
           "bytes_per_cell": per_cell, "devices": n_dev, "hindlimb": hl, "base": base,
           "sim": cfg_sim, "steps": cfg_sim.n_steps(hl.timestep)}
