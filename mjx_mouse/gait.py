@@ -207,6 +207,26 @@ def strides_within(e: np.ndarray, tol: float = ADAPT_TOL_S, run: int = ADAPT_RUN
   return float("nan")
 
 
+def adaptation_tau(e: np.ndarray, min_strides: int = 8) -> float:
+  """Adaptation time constant (strides) of e_n = c + A exp(-n / tau), least squares.
+
+  NaN when there are too few strides, the fit fails, or nothing decays (|A| below 1 ms).
+  """
+  from scipy.optimize import curve_fit
+  e = np.asarray(e, float)
+  e = e[np.isfinite(e)]
+  if len(e) < min_strides:
+    return float("nan")
+  n = np.arange(len(e), dtype=float)
+  model = lambda n, c, a, tau: c + a * np.exp(-n / tau)
+  try:
+    (c, a, tau), _ = curve_fit(model, n, e, p0=(e[-1], e[0] - e[-1], max(1.0, len(e) / 5)),
+                               bounds=([-1.0, -1.0, 0.05], [1.0, 1.0, 1e4]), maxfev=5000)
+  except (RuntimeError, ValueError):
+    return float("nan")
+  return float(tau) if abs(a) >= 1e-3 else float("nan")
+
+
 def stride_period(t_td: np.ndarray, t_lo: np.ndarray, t_split: float, t_post: float) -> np.ndarray:
   """Period index per stride: 0 baseline, 1 split, 2 post, -1 transition or incomplete.
 
@@ -237,6 +257,7 @@ def split_metrics(strides: dict, fast: int, t_split: float, t_post: float) -> di
       "early_split_asym_s": mean(split[:EARLY_STRIDES]),
       "late_split_asym_s": mean(split[-LATE_STRIDES:]),
       "strides_to_adapt": strides_within(split),
+      "tau_adapt_strides": adaptation_tau(split),
       "aftereffect_s": mean(post[:EARLY_STRIDES]),
       "late_post_asym_s": mean(post[-LATE_STRIDES:]),
       "strides_to_deadapt": strides_within(post),

@@ -145,3 +145,66 @@ def plot_double_support(result: dict, out: Path, ratios=(1.7, 2.0)) -> Path:
   for ax in axes[-1]:
     ax.set_xlabel("time of touchdown (s)")
   return _save(fig, out / "double_support")
+
+
+# --- Sweep results ------------------------------------------------------------------------
+
+def _label(name: str) -> str:
+  units = {"protocol.ratio": "speed ratio (-)", "cerebellum.alpha": "learning rate alpha* (rad/s)",
+           "cpg.omega": "omega (rad/s)", "cpg.k_phi": "K_phi (rad/s)",
+           "cpg.hip_threshold": "hip threshold (rad)"}
+  return units.get(name, name)
+
+
+def _metric_label(name: str) -> str:
+  if name.endswith("_s"):
+    return f"{name[:-2]} (ms)"
+  return f"{name} (strides)" if "strides" in name else name
+
+
+def _scaled(da):
+  return 1000 * da if da.name.endswith("_s") else da
+
+
+def sweep_heatmap(ds, metric: str, x: str, y: str, path: str | Path | None = None):
+  """Heatmap of ``metric`` over axes ``x`` and ``y`` (mean over every other axis, e.g. seed)."""
+  da = _scaled(ds[metric])
+  other = [d for d in da.dims if d not in (x, y)]
+  mean = da.mean(other) if other else da
+  fig, ax = plt.subplots(figsize=(7, 5))
+  im = ax.pcolormesh(np.arange(ds.sizes[x] + 1), np.arange(ds.sizes[y] + 1),
+                     mean.transpose(y, x).values, shading="flat", cmap="viridis")
+  ax.set_xticks(np.arange(ds.sizes[x]) + 0.5, [f"{v:.3g}" for v in ds[x].values], rotation=45)
+  ax.set_yticks(np.arange(ds.sizes[y]) + 0.5, [f"{v:.3g}" for v in ds[y].values])
+  ax.set_xlabel(_label(x))
+  ax.set_ylabel(_label(y))
+  fig.colorbar(im, ax=ax, label=_metric_label(metric) + (" (mean over " + ", ".join(other) + ")" if other else ""))
+  if path is not None:
+    _save(fig, Path(path))
+  return fig
+
+
+def sweep_lines(ds, metric: str, x: str, hue: str | None = None, spread: str = "seed",
+                path: str | Path | None = None):
+  """``metric`` against axis ``x``, one line per ``hue`` value, mean +/- SD over ``spread``."""
+  da = _scaled(ds[metric])
+  fig, ax = plt.subplots(figsize=(7, 4.5))
+  hues = ds[hue].values if hue else [None]
+  for h in hues:
+    sub = da.sel({hue: h}) if hue else da
+    rest = [d for d in sub.dims if d not in (x, spread)]
+    if rest:
+      sub = sub.mean(rest)
+    if spread in sub.dims:
+      m, sd = sub.mean(spread), sub.std(spread)
+    else:
+      m, sd = sub, 0 * sub
+    line, = ax.plot(ds[x].values, m.values, "o-", ms=3, label=None if h is None else f"{_label(hue)} = {h:.3g}")
+    ax.fill_between(ds[x].values, (m - sd).values, (m + sd).values, color=line.get_color(), alpha=0.2)
+  ax.set_xlabel(_label(x))
+  ax.set_ylabel(_metric_label(metric))
+  if hue:
+    ax.legend(fontsize=7)
+  if path is not None:
+    _save(fig, Path(path))
+  return fig

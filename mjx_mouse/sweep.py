@@ -29,8 +29,8 @@ from mjx_mouse.experiment import ConfigError, _check
 
 STATUS = ("ok", "diverged", "no_gait", "buffer_overflow")
 NO_GAIT_S = 1.0  # a leg without touchdown for this long (s) means the gait broke down
-METRICS = ("early_split_asym_s", "late_split_asym_s", "strides_to_adapt", "aftereffect_s",
-           "strides_to_deadapt", "baseline_asym_s", "late_post_asym_s")
+METRICS = ("early_split_asym_s", "late_split_asym_s", "strides_to_adapt", "tau_adapt_strides",
+           "aftereffect_s", "strides_to_deadapt", "baseline_asym_s", "late_post_asym_s")
 STRIDE_VARS = ("t_touchdown", "t_liftoff", "stance_time", "stance_length", "step_time",
                "step_length", "double_support", "e_t", "y")
 

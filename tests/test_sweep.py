@@ -174,3 +174,23 @@ def test_four_cpu_devices_equal_one(tmp_path, full_run):
   assert np.abs(td[ok] - td1[ok]).max() <= 2.6e-4  # within one timestep
   for k in ("early_split_asym_s", "late_split_asym_s", "aftereffect_s"):
     np.testing.assert_allclose(ds[k].values, ds_full[k].values, atol=5e-4, err_msg=k)
+
+
+def test_adaptation_tau_recovers_a_synthetic_time_constant():
+  n = np.arange(60)
+  e = 0.002 + 0.05 * np.exp(-n / 12.0)
+  assert abs(gait.adaptation_tau(e) - 12.0) < 0.1
+  assert np.isnan(gait.adaptation_tau(np.full(40, 0.03)))  # nothing decays
+  assert np.isnan(gait.adaptation_tau(e[:5]))
+
+
+def test_sweep_plots(full_run, tmp_path):
+  from mjx_mouse import plots
+  _, ds = full_run
+  plots.sweep_heatmap(ds, "late_split_asym_s", "cerebellum.alpha", "protocol.ratio",
+                      tmp_path / "heat")
+  plots.sweep_lines(ds, "aftereffect_s", "cerebellum.alpha", hue="protocol.ratio",
+                    path=tmp_path / "lines")
+  assert (tmp_path / "heat.png").stat().st_size > 5000
+  assert (tmp_path / "lines.pdf").exists()
+  assert "tau_adapt_strides" in ds
