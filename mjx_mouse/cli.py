@@ -123,9 +123,10 @@ def cmd_experiment(args) -> int:
   return 0
 
 
-# Rough throughput used by --dry-run (closed-loop env-steps/s, batched), measured with
-# benchmarks/throughput.py on the 2-core CPU machine; no GPU calibration yet.
-CPU_STEPS_PER_S = 1.4e4
+# Rough throughput used by --dry-run (closed-loop env-steps/s, batched), measured on the 2-core
+# CPU machine: sweeps/ratio_x_learning_rate_short.toml, 512 cells x 36000 steps in 7 min 57 s
+# (chunks of ~100 cells); no GPU calibration yet.
+CPU_STEPS_PER_S = 3.8e4
 
 
 def cmd_sweep(args) -> int:
