@@ -201,6 +201,9 @@ def sweep_lines(ds, metric: str, x: str, hue: str | None = None, spread: str = "
       m, sd = sub, 0 * sub
     line, = ax.plot(ds[x].values, m.values, "o-", ms=3, label=None if h is None else f"{_label(hue)} = {h:.3g}")
     ax.fill_between(ds[x].values, (m - sd).values, (m + sd).values, color=line.get_color(), alpha=0.2)
+  xv = np.asarray(ds[x].values, float)
+  if np.all(xv > 0) and xv.max() / xv.min() > 20:
+    ax.set_xscale("log")  # log-spaced axes, e.g. learning rates
   ax.set_xlabel(_label(x))
   ax.set_ylabel(_metric_label(metric))
   if hue:
