@@ -24,9 +24,10 @@ LIMBS = ("slow", "fast")
 PERIOD_NAMES = ("baseline", "early_split", "split", "late_split", "early_post", "post",
                 "late_post")
 
+PROTOCOL_SCHEMA = {"base_speed_m_per_min": float, "t_split_s": float, "t_post_s": float,
+                   "duration_s": float, "fast_side": str}
 _SCHEMA = {
-    "protocol": {"base_speed_m_per_min": float, "t_split_s": float, "t_post_s": float,
-                 "duration_s": float, "fast_side": str},
+    "protocol": PROTOCOL_SCHEMA,
     "runs": {"ratio": list, "cerebellum": list},
     "cerebellum": {"alpha": float, "y_max": float, "signed_ds": bool},
 }
@@ -41,19 +42,25 @@ def _check(cond: bool, key: str, value, allowed: str):
     raise ConfigError(f"{key} = {value!r}: {allowed}")
 
 
-def load_config(path: str | Path) -> dict:
-  """Reads and validates an experiment TOML; raises ConfigError naming key, value, allowed."""
+def read_toml(path: str | Path) -> tuple[dict, str]:
+  """(parsed table, text) of a config file; ConfigError if missing or not TOML."""
   path = Path(path)
-  if not path.is_file():
-    raise ConfigError(f"config = {str(path)!r}: no such file")
-  with open(path, "rb") as f:
-    try:
-      raw = tomllib.load(f)
-    except tomllib.TOMLDecodeError as e:
-      raise ConfigError(f"config = {str(path)!r}: not valid TOML ({e})") from None
+  _check(path.is_file(), "config", str(path), "no such file")
+  text = path.read_text()
+  try:
+    return tomllib.loads(text), text
+  except tomllib.TOMLDecodeError as e:
+    raise ConfigError(f"config = {str(path)!r}: not valid TOML ({e})") from None
+
+
+def check_tables(raw: dict, schema: dict, optional: set = frozenset()) -> None:
+  """Known tables only; in each typed table known keys of the right type, finite floats, and
+  every key present unless ``"table.key"`` is in ``optional``. A table typed None is free-form."""
   for table in raw:
-    _check(table in _SCHEMA, table, "[table]", f"unknown table; allowed: {sorted(_SCHEMA)}")
-  for table, keys in _SCHEMA.items():
+    _check(table in schema, table, "[table]", f"unknown table; allowed: {sorted(schema)}")
+  for table, keys in schema.items():
+    if keys is None:
+      continue
     got = raw.get(table, {})
     for k, v in got.items():
       _check(k in keys, f"{table}.{k}", v, f"unknown key; allowed: {sorted(keys)}")
@@ -64,13 +71,24 @@ def load_config(path: str | Path) -> dict:
       if typ is float:
         _check(math.isfinite(v), f"{table}.{k}", v, "must be finite")
     for k in keys:
-      _check(k in got, f"{table}.{k}", None, "required")
-  p, c, r = raw["protocol"], raw["cerebellum"], raw["runs"]
+      _check(k in got or f"{table}.{k}" in optional, f"{table}.{k}", None, "required")
+
+
+def check_protocol(p: dict) -> None:
+  """Ranges of a ``[protocol]`` table."""
   _check(p["base_speed_m_per_min"] > 0, "protocol.base_speed_m_per_min", p["base_speed_m_per_min"], "must be > 0")
   _check(p["duration_s"] > 0, "protocol.duration_s", p["duration_s"], "must be > 0")
   _check(0 <= p["t_split_s"] < p["t_post_s"] <= p["duration_s"], "protocol.t_split_s / t_post_s",
          (p["t_split_s"], p["t_post_s"]), "need 0 <= t_split_s < t_post_s <= duration_s")
   _check(p["fast_side"] in ("left", "right"), "protocol.fast_side", p["fast_side"], "'left' or 'right'")
+
+
+def load_config(path: str | Path) -> dict:
+  """Reads and validates an experiment TOML; raises ConfigError naming key, value, allowed."""
+  raw, _ = read_toml(path)
+  check_tables(raw, _SCHEMA)
+  p, c, r = raw["protocol"], raw["cerebellum"], raw["runs"]
+  check_protocol(p)
   _check(c["alpha"] >= 0, "cerebellum.alpha", c["alpha"], "must be >= 0")
   _check(c["y_max"] > 0, "cerebellum.y_max", c["y_max"], "must be > 0")
   _check(len(r["ratio"]) > 0, "runs.ratio", r["ratio"], "must be a non-empty list")

@@ -12,20 +12,18 @@ from __future__ import annotations
 
 import functools
 import itertools
-import json
 import math
 import os
 import subprocess
 import time
-import tomllib
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from mjx_mouse import gait, model, params as P, protocol, rollout as R
-from mjx_mouse.experiment import ConfigError, _check
+from mjx_mouse.experiment import (PROTOCOL_SCHEMA, ConfigError, _check, check_protocol,
+                                  check_tables, read_toml)
 
 STATUS = ("ok", "diverged", "no_gait", "buffer_overflow")
 NO_GAIT_S = 1.0  # a leg without touchdown for this long (s) means the gait broke down
@@ -43,9 +41,7 @@ RANGES = {
     "cpg.hip_threshold": (-1.0, 1.0), "muscle.f_max": (0.0, 100.0),
 }
 _TABLES = {"sweep": {"name": str, "output": str, "chunk_memory_mb": float},
-           "protocol": {"base_speed_m_per_min": float, "t_split_s": float, "t_post_s": float,
-                        "duration_s": float, "fast_side": str},
-           "fixed": None, "axes": None}
+           "protocol": PROTOCOL_SCHEMA, "fixed": None, "axes": None}
 
 
 def _axis_values(name: str, spec) -> list:
@@ -91,39 +87,11 @@ def _check_value(name: str, value, base: P.Params):
 
 def load_config(path: str | Path) -> dict:
   """Reads and validates a sweep TOML (errors name the key, the value and what is allowed)."""
-  path = Path(path)
-  _check(path.is_file(), "config", str(path), "no such file")
-  text = path.read_text()
-  try:
-    raw = tomllib.loads(text)
-  except tomllib.TOMLDecodeError as e:
-    raise ConfigError(f"config = {str(path)!r}: not valid TOML ({e})") from None
-  for t in raw:
-    _check(t in _TABLES, t, "[table]", f"unknown table; allowed: {sorted(_TABLES)}")
+  raw, text = read_toml(path)
   for t in ("sweep", "protocol", "axes"):
     _check(t in raw, t, None, "required table")
-  for t, keys in _TABLES.items():
-    if keys is None:
-      continue
-    for k, v in raw.get(t, {}).items():
-      _check(k in keys, f"{t}.{k}", v, f"unknown key; allowed: {sorted(keys)}")
-      typ = keys[k]
-      ok = isinstance(v, typ) or (typ is float and isinstance(v, int) and not isinstance(v, bool))
-      _check(ok and not isinstance(v, bool), f"{t}.{k}", v, f"must be a {typ.__name__}")
-      if typ is float:
-        _check(math.isfinite(v), f"{t}.{k}", v, "must be finite")
-    for k in keys:
-      if t == "sweep" and k == "chunk_memory_mb":
-        continue
-      _check(k in raw[t], f"{t}.{k}", None, "required")
-  pr = raw["protocol"]
-  _check(pr["base_speed_m_per_min"] > 0, "protocol.base_speed_m_per_min",
-         pr["base_speed_m_per_min"], "must be > 0")
-  _check(pr["duration_s"] > 0, "protocol.duration_s", pr["duration_s"], "must be > 0")
-  _check(0 <= pr["t_split_s"] < pr["t_post_s"] <= pr["duration_s"], "protocol.t_split_s / t_post_s",
-         (pr["t_split_s"], pr["t_post_s"]), "need 0 <= t_split_s < t_post_s <= duration_s")
-  _check(pr["fast_side"] in ("left", "right"), "protocol.fast_side", pr["fast_side"],
-         "'left' or 'right'")
+  check_tables(raw, _TABLES, optional={"sweep.chunk_memory_mb"})
+  check_protocol(raw["protocol"])
   mb = raw["sweep"].get("chunk_memory_mb", 1024.0)
   _check(mb > 0, "sweep.chunk_memory_mb", mb, "must be > 0")
   base, _ = P.default_params()
@@ -226,7 +194,6 @@ def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int 
   grid = cells(cfg)
   hl, base, sim = pl["hindlimb"], pl["base"], pl["sim"]
   duration = cfg["raw"]["protocol"]["duration_s"]
-  fast = 0 if cfg["raw"]["protocol"]["fast_side"] == "left" else 1
   mesh = jax.sharding.Mesh(np.array(jax.local_devices()), ("batch",))
   shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
   fn = jax.jit(jax.vmap(functools.partial(R.rollout, hl, sim)))

@@ -1,13 +1,12 @@
 """Split-belt experiment: config validation, protocol, and a short batched end-to-end run."""
 
-import math
 from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_mouse import cli, experiment as X, gait, protocol
+from mjx_mouse import cli, experiment as X, protocol
 
 PAPER = Path(__file__).resolve().parent.parent / "sweeps" / "paper.toml"
 
@@ -96,7 +95,6 @@ def test_short_experiment_shapes_and_signs(short_experiment):
     assert on["aftereffect_s"] < 0                     # opposite sign after the split
   # y is mirror-symmetric and grows for the fast leg
   s = res["strides"][1]
-  ok = np.isfinite(s["y"][1])
   assert np.nanmax(s["y"][1]) > 0.05
   lines = (out / "summary.csv").read_text().splitlines()
   assert lines[0].startswith("ratio,cerebellum,early_split_asym_s,late_split_asym_s,strides_to_adapt,aftereffect_s,strides_to_deadapt")

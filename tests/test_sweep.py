@@ -7,13 +7,12 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
 
-from mjx_mouse import cli, experiment as X, gait, params as P, rollout as R, sweep as S
+from mjx_mouse import cli, experiment as X, gait, rollout as R, sweep as S
 
 CONFIG = """
 [sweep]
