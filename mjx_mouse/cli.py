@@ -100,10 +100,7 @@ def cmd_run(args) -> int:
 
 def cmd_experiment(args) -> int:
   from mjx_mouse import experiment as X
-  try:
-    cfg = X.load_config(args.config)
-  except X.ConfigError as e:
-    raise UsageError(str(e)) from None
+  cfg = X.load_config(args.config)  # ConfigError is a UsageError
   enable_compilation_cache()
   from mjx_mouse import plots
   log = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
@@ -130,12 +127,8 @@ CPU_STEPS_PER_S = 3.8e4
 
 
 def cmd_sweep(args) -> int:
-  from mjx_mouse import experiment as X
   from mjx_mouse import sweep as S
-  try:
-    cfg = S.load_config(args.config)
-  except X.ConfigError as e:
-    raise UsageError(str(e)) from None
+  cfg = S.load_config(args.config)  # ConfigError is a UsageError
   enable_compilation_cache()
   pl = S.plan(cfg)
   import jax
@@ -152,10 +145,7 @@ def cmd_sweep(args) -> int:
     else:
       print("estimated time: no calibration for this backend yet")
     return 0
-  try:
-    path = S.run(cfg, resume=args.resume, progress=not args.no_progress)
-  except X.ConfigError as e:
-    raise UsageError(str(e)) from None
+  path = S.run(cfg, resume=args.resume, progress=not args.no_progress)
   print(f"wrote {path}")
   return 0
 

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_mouse import cerebellum, gait, model, params as P, protocol, rollout as R
+from mjx_mouse.cli import UsageError
 
 LIMBS = ("slow", "fast")
 PERIOD_NAMES = ("baseline", "early_split", "split", "late_split", "early_post", "post",
@@ -33,8 +34,8 @@ _SCHEMA = {
 }
 
 
-class ConfigError(ValueError):
-  pass
+class ConfigError(UsageError):
+  """An invalid config value; the CLI reports it like any bad input (exit status 2)."""
 
 
 def _check(cond: bool, key: str, value, allowed: str):
@@ -155,10 +156,7 @@ def run_experiment(cfg: dict, progress=print) -> dict:
   strides, rows = [], []
   for i, lab in enumerate(labels):
     one = jax.tree.map(lambda x: x[i], rec)
-    s = gait.recorder_strides(one)
-    # reorder legs to (slow, fast)
-    order = [1 - lab["fast"], lab["fast"]]
-    s = {k: v[order] for k, v in s.items()}
+    s = gait.recorder_strides(one, fast=lab["fast"])
     s["period"] = np.stack([period_labels(s["t_touchdown"][j], s["t_liftoff"][j],
                                           pr["t_split_s"], pr["t_post_s"]) for j in range(2)])
     strides.append(s)

@@ -184,10 +184,17 @@ def stride_parameters(td_t, td_x, td_x_other, lo_t, lo_x, ds_online, e_t, y) -> 
   return out
 
 
-def recorder_strides(rec) -> dict:
-  """:func:`stride_parameters` of one (unbatched) ``recorder.RecorderState``."""
-  return stride_parameters(rec.td_t, rec.td_x, rec.td_x_other, rec.lo_t, rec.lo_x, rec.ds,
-                           rec.e_t, rec.y)
+def recorder_strides(rec, fast: int | None = None) -> dict:
+  """:func:`stride_parameters` of one (unbatched) ``recorder.RecorderState``.
+
+  Legs are (left, right), or (slow, fast) when the fast leg's index ``fast`` is given.
+  """
+  s = stride_parameters(rec.td_t, rec.td_x, rec.td_x_other, rec.lo_t, rec.lo_x, rec.ds,
+                        rec.e_t, rec.y)
+  if fast is None:
+    return s
+  order = [1 - fast, fast]
+  return {k: v[order] for k, v in s.items()}
 
 
 # --- Split-belt metrics ------------------------------------------------------------------

@@ -215,10 +215,7 @@ def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int 
     strides = {name: [] for name in STRIDE_VARS}
     for c in range(len(idx)):
       one = jax.tree.map(lambda x: x[c], rec)
-      s = gait.recorder_strides(one)
-      fs = int(np.asarray(plist[c].protocol.fast_side))
-      order = [1 - fs, fs]
-      s = {key: v[order] for key, v in s.items()}
+      s = gait.recorder_strides(one, fast=int(np.asarray(plist[c].protocol.fast_side)))
       st = _status(bool(finite[c]), one, duration)
       m = gait.split_metrics(s, 1, float(plist[c].protocol.t_split), float(plist[c].protocol.t_post))
       for name in METRICS:
