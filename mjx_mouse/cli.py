@@ -159,6 +159,53 @@ def cmd_summarize(args) -> int:
   return 0
 
 
+def cmd_bench(args) -> int:
+  batches = args.batches
+  for b in batches + [args.cpu_batch]:
+    if b < 1:
+      raise UsageError(f"batch size {b!r}: must be an integer >= 1")
+  _positive("--duration", args.duration)
+  if args.repeats < 1:
+    raise UsageError(f"--repeats = {args.repeats!r}: must be an integer >= 1")
+  kinds = args.kinds
+  from mjx_mouse import bench as B
+  try:
+    variants = [B.Variant()] + [B.Variant.parse(v) for v in args.variant]
+  except ValueError as e:
+    raise UsageError(f"--variant: {e}") from None
+  enable_compilation_cache()
+  env = B.environment()
+  env.update({"duration_s": args.duration, "repeats": args.repeats})
+  print(f"{env['device']} ({env['backend']}, {env['n_devices']} device(s)), jax {env['jax']}, "
+        f"mujoco {env['mujoco']}, {env['host_cpus']} host CPUs; {args.duration:g} s simulated "
+        f"per world at dt = {env['timestep_s'] * 1e3:g} ms", flush=True)
+  rows = []
+
+  def add(r):
+    rows.append(r)
+    print(B.format_table([r]).splitlines()[1], flush=True)
+    B.write(rows, env, Path(args.out))  # keep what is done if the run is cut short
+
+  print(B.format_table([]), flush=True)
+  if "mujoco_c" in kinds:
+    add(B.mujoco_c(args.cpu_batch, args.duration, repeats=args.repeats))
+  for v in variants:
+    for b in (batches if v.name == "default" else [args.variant_batch]):
+      if "bare" in kinds:
+        add(B.bare_mjx(b, args.duration, v, args.repeats))
+      if "closed" in kinds:
+        add(B.closed_loop(b, args.duration, v, args.repeats))
+  if args.memory_check and "closed" in kinds:
+    for d in (args.duration, 4 * args.duration):
+      r = B.closed_loop(args.variant_batch, d, B.Variant(name=f"mem {d:g}s"), 1)
+      add(r)
+  print("\n" + B.format_table(rows))
+  B.write(rows, env, Path(args.out))
+  png = B.plot(rows, env, Path(args.out) / "throughput")
+  print(f"wrote {Path(args.out) / 'bench.csv'}, {Path(args.out) / 'bench.json'}, {png}")
+  return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
   ap = argparse.ArgumentParser(prog="mjx-mouse", description="Batched neuromechanical mouse "
                                "hindlimb simulations on a split-belt treadmill (MuJoCo MJX).")
@@ -191,6 +238,23 @@ def build_parser() -> argparse.ArgumentParser:
   m = sub.add_parser("summarize", help="print the per-cell summary table of a sweep result")
   m.add_argument("results", help="sweep output directory or its dataset.nc")
   m.set_defaults(func=cmd_summarize)
+  b = sub.add_parser("bench", help="throughput: closed loop vs bare MJX vs MuJoCo C")
+  b.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16],
+                 help="batch sizes for the default variant (default 1 4 16)")
+  b.add_argument("--duration", type=float, default=0.25, help="simulated s per world (0.25)")
+  b.add_argument("--kinds", nargs="+", default=["closed", "bare", "mujoco_c"],
+                 choices=["closed", "bare", "mujoco_c"])
+  b.add_argument("--cpu-batch", type=int, default=64, help="worlds for the MuJoCo C baseline")
+  b.add_argument("--variant", action="append", default=[], metavar="NAME:K=V,...",
+                 help="extra settings to time at --variant-batch, e.g. "
+                 "it2:iterations=2,ls_iterations=4 (keys: iterations, ls_iterations, "
+                 "muscle_substeps, timestep, unroll)")
+  b.add_argument("--variant-batch", type=int, default=16)
+  b.add_argument("--memory-check", action="store_true",
+                 help="also compile at 1x and 4x --duration and report memory per simulation")
+  b.add_argument("--repeats", type=int, default=1, help="timed runs after warm-up; best kept")
+  b.add_argument("--out", default="runs/bench", help="output directory for CSV/JSON/plot")
+  b.set_defaults(func=cmd_bench)
   return ap
 
 

@@ -28,6 +28,7 @@ class SimConfig:
   contact_threshold: float = 1e-5  # m
   debounce_s: float = 0.01         # s a contact change must persist to count as an event
   max_strides: int = 512           # per-leg stride buffer length
+  scan_unroll: int = 1             # lax.scan unroll factor (a speed knob; results unchanged)
 
   def n_steps(self, dt: float) -> int:
     return int(round(self.duration / dt))
@@ -59,6 +60,8 @@ class SimConfig:
       raise ValueError(f"debounce_s = {self.debounce_s!r}: must be >= 0 s")
     if not (isinstance(self.max_strides, int) and self.max_strides >= 1):
       raise ValueError(f"max_strides = {self.max_strides!r}: must be an integer >= 1")
+    if not (isinstance(self.scan_unroll, int) and self.scan_unroll >= 1):
+      raise ValueError(f"scan_unroll = {self.scan_unroll!r}: must be an integer >= 1")
 
   def n_debounce(self, dt: float) -> int:
     return max(1, int(round(self.debounce_s / dt)))
@@ -166,7 +169,7 @@ def rollout(hl: Hindlimb, cfg: SimConfig, params: Params,
   n = cfg.n_steps(hl.timestep)
   one = lambda s, _: (step(hl, cfg, params, s)[0], None)
   if cfg.record_every <= 0:
-    state, _ = jax.lax.scan(one, state, None, length=n)
+    state, _ = jax.lax.scan(one, state, None, length=n, unroll=cfg.scan_unroll)
     return state, None
   k = cfg.record_every
   n_rec, rest = divmod(n, k)

@@ -1,0 +1,258 @@
+"""Throughput benchmark: the closed loop against bare MJX physics and native MuJoCo C.
+
+Three numbers, in simulated env-steps per second (one step = one physics timestep of one world):
+
+- ``closed``: the whole closed loop of ``rollout.step`` (muscles, CPG, cerebellum, gait
+  recorder, belts, ``mjx.step``) in ``lax.scan``, vmapped over a batch of parameter sets on a
+  1.5x split-belt protocol;
+- ``bare``: ``mjx.step`` alone on the same model and contact pairs, belts driven the same way,
+  with open-loop applied joint torques (the ceiling the controller can approach);
+- ``mujoco_c``: native MuJoCo C (``mujoco.rollout``, all host threads) on the same model with
+  the same open-loop torques (what a user without a GPU gets at best).
+
+Also compile time and memory per simulation (XLA's buffer assignment for the compiled batch:
+arguments + outputs + temporaries, divided by the batch), which must not depend on the protocol
+length. Each timing runs the compiled function once to warm up and then ``repeats`` times,
+reporting the best. Used by ``mjx-mouse bench`` and ``benchmarks/bench.py``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_mouse import model, params as P, protocol, rollout as R
+
+# Open-loop torques (N m) for the bare-physics and C baselines: a 3 Hz stepping-like pattern of
+# the size of the closed loop's joint torques (hip, knee, ankle), left and right in anti-phase.
+OPEN_LOOP_AMPLITUDE = np.array([2e-3, 1.5e-3, 1e-3])
+OPEN_LOOP_HZ = 3.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Variant:
+  """Settings a throughput run can change (None = the model's / controller's own)."""
+  name: str = "default"
+  iterations: int | None = None      # solver iterations (model: 4)
+  ls_iterations: int | None = None   # line-search iterations (model: 8)
+  muscle_substeps: int | None = None  # l_CE Euler sub-steps per physics step (8)
+  timestep: float | None = None      # s (model: 0.25 ms)
+  unroll: int = 1                    # lax.scan unroll
+
+  @classmethod
+  def parse(cls, text: str) -> "Variant":
+    """``name:key=value,key=value`` e.g. ``it2:iterations=2,ls_iterations=4``."""
+    name, _, rest = text.partition(":")
+    kw = {}
+    types = {f.name: f.type for f in dataclasses.fields(cls)}
+    for item in filter(None, rest.split(",")):
+      k, _, v = item.partition("=")
+      if k not in types or k == "name":
+        raise ValueError(f"variant {text!r}: unknown setting {k!r}; allowed: "
+                         f"{sorted(set(types) - {'name'})}")
+      kw[k] = float(v) if k == "timestep" else int(v)
+    return cls(name=name, **kw)
+
+
+def load_hindlimb(v: Variant) -> model.Hindlimb:
+  hl = model.load(timestep=v.timestep)
+  m = hl.mj_model
+  if v.iterations is not None:
+    m.opt.iterations = v.iterations
+  if v.ls_iterations is not None:
+    m.opt.ls_iterations = v.ls_iterations
+  if v.iterations is not None or v.ls_iterations is not None:
+    hl = dataclasses.replace(hl, mjx_model=model.mjx.put_model(m))
+  return hl
+
+
+def _batch(base: P.Params, b: int) -> P.Params:
+  batch = jax.tree.map(lambda x: jnp.broadcast_to(x, (b,) + jnp.shape(x)), base)
+  if b > 1:  # distinct worlds: spread the CPG frequency and the learning rate
+    batch = P.replace(batch, "cpg.omega", jnp.linspace(18.5, 19.5, b))
+    batch = P.replace(batch, "cerebellum.alpha", jnp.linspace(0.1, 0.5, b))
+  return batch
+
+
+def _memory(compiled, b: int) -> float:
+  """Bytes per simulation from XLA's buffer assignment (NaN where the backend has none)."""
+  try:
+    ma = compiled.memory_analysis()
+    total = ma.argument_size_in_bytes + ma.output_size_in_bytes + ma.temp_size_in_bytes
+    return total / b
+  except Exception:  # noqa: BLE001 - not every backend reports it
+    return float("nan")
+
+
+def _time(fn, args, repeats: int) -> float:
+  jax.block_until_ready(fn(*args))  # warm-up
+  best = float("inf")
+  for _ in range(repeats):
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    best = min(best, time.perf_counter() - t0)
+  return best
+
+
+def closed_loop(b: int, duration: float, v: Variant = Variant(), repeats: int = 1) -> dict:
+  """Closed-loop rollout of ``b`` worlds for ``duration`` s of simulated time."""
+  hl = load_hindlimb(v)
+  base, sim = P.default_params()
+  base = base._replace(protocol=protocol.split_belt(0.1, 1.5, 0.1 * duration, 1e6),
+                       cerebellum=base.cerebellum._replace(enabled=jnp.asarray(True)))
+  over = {"duration": duration, "record_every": 0, "scan_unroll": v.unroll}
+  if v.muscle_substeps is not None:
+    over["muscle_substeps"] = v.muscle_substeps
+  cfg = R.SimConfig.from_table(sim, **over)
+  n = cfg.n_steps(hl.timestep)
+  batch = _batch(base, b)
+  t0 = time.perf_counter()
+  fn = jax.jit(jax.vmap(functools.partial(R.rollout, hl, cfg))).lower(batch).compile()
+  t_compile = time.perf_counter() - t0
+  t_run = _time(fn, (batch,), repeats)
+  state, _ = fn(batch)
+  return {"kind": "closed", "variant": v.name, "batch": b, "steps": n, "compile_s": t_compile,
+          "run_s": t_run, "steps_per_s": b * n / t_run, "bytes_per_sim": _memory(fn, b),
+          "finite": int(np.sum(np.asarray(state.finite)))}
+
+
+def open_loop_torque(hl: model.Hindlimb, t):
+  """Applied generalised forces (nv,) N m at time t: the benchmarks' open-loop pattern."""
+  w = 2 * np.pi * OPEN_LOOP_HZ
+  amp = jnp.asarray(OPEN_LOOP_AMPLITUDE)
+  tau = jnp.stack([amp * jnp.sin(w * t), amp * jnp.sin(w * t + jnp.pi)])
+  return jnp.zeros(hl.mj_model.nv).at[hl.joint_dof.reshape(-1)].set(tau.reshape(-1))
+
+
+def bare_mjx(b: int, duration: float, v: Variant = Variant(), repeats: int = 1) -> dict:
+  """``mjx.step`` alone (same model, contacts and belt drive), open-loop torques."""
+  hl = load_hindlimb(v)
+  n = int(round(duration / hl.timestep))
+  speed = jnp.array([0.1, 0.15])
+
+  def run(phase):
+    d = model.initial_data(hl)
+
+    def one(d, i):
+      t = i.astype(jnp.float32) * hl.timestep + phase
+      d = model.drive_belts(hl, d.replace(qfrc_applied=open_loop_torque(hl, t)), speed)
+      return model.mjx.step(hl.mjx_model, d), None
+
+    d, _ = jax.lax.scan(one, d, jnp.arange(n), unroll=v.unroll)
+    return d.qpos
+
+  phases = jnp.linspace(0.0, 0.3, b)
+  t0 = time.perf_counter()
+  fn = jax.jit(jax.vmap(run)).lower(phases).compile()
+  t_compile = time.perf_counter() - t0
+  t_run = _time(fn, (phases,), repeats)
+  return {"kind": "bare", "variant": v.name, "batch": b, "steps": n, "compile_s": t_compile,
+          "run_s": t_run, "steps_per_s": b * n / t_run, "bytes_per_sim": _memory(fn, b),
+          "finite": int(np.sum(np.all(np.isfinite(np.asarray(fn(phases))), -1)))}
+
+
+def mujoco_c(b: int, duration: float, nthread: int | None = None, repeats: int = 1) -> dict:
+  """Native MuJoCo C via ``mujoco.rollout`` on ``nthread`` host threads (default: all)."""
+  import mujoco
+  from mujoco import rollout as mr
+  hl = model.load()
+  m = hl.mj_model
+  nthread = nthread or os.cpu_count()
+  n = int(round(duration / hl.timestep))
+  d = mujoco.MjData(m)
+  d.qpos[:] = hl.init_qpos
+  mujoco.mj_forward(m, d)
+  spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+  s0 = np.zeros(mujoco.mj_stateSize(m, spec))
+  mujoco.mj_getState(m, d, s0, spec)
+  t = np.arange(n) * hl.timestep
+  ctrl = np.stack([np.asarray(open_loop_torque(hl, ti)) for ti in t])[None]  # (1, n, nv)
+  ctrl = np.ascontiguousarray(np.broadcast_to(ctrl, (b, n, m.nv)))
+  datas = [mujoco.MjData(m) for _ in range(nthread)]
+  cspec = mujoco.mjtState.mjSTATE_QFRC_APPLIED
+  init = np.tile(s0, (b, 1))
+  state = np.empty((b, n, s0.size))
+
+  def go():
+    mr.rollout(m, datas, init, ctrl, control_spec=cspec, state=state, persistent_pool=True)
+
+  go()  # warm-up (starts the pool)
+  best = float("inf")
+  for _ in range(repeats):
+    t0 = time.perf_counter()
+    go()
+    best = min(best, time.perf_counter() - t0)
+  return {"kind": "mujoco_c", "variant": f"{nthread} threads", "batch": b, "steps": n,
+          "compile_s": 0.0, "run_s": best, "steps_per_s": b * n / best,
+          "bytes_per_sim": float("nan"), "finite": int(np.sum(np.all(np.isfinite(state[:, -1]), -1)))}
+
+
+def environment() -> dict:
+  import mujoco
+  dev = jax.devices()[0]
+  return {"device": getattr(dev, "device_kind", str(dev)), "backend": jax.default_backend(),
+          "n_devices": jax.device_count(), "jax": jax.__version__, "mujoco": mujoco.__version__,
+          "host_cpus": os.cpu_count(), "host": platform.processor() or platform.machine(),
+          "timestep_s": model.load().timestep}
+
+
+COLUMNS = ("kind", "variant", "batch", "steps", "compile_s", "run_s", "steps_per_s",
+           "bytes_per_sim", "finite")
+
+
+def format_table(rows: list[dict]) -> str:
+  head = (f"{'kind':>9} {'variant':>12} {'batch':>7} {'steps':>6} {'compile s':>9} "
+          f"{'run s':>8} {'steps/s':>10} {'KiB/sim':>8} {'finite':>7}")
+  lines = [head]
+  for r in rows:
+    lines.append(f"{r['kind']:>9} {r['variant']:>12} {r['batch']:7d} {r['steps']:6d} "
+                 f"{r['compile_s']:9.1f} {r['run_s']:8.3f} {r['steps_per_s']:10.3g} "
+                 f"{r['bytes_per_sim'] / 1024:8.1f} {r['finite']:7d}")
+  return "\n".join(lines)
+
+
+def write(rows: list[dict], env: dict, out: Path) -> list[Path]:
+  out.mkdir(parents=True, exist_ok=True)
+  (out / "bench.json").write_text(json.dumps({"environment": env, "rows": rows}, indent=1))
+  with open(out / "bench.csv", "w") as fh:
+    fh.write(",".join(COLUMNS) + "\n")
+    for r in rows:
+      fh.write(",".join(str(r[c]) for c in COLUMNS) + "\n")
+  return [out / "bench.json", out / "bench.csv"]
+
+
+def plot(rows: list[dict], env: dict, stem: Path) -> Path:
+  """Throughput against batch size, one line per kind (default variant), log-log."""
+  import matplotlib
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  fig, ax = plt.subplots(figsize=(6, 4))
+  for kind, style in (("closed", "o-"), ("bare", "s--"), ("mujoco_c", "^:")):
+    rs = sorted((r for r in rows if r["kind"] == kind and
+                 (r["variant"] == "default" or kind == "mujoco_c")), key=lambda r: r["batch"])
+    if rs:
+      ax.plot([r["batch"] for r in rs], [r["steps_per_s"] for r in rs], style,
+              label={"closed": "closed loop (MJX)", "bare": "bare MJX physics",
+                     "mujoco_c": f"MuJoCo C, {env['host_cpus']} CPU threads"}[kind])
+  ax.set_xscale("log", base=2)
+  ax.set_yscale("log")
+  ax.set_xlabel("batch size (simulations)")
+  ax.set_ylabel("throughput (env-steps / s)")
+  ax.set_title(f"{env['device']} ({env['backend']}), dt = {env['timestep_s'] * 1e3:g} ms", fontsize=9)
+  ax.grid(True, which="both", alpha=0.3)
+  ax.legend(fontsize=8)
+  fig.tight_layout()
+  stem.parent.mkdir(parents=True, exist_ok=True)
+  for ext in ("png", "pdf"):
+    fig.savefig(stem.with_suffix(f".{ext}"), dpi=120)
+  plt.close(fig)
+  return stem.with_suffix(".png")
