@@ -109,9 +109,6 @@ def cmd_experiment(args) -> int:
   paths = X.write_results(result, out)
   figs = [plots.plot_learning(result, out), plots.plot_gait_parameters(result, out, 1.5),
           plots.plot_double_support(result, out)]
-  (out / "run.json").write_text(json.dumps(
-      {"config": cfg, "device": result["device"], "wall_s": result["wall_s"],
-       "summary": result["summary"]}, indent=1, default=str))
   if args.json:
     print(json.dumps(result["summary"]))
   else:
@@ -206,6 +203,107 @@ def cmd_bench(args) -> int:
   return 0
 
 
+RENDER_PROTOCOL_OPTIONS = ("protocol", "belt_speed", "ratio", "t_split", "t_post", "cerebellum",
+                           "alpha", "fast_side")
+
+
+def _render_window(args, t_split: float | None, duration: float | None) -> tuple[float, float]:
+  """--start / --end (s): defaults 0.5 s before the split onset to 2.5 s after (tied: 1 to 3 s)."""
+  t0 = 1.0 if t_split is None else max(0.0, t_split - 0.5)
+  start = _positive("--start", args.start if args.start is not None else t0, allow_zero=True)
+  end = args.end if args.end is not None else start + (2.0 if t_split is None else 3.0)
+  if duration is not None and args.end is None:
+    end = min(end, duration)
+  _positive("--end", end)
+  if end <= start:
+    raise UsageError(f"--end = {end!r}: must be above --start = {start!r}")
+  if duration is not None and end > duration:
+    raise UsageError(f"--end = {end!r}: must be at most the sweep's duration_s = {duration!r}")
+  return start, end
+
+
+def cmd_render(args) -> int:
+  fps = _positive("--fps", args.fps)
+  if fps > 120:
+    raise UsageError(f"--fps = {fps!r}: must be at most 120")
+  playback = _positive("--playback", args.playback)
+  if playback > 10:
+    raise UsageError(f"--playback = {playback!r}: must be at most 10 (simulated s per video s)")
+  for name, v in (("--width", args.width), ("--height", args.height)):
+    if not (32 <= v <= 3840 and v % 2 == 0):
+      raise UsageError(f"{name} = {v!r}: must be an even number of pixels in [32, 3840]")
+  formats = tuple(f.strip().lower() for f in args.format.split(",") if f.strip())
+  if not formats or any(f not in ("mp4", "gif") for f in formats):
+    raise UsageError(f"--format = {args.format!r}: a comma-separated choice of mp4, gif")
+  from mjx_mouse import render as RD
+  if args.sweep is not None:
+    given = [o for o in RENDER_PROTOCOL_OPTIONS if getattr(args, o) is not None]
+    if given:
+      opt = "--" + given[0].replace("_", "-")
+      raise UsageError(f"{opt} = {getattr(args, given[0])!r}: not allowed with --sweep (the "
+                       "sweep cell defines the protocol)")
+    p = Path(args.sweep)
+    if not (p.is_file() or (p / "dataset.nc").is_file()):
+      raise UsageError(f"--sweep = {args.sweep!r}: no dataset.nc there")
+    if args.cell is None:
+      raise UsageError("--cell: required with --sweep, e.g. --cell 'ratio=1.5,alpha=0.3,seed=0'")
+    try:
+      cell = RD.sweep_cell(p, args.cell)
+    except ValueError as e:
+      raise UsageError(f"--cell = {args.cell!r}: {e}") from None
+    params = cell["params"]
+    pr = params.protocol
+    start, end = _render_window(args, float(pr.t_split), cell["duration"])
+    what = ", ".join(f"{k} = {v:.4g}" for k, v in cell["values"].items())
+    what = f"sweep cell {what} (status in the sweep: {cell['status']})"
+  else:
+    if args.cell is not None:
+      raise UsageError(f"--cell = {args.cell!r}: only with --sweep RESULTS")
+    kind = args.protocol or "split"
+    speed = _positive("--belt-speed", 6.0 if args.belt_speed is None else args.belt_speed)
+    ratio = 1.5 if args.ratio is None else args.ratio
+    if not (math.isfinite(ratio) and 1.0 <= ratio <= 10.0):
+      raise UsageError(f"--ratio = {ratio!r}: must be a number in [1, 10] (fast / slow speed)")
+    if kind == "tied" and args.ratio is not None:
+      raise UsageError(f"--ratio = {ratio!r}: only with --protocol split")
+    t_split = _positive("--t-split", 2.0 if args.t_split is None else args.t_split,
+                        allow_zero=True)
+    start, end = _render_window(args, t_split if kind == "split" else None, None)
+    t_post = end + 1.0 if args.t_post is None else _positive("--t-post", args.t_post)
+    if t_post <= t_split:
+      raise UsageError(f"--t-post = {t_post!r}: must be above --t-split = {t_split!r}")
+    on = (args.cerebellum or "on") == "on"
+    alpha = 0.3 if args.alpha is None else args.alpha
+    if not (math.isfinite(alpha) and 0.0 <= alpha <= 100.0):
+      raise UsageError(f"--alpha = {alpha!r}: must be in [0, 100] rad/s")
+    side = 0 if (args.fast_side or "right") == "left" else 1
+    params = RD.protocol_params(kind, speed, ratio, t_split, t_post, on, alpha, side)
+    what = (f"tied belts at {speed:g} m/min" if kind == "tied" else
+            f"split belts {speed:g} m/min x {ratio:g} from {t_split:g} s to {t_post:g} s, "
+            f"{args.fast_side or 'right'} fast") + f", cerebellum {'on' if on else 'off'}"
+  n_frames = int(round((end - start) * fps / playback))
+  if n_frames > RD.MAX_FRAMES:
+    raise UsageError(f"--start/--end/--fps/--playback: {n_frames} frames; at most "
+                     f"{RD.MAX_FRAMES} (shorten the window or raise --playback)")
+  try:
+    backend = RD.configure_gl()
+  except ValueError as e:
+    raise UsageError(str(e)) from None
+  enable_compilation_cache()
+  print(f"{what}: simulating 0-{end:g} s, rendering {start:g}-{end:g} s ({n_frames} frames at "
+        f"{fps:g} fps, {playback:g} simulated s per video s, {args.width}x{args.height}, "
+        f"MUJOCO_GL={backend})", flush=True)
+  t0 = time.time()
+  res = RD.render_video(params, args.out, start, end, fps=fps, playback=playback,
+                        width=args.width, height=args.height, overlay=not args.no_overlay,
+                        formats=formats)
+  if not res["replay"].finite:
+    print("warning: the simulation diverged; frames after that are frozen", file=sys.stderr)
+  print(f"wrote {', '.join(str(x) for x in res['paths'])} ({res['n_frames']} frames, "
+        f"{time.time() - t0:.1f} s)")
+  return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
   ap = argparse.ArgumentParser(prog="mjx-mouse", description="Batched neuromechanical mouse "
                                "hindlimb simulations on a split-belt treadmill (MuJoCo MJX).")
@@ -255,6 +353,33 @@ def build_parser() -> argparse.ArgumentParser:
   b.add_argument("--repeats", type=int, default=1, help="timed runs after warm-up; best kept")
   b.add_argument("--out", default="runs/bench", help="output directory for CSV/JSON/plot")
   b.set_defaults(func=cmd_bench)
+  v = sub.add_parser("render", help="MP4 / GIF of the mouse on the (split) belt, offscreen "
+                     "(MUJOCO_GL=egl on a GPU, osmesa on the CPU)")
+  v.add_argument("--protocol", choices=["tied", "split"], default=None, help="default split")
+  v.add_argument("--belt-speed", type=float, default=None, help="(slow) belt speed, m/min (6)")
+  v.add_argument("--ratio", type=float, default=None, help="fast / slow belt speed (1.5)")
+  v.add_argument("--t-split", type=float, default=None, help="split onset, s (2)")
+  v.add_argument("--t-post", type=float, default=None, help="back to tied belts, s (after --end)")
+  v.add_argument("--cerebellum", choices=["on", "off"], default=None, help="learning (on)")
+  v.add_argument("--alpha", type=float, default=None, help="learning rate alpha*, rad/s (0.3)")
+  v.add_argument("--fast-side", choices=["left", "right"], default=None, help="fast belt (right)")
+  v.add_argument("--sweep", default=None, metavar="RESULTS",
+                 help="re-simulate one cell of this sweep result (directory or dataset.nc)")
+  v.add_argument("--cell", default=None, metavar="NAME=V,...",
+                 help="the cell, e.g. 'ratio=1.5,alpha=0.2895,seed=0' (axis names or their last part)")
+  v.add_argument("--start", type=float, default=None,
+                 help="first rendered time, s (0.5 s before the split; tied: 1)")
+  v.add_argument("--end", type=float, default=None,
+                 help="last rendered time, s (start + 3; tied: start + 2)")
+  v.add_argument("--fps", type=float, default=30.0, help="video frames per s (30)")
+  v.add_argument("--playback", type=float, default=0.25,
+                 help="simulated s per video s (0.25 = 4x slow motion)")
+  v.add_argument("--width", type=int, default=640, help="pixels (640)")
+  v.add_argument("--height", type=int, default=480, help="pixels (480)")
+  v.add_argument("--no-overlay", action="store_true", help="no time / speed / e_t text")
+  v.add_argument("--format", default="mp4,gif", help="mp4, gif or both (default mp4,gif)")
+  v.add_argument("--out", default="runs/render/gait", help="output path without suffix")
+  v.set_defaults(func=cmd_render)
   return ap
 
 

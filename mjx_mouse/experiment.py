@@ -25,6 +25,7 @@ LIMBS = ("slow", "fast")
 PERIOD_NAMES = ("baseline", "early_split", "split", "late_split", "early_post", "post",
                 "late_post")
 
+PAPER_CONFIG = Path(__file__).resolve().parent.parent / "sweeps" / "paper.toml"  # the six runs
 PROTOCOL_SCHEMA = {"base_speed_m_per_min": float, "t_split_s": float, "t_post_s": float,
                    "duration_s": float, "fast_side": str}
 _SCHEMA = {
@@ -174,9 +175,15 @@ SUMMARY_COLUMNS = ("ratio", "cerebellum", "early_split_asym_s", "late_split_asym
 
 
 def write_results(result: dict, out: Path) -> dict[str, Path]:
-  """Writes summary.csv, strides.csv (long format: one row per run, limb and stride)."""
+  """Writes summary.csv, strides.csv (long format: one row per run, limb and stride) and
+  run.json (config, device, wall time, summary rows); ``load_results`` reads them back."""
+  import json
+  out = Path(out)
   out.mkdir(parents=True, exist_ok=True)
-  paths = {"summary": out / "summary.csv", "strides": out / "strides.csv"}
+  paths = {"summary": out / "summary.csv", "strides": out / "strides.csv", "run": out / "run.json"}
+  paths["run"].write_text(json.dumps(
+      {"config": result["config"], "device": result["device"], "wall_s": result["wall_s"],
+       "summary": result["summary"]}, indent=1, default=str))
   extra = [k for k in result["summary"][0] if k not in SUMMARY_COLUMNS]
   with open(paths["summary"], "w", newline="") as f:
     w = csv.DictWriter(f, fieldnames=list(SUMMARY_COLUMNS) + extra)
@@ -195,6 +202,39 @@ def write_results(result: dict, out: Path) -> dict[str, Path]:
           w.writerow([lab["ratio"], lab["cerebellum"], limb, k, s["period"][j, k]]
                      + [f"{s[n][j, k]:.6g}" for n in gait.STRIDE_FIELDS])
   return paths
+
+
+def load_results(out: str | Path) -> dict:
+  """Reads a directory written by ``write_results`` (or ``mjx-mouse experiment``) back into
+  the dict of ``run_experiment`` (labels, strides as (2, K) arrays slow/fast, summary, config),
+  so the figures can be redrawn without re-running."""
+  import json
+  out = Path(out)
+  for name in ("run.json", "strides.csv"):
+    if not (out / name).is_file():
+      raise FileNotFoundError(f"{out / name}: missing; run `mjx-mouse experiment --out {out}`")
+  run = json.loads((out / "run.json").read_text())
+  fast = 0 if run["config"]["protocol"]["fast_side"] == "left" else 1
+  labels = [{"ratio": float(r["ratio"]), "cerebellum": r["cerebellum"] in (True, "True"),
+             "fast": fast} for r in run["summary"]]
+  rows: dict[tuple, list] = {(lab["ratio"], lab["cerebellum"]): [] for lab in labels}
+  with open(out / "strides.csv", newline="") as f:
+    for r in csv.DictReader(f):
+      rows[(float(r["ratio"]), r["cerebellum"] == "True")].append(r)
+  strides = []
+  for lab in labels:
+    got = rows[(lab["ratio"], lab["cerebellum"])]
+    k = 1 + max((int(r["stride"]) for r in got), default=-1)
+    s = {n: np.full((2, k), np.nan) for n in gait.STRIDE_FIELDS}
+    s["period"] = np.full((2, k), "", dtype=object)
+    for r in got:
+      j, i = LIMBS.index(r["limb"]), int(r["stride"])
+      for n in gait.STRIDE_FIELDS:
+        s[n][j, i] = float(r[n])
+      s["period"][j, i] = r["period"]
+    strides.append(s)
+  return {"labels": labels, "strides": strides, "summary": run["summary"],
+          "wall_s": run.get("wall_s"), "config": run["config"], "device": run.get("device")}
 
 
 def format_summary(rows: list[dict]) -> str:

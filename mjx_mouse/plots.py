@@ -1,4 +1,5 @@
-"""Figures (matplotlib, Agg). Left/right colours are fixed across all plots."""
+"""Figures (matplotlib, Agg). Every figure has labelled axes with units, the split period shaded
+where time is on the x axis, the colours of ``COLORS`` and is saved as PNG and PDF."""
 
 from __future__ import annotations
 
@@ -11,7 +12,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 LEG_NAMES = ("left", "right")
-LEG_COLORS = {"left": "tab:red", "right": "tab:blue"}
+# The one colour map of every figure and of the video overlay (mjx_mouse.render): limbs by their
+# role on the split belt (slow / fast), legs by side (left / right, as the toes in
+# models/hindlimb.xml), and the shading of the split period.
+COLORS = {"slow": "tab:green", "fast": "tab:purple", "left": "tab:red", "right": "tab:blue",
+          "split": "0.85"}
+LEG_COLORS = {k: COLORS[k] for k in LEG_NAMES}
+LIMB_COLORS = {k: COLORS[k] for k in ("slow", "fast")}
 JOINT_LABELS = ("hip", "knee", "ankle")
 
 
@@ -57,12 +64,17 @@ def plot_trial(trace, muscle_names, path: str | Path, window_s: float = 2.0) -> 
 
 # --- Split-belt experiment figures --------------------------------------------------------
 
-LIMB_COLORS = {"slow": "tab:green", "fast": "tab:purple"}
 CEREBELLUM_STYLE = {False: dict(ls="--", alpha=0.8), True: dict(ls="-")}
 
 
+def ratio_color(ratio: float, lo: float = 1.0, hi: float = 2.5):
+  """Colour of a speed ratio (yellow-brown scale, distinct from the limb and leg colours)."""
+  x = min(max((ratio - lo) / (hi - lo), 0.0), 1.0)
+  return plt.get_cmap("YlOrBr")(0.35 + 0.6 * x)
+
+
 def _shade_split(ax, t_split, t_post):
-  ax.axvspan(t_split, t_post, color="0.85", zorder=0)
+  ax.axvspan(t_split, t_post, color=COLORS["split"], zorder=0, label="split belts")
 
 
 def _save(fig, stem: Path) -> Path:
@@ -79,10 +91,9 @@ def plot_learning(result: dict, out: Path) -> Path:
   """e_t and y_fast over time (fast-limb liftoffs), every ratio, split shaded."""
   pr = result["config"]["protocol"]
   fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-  cmap = {1.5: "tab:blue", 1.7: "tab:orange", 2.0: "tab:red"}
   for lab, s in zip(result["labels"], result["strides"]):
     t = s["t_liftoff"][1]
-    color = cmap.get(round(lab["ratio"], 2), None)
+    color = ratio_color(lab["ratio"])
     style = CEREBELLUM_STYLE[lab["cerebellum"]]
     name = f"{lab['ratio']:g}x, cerebellum {'on' if lab['cerebellum'] else 'off'}"
     axes[0].plot(t, 1000 * s["e_t"][1], color=color, label=name, **style)
@@ -152,7 +163,9 @@ def plot_double_support(result: dict, out: Path, ratios=(1.7, 2.0)) -> Path:
 def _label(name: str) -> str:
   units = {"protocol.ratio": "speed ratio (-)", "cerebellum.alpha": "learning rate alpha* (rad/s)",
            "cpg.omega": "omega (rad/s)", "cpg.k_phi": "K_phi (rad/s)",
-           "cpg.hip_threshold": "hip threshold (rad)"}
+           "cpg.hip_threshold": "hip threshold (rad)", "seed": "seed (-)",
+           "protocol.base_speed": "base belt speed (m/s)", "cerebellum.y_max": "y_max (rad)",
+           "muscle.f_max": "F_max (N)"}
   return units.get(name, name)
 
 

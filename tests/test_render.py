@@ -1,0 +1,116 @@
+"""Offscreen rendering (OSMesa on the CPU): belt motion, frames not blank and changing, the
+belt cue moving, cell selection, and the CLI writing MP4 + GIF."""
+
+import numpy as np
+import pytest
+
+from mjx_mouse import cli, protocol, render as RD
+
+# One short split-belt replay shared by the tests (the CLI test uses the same shapes, so its
+# rollout comes from the compilation cache): split at 0.1 s, 2x, frames every 20 ms
+# (0.06, 0.08, ..., 0.24 s).
+T_START, T_END, FRAME_DT = 0.06, 0.25, 0.02
+W, H = 160, 120
+
+
+def _params():
+  return RD.protocol_params("split", 6.0, 2.0, 0.1, T_END + 1.0, True, 0.3, fast_side=1)
+
+
+@pytest.fixture(scope="module")
+def replay():
+  return RD.simulate(_params(), T_START, T_END, FRAME_DT)
+
+
+def test_belt_displacement_integrates_the_protocol():
+  p = protocol.split_belt(0.1, 1.5, 1.0, 2.0, fast_side=protocol.LEFT)
+  dt = 1e-4
+  t = np.arange(0, 3.0, dt)
+  v = np.array([np.asarray(protocol.belt_speed(p, np.float32(x))) for x in t[::100]])
+  numeric = np.cumsum(np.repeat(v, 100, axis=0), axis=0) * dt  # speeds piecewise constant
+  exact = RD.belt_displacement(p, t + dt)
+  np.testing.assert_allclose(exact, numeric, atol=0.15 * 100 * dt)
+  np.testing.assert_allclose(RD.belt_displacement(p, 3.0), [0.1 * 3 + 0.05, 0.3])
+
+
+def test_parse_and_select_cell():
+  coords = {"protocol.ratio": np.array([1.25, 1.5, 2.0]),
+            "cerebellum.alpha": np.geomspace(0.02, 3.0, 4), "seed": np.array([0.0, 1.0])}
+  idx = RD.select_cell(coords, RD.parse_cell("ratio=1.5, alpha=0.5646,seed=1"))
+  assert idx == {"protocol.ratio": 1, "cerebellum.alpha": 2, "seed": 1}
+  assert RD.select_cell(coords, {"protocol.ratio": 2.0, "cerebellum.alpha": 3.0, "seed": 0})[
+      "protocol.ratio"] == 2
+  with pytest.raises(ValueError, match="protocol.ratio = 1.7 is not in the sweep; allowed: 1.25, 1.5, 2"):
+    RD.select_cell(coords, {"ratio": 1.7, "alpha": 0.02, "seed": 0})
+  with pytest.raises(ValueError, match="axis seed missing"):
+    RD.select_cell(coords, {"ratio": 1.5, "alpha": 0.02})
+  with pytest.raises(ValueError, match="'omega' is not an axis"):
+    RD.select_cell(coords, {"omega": 19.0})
+  with pytest.raises(ValueError, match="is not NAME=NUMBER"):
+    RD.parse_cell("ratio=fast")
+
+
+def test_replay_follows_the_protocol(replay):
+  assert replay.finite and replay.fast_side == 1
+  assert len(replay.time) == 10 and abs(replay.time[0] - T_START) < 1e-3
+  np.testing.assert_allclose(np.diff(replay.time), FRAME_DT, atol=1e-6)
+  split = replay.time > 0.1 + 1e-3
+  np.testing.assert_allclose(replay.belt_speed[split], [[0.1, 0.2]] * split.sum(), rtol=1e-5)
+  # the belt cue advances by speed x frame interval, the fast belt twice as far
+  step = np.diff(replay.belt_shift, axis=0)[split[1:]]
+  np.testing.assert_allclose(step, [[0.1 * FRAME_DT, 0.2 * FRAME_DT]] * len(step), rtol=1e-4)
+  assert np.ptp(replay.angles[:, :, 0]) > 0.01  # the hips move
+
+
+def test_frames_not_blank_and_changing(replay):
+  imgs = np.stack(list(RD.frames(replay, W, H, FRAME_DT, overlay=True, t_split=0.1,
+                                 t_post=T_END + 1.0)))
+  assert imgs.shape == (len(replay.time), H, W, 3) and imgs.dtype == np.uint8
+  for img in imgs:
+    assert img.std() > 20 and len(np.unique(img.reshape(-1, 3), axis=0)) > 50
+  diffs = [np.abs(a.astype(int) - b).mean() for a, b in zip(imgs[:-1], imgs[1:])]
+  assert min(diffs) > 0.5, diffs
+
+
+def test_belt_cue_moves_on_the_belt_pixels(replay):
+  period = RD.checker_period(0.2, FRAME_DT)
+  with RD.GaitRenderer(W, H, fast_side=1, period=period) as r:
+    a = r.frame(replay.angles[5], replay.belt_shift[5])
+    belt = r.geom_mask(["belt_l", "belt_r"])
+    b = r.frame(replay.angles[5], replay.belt_shift[6])           # same pose, belts moved on
+    c = r.frame(replay.angles[5], replay.belt_shift[5] + period)  # one full period further
+  assert belt.mean() > 0.05
+  moved = np.abs(a.astype(int) - b).sum(-1) > 30
+  assert moved[belt].mean() > 0.05      # the belt pattern changed ...
+  assert not moved[~belt].any() or moved[~belt].mean() < 0.002  # ... and nothing else did
+  np.testing.assert_array_equal(a, c)   # the cue repeats with its period exactly
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--fps", "0"], "--fps = 0.0: must be a finite number > 0"),
+    (["--width", "101"], "--width = 101: must be an even number of pixels in [32, 3840]"),
+    (["--format", "avi"], "--format = 'avi': a comma-separated choice of mp4, gif"),
+    (["--ratio", "0.5"], "--ratio = 0.5: must be a number in [1, 10]"),
+    (["--start", "3", "--end", "2"], "--end = 2.0: must be above --start = 3.0"),
+    (["--sweep", "nowhere", "--cell", "ratio=1"], "--sweep = 'nowhere': no dataset.nc there"),
+    (["--cell", "ratio=1.5"], "--cell = 'ratio=1.5': only with --sweep RESULTS"),
+    (["--playback", "0.001", "--end", "100"], "at most 20000"),
+])
+def test_bad_render_input_is_refused(argv, needle, capsys):
+  assert cli.main(["render"] + argv) == 2
+  assert needle in capsys.readouterr().err
+
+
+@pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")  # reading the MP4 runs ffmpeg
+def test_cli_writes_mp4_and_gif(tmp_path, replay):
+  import imageio.v3 as iio
+  stem = tmp_path / "gait"
+  rc = cli.main(["render", "--ratio", "2", "--t-split", "0.1", "--start", str(T_START),
+                 "--end", str(T_END), "--fps", "25", "--playback", str(25 * FRAME_DT),
+                 "--width", str(W), "--height", str(H), "--out", str(stem)])
+  assert rc == 0
+  video = iio.imread(stem.with_suffix(".mp4"))
+  assert video.shape == (len(replay.time), H, W, 3)
+  assert video.std() > 20 and np.abs(np.diff(video.astype(int), axis=0)).mean() > 0.5
+  gif = iio.imread(stem.with_suffix(".gif"), index=None)
+  assert gif.shape[0] == len(replay.time) and gif.shape[1:3] == (H, W)
