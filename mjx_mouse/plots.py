@@ -67,10 +67,14 @@ def plot_trial(trace, muscle_names, path: str | Path, window_s: float = 2.0) -> 
 CEREBELLUM_STYLE = {False: dict(ls="--", alpha=0.8), True: dict(ls="-")}
 
 
-def ratio_color(ratio: float, lo: float = 1.0, hi: float = 2.5):
-  """Colour of a speed ratio (yellow-brown scale, distinct from the limb and leg colours)."""
-  x = min(max((ratio - lo) / (hi - lo), 0.0), 1.0)
-  return plt.get_cmap("YlOrBr")(0.35 + 0.6 * x)
+# Speed ratios of one figure, in increasing order: none of the limb or leg colours.
+RATIO_COLORS = ("tab:orange", "tab:cyan", "tab:brown", "tab:olive", "tab:pink", "tab:gray")
+
+
+def ratio_color(ratio: float, ratios) -> str:
+  """Colour of ``ratio`` among the figure's ``ratios`` (by rank)."""
+  order = sorted({round(float(q), 6) for q in ratios})
+  return RATIO_COLORS[order.index(round(float(ratio), 6)) % len(RATIO_COLORS)]
 
 
 def _shade_split(ax, t_split, t_post):
@@ -91,9 +95,10 @@ def plot_learning(result: dict, out: Path) -> Path:
   """e_t and y_fast over time (fast-limb liftoffs), every ratio, split shaded."""
   pr = result["config"]["protocol"]
   fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+  ratios = [lab["ratio"] for lab in result["labels"]]
   for lab, s in zip(result["labels"], result["strides"]):
     t = s["t_liftoff"][1]
-    color = ratio_color(lab["ratio"])
+    color = ratio_color(lab["ratio"], ratios)
     style = CEREBELLUM_STYLE[lab["cerebellum"]]
     name = f"{lab['ratio']:g}x, cerebellum {'on' if lab['cerebellum'] else 'off'}"
     axes[0].plot(t, 1000 * s["e_t"][1], color=color, label=name, **style)
@@ -148,7 +153,7 @@ def plot_double_support(result: dict, out: Path, ratios=(1.7, 2.0)) -> Path:
     ax = axes[r, int(lab["cerebellum"])]
     for j, limb in enumerate(("slow", "fast")):
       ax.plot(s["t_touchdown"][j], 1000 * s["double_support"][j], ".-", ms=3, lw=0.8,
-              color=LIMB_COLORS[limb], label=f"DS_{limb[0]}")
+              color=LIMB_COLORS[limb], label=f"{limb} (DS_{limb[0]})")
     _shade_split(ax, pr["t_split_s"], pr["t_post_s"])
     ax.set_title(f"{lab['ratio']:g}x {'with' if lab['cerebellum'] else 'without'} cerebellum")
     ax.set_ylabel("double support (ms)")
@@ -169,7 +174,21 @@ def _label(name: str) -> str:
   return units.get(name, name)
 
 
+METRIC_LABELS = {
+    "tau_adapt_strides": "adaptation time constant (strides)",
+    "strides_to_adapt": "strides to adapt (strides)",
+    "strides_to_deadapt": "strides to de-adapt (strides)",
+    "early_split_asym_s": "early split asymmetry e_t (ms)",
+    "late_split_asym_s": "residual asymmetry e_t, late split (ms)",
+    "aftereffect_s": "after-effect e_t, early post (ms)",
+    "baseline_asym_s": "baseline asymmetry e_t (ms)",
+    "late_post_asym_s": "late post asymmetry e_t (ms)",
+}
+
+
 def _metric_label(name: str) -> str:
+  if name in METRIC_LABELS:
+    return METRIC_LABELS[name]
   if name.endswith("_s"):
     return f"{name[:-2]} (ms)"
   return f"{name} (strides)" if "strides" in name else name
@@ -203,7 +222,8 @@ def sweep_lines(ds, metric: str, x: str, hue: str | None = None, spread: str = "
   da = _scaled(ds[metric])
   fig, ax = plt.subplots(figsize=(7, 4.5))
   hues = ds[hue].values if hue else [None]
-  for h in hues:
+  shades = plt.get_cmap("YlOrBr")(np.linspace(0.35, 0.95, len(hues)))  # ordered like the values
+  for h, shade in zip(hues, shades):
     sub = da.sel({hue: h}) if hue else da
     rest = [d for d in sub.dims if d not in (x, spread)]
     if rest:
@@ -212,13 +232,16 @@ def sweep_lines(ds, metric: str, x: str, hue: str | None = None, spread: str = "
       m, sd = sub.mean(spread), sub.std(spread)
     else:
       m, sd = sub, 0 * sub
-    line, = ax.plot(ds[x].values, m.values, "o-", ms=3, label=None if h is None else f"{_label(hue)} = {h:.3g}")
+    line, = ax.plot(ds[x].values, m.values, "o-", ms=3, color=shade if hue else None,
+                    label=None if h is None else f"{_label(hue)} = {h:.3g}")
     ax.fill_between(ds[x].values, (m - sd).values, (m + sd).values, color=line.get_color(), alpha=0.2)
   xv = np.asarray(ds[x].values, float)
   if np.all(xv > 0) and xv.max() / xv.min() > 20:
     ax.set_xscale("log")  # log-spaced axes, e.g. learning rates
   ax.set_xlabel(_label(x))
   ax.set_ylabel(_metric_label(metric))
+  if spread in ds.dims:
+    ax.set_title(f"mean and +/- 1 SD over {ds.sizes[spread]} {spread}s", fontsize=9)
   if hue:
     ax.legend(fontsize=7)
   if path is not None:
