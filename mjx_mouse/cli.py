@@ -147,6 +147,16 @@ def cmd_sweep(args) -> int:
   return 0
 
 
+def cmd_tune(args) -> int:
+  from mjx_mouse import tune as TU
+  cfg = TU.load_config(args.config)  # ConfigError is a UsageError
+  if args.steps is not None and args.steps < 1:
+    raise UsageError(f"--steps = {args.steps!r}: must be an integer >= 1")
+  enable_compilation_cache()
+  summary = TU.run(cfg, out_dir=args.out, steps=args.steps, validate=not args.no_check)
+  return 0 if math.isfinite(summary["best"]["loss"]) else 1
+
+
 def cmd_summarize(args) -> int:
   from mjx_mouse import sweep as S
   p = Path(args.results)
@@ -333,6 +343,14 @@ def build_parser() -> argparse.ArgumentParser:
   w.add_argument("--no-progress", action="store_true", help="no progress bar")
   w.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
   w.set_defaults(func=cmd_sweep)
+  u = sub.add_parser("tune", help="gradient-based tuning of controller parameters (optax) from "
+                     "a TOML config: tuned controller file and loss curves")
+  u.add_argument("config")
+  u.add_argument("--out", default=None, help="output directory (default: tune.output)")
+  u.add_argument("--steps", type=int, default=None, help="optimiser steps (default: tune.steps)")
+  u.add_argument("--no-check", action="store_true",
+                 help="skip the final check of start and best in the ordinary rollout")
+  u.set_defaults(func=cmd_tune)
   m = sub.add_parser("summarize", help="print the per-cell summary table of a sweep result")
   m.add_argument("results", help="sweep output directory or its dataset.nc")
   m.set_defaults(func=cmd_summarize)
