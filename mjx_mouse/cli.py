@@ -259,6 +259,8 @@ def cmd_render(args) -> int:
       raise UsageError("--cell: required with --sweep, e.g. --cell 'ratio=1.5,alpha=0.3,seed=0'")
     try:
       cell = RD.sweep_cell(p, args.cell)
+    except UsageError as e:  # the stored config no longer validates
+      raise UsageError(f"--sweep = {args.sweep!r}: its config is not valid here ({e})") from None
     except ValueError as e:
       raise UsageError(f"--cell = {args.cell!r}: {e}") from None
     params = cell["params"]
@@ -274,8 +276,10 @@ def cmd_render(args) -> int:
     ratio = 1.5 if args.ratio is None else args.ratio
     if not (math.isfinite(ratio) and 1.0 <= ratio <= 10.0):
       raise UsageError(f"--ratio = {ratio!r}: must be a number in [1, 10] (fast / slow speed)")
-    if kind == "tied" and args.ratio is not None:
-      raise UsageError(f"--ratio = {ratio!r}: only with --protocol split")
+    for opt in ("ratio", "t_split", "t_post", "fast_side"):
+      if kind == "tied" and getattr(args, opt) is not None:
+        raise UsageError(f"--{opt.replace('_', '-')} = {getattr(args, opt)!r}: only with "
+                         "--protocol split")
     t_split = _positive("--t-split", 2.0 if args.t_split is None else args.t_split,
                         allow_zero=True)
     start, end = _render_window(args, t_split if kind == "split" else None, None)

@@ -92,6 +92,7 @@ def test_belt_cue_moves_on_the_belt_pixels(replay):
     (["--format", "avi"], "--format = 'avi': a comma-separated choice of mp4, gif"),
     (["--ratio", "0.5"], "--ratio = 0.5: must be a number in [1, 10]"),
     (["--start", "3", "--end", "2"], "--end = 2.0: must be above --start = 3.0"),
+    (["--protocol", "tied", "--t-split", "1"], "--t-split = 1.0: only with --protocol split"),
     (["--sweep", "nowhere", "--cell", "ratio=1"], "--sweep = 'nowhere': no dataset.nc there"),
     (["--cell", "ratio=1.5"], "--cell = 'ratio=1.5': only with --sweep RESULTS"),
     (["--playback", "0.001", "--end", "100"], "at most 20000"),
@@ -114,3 +115,58 @@ def test_cli_writes_mp4_and_gif(tmp_path, replay):
   assert video.std() > 20 and np.abs(np.diff(video.astype(int), axis=0)).mean() > 0.5
   gif = iio.imread(stem.with_suffix(".gif"), index=None)
   assert gif.shape[0] == len(replay.time) and gif.shape[1:3] == (H, W)
+
+
+SWEEP_TOML = """
+[sweep]
+name = "t"
+output = "unused"
+
+[protocol]
+base_speed_m_per_min = 6.0
+t_split_s = 2.0
+t_post_s = 5.0
+duration_s = 7.0
+fast_side = "left"
+
+[fixed]
+"cerebellum.enabled" = true
+
+[axes]
+"protocol.ratio" = { list = [1.5, 2.0] }
+"cerebellum.alpha" = { log = [0.1, 1.0, 3] }
+seed = { list = [0, 1] }
+"""
+
+
+def test_sweep_cell_rebuilds_the_cell_params(tmp_path):
+  import xarray as xr
+
+  from mjx_mouse import params as P, sweep as S
+  coords = {"protocol.ratio": [1.5, 2.0], "cerebellum.alpha": np.geomspace(0.1, 1.0, 3),
+            "seed": [0.0, 1.0]}
+  status = np.zeros((2, 3, 2), np.int8)
+  status[1, 2, 1] = 1
+  xr.Dataset({"status": (list(coords), status)}, coords=coords,
+             attrs={"config": SWEEP_TOML}).to_netcdf(tmp_path / "dataset.nc", engine="scipy")
+  cell = RD.sweep_cell(tmp_path, "ratio=2,alpha=1,seed=1")
+  assert cell["index"] == {"protocol.ratio": 1, "cerebellum.alpha": 2, "seed": 1}
+  assert cell["status"] == "diverged" and cell["duration"] == 7.0
+  p = cell["params"]
+  assert float(P.get(p, "protocol.ratio")) == 2.0 and int(P.get(p, "protocol.fast_side")) == 0
+  assert float(P.get(p, "cerebellum.alpha")) == pytest.approx(1.0)
+  assert bool(P.get(p, "cerebellum.enabled"))
+  assert float(P.get(p, "protocol.t_split")) == 2.0
+  cfg = S.load_config(_write(tmp_path, SWEEP_TOML))
+  want = S.cell_params(cfg, S.base_params(cfg), (1, 2, 1))
+  np.testing.assert_array_equal(np.asarray(p.phase0), np.asarray(want.phase0))  # seed jitter
+  assert RD.sweep_cell(tmp_path, "ratio=1.5,alpha=0.316,seed=0")["status"] == "ok"
+  assert cli.main(["render", "--sweep", str(tmp_path), "--cell", "ratio=1.7,alpha=1,seed=0"]) == 2
+  assert cli.main(["render", "--sweep", str(tmp_path), "--cell", "ratio=2,alpha=1,seed=0",
+                   "--end", "8"]) == 2  # beyond the sweep's duration
+
+
+def _write(tmp_path, text):
+  path = tmp_path / "c.toml"
+  path.write_text(text)
+  return path
