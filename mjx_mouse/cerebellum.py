@@ -11,7 +11,10 @@ Jensen et al. 2020 (shared/reference/cpg_cerebellum_gait.md §4):
 - error e_t = DS_s - DS_f (slow minus fast), from the latest DS of each leg;
 - Purkinje output, at the end of every DS period: y_s <- y_s - alpha e_t, y_f <- y_f + alpha e_t
   (alpha = the paper's alpha*, rad/s), clipped to [-y_max, y_max]; y is added to the flexion
-  duration and to the E1 onset of that leg's CPG (``cpg.pulse_onsets_durations``).
+  duration and to the E1 onset of that leg's CPG (``cpg.pulse_onsets_durations``);
+- optional saturation of the teaching signal (``e_max``, not in the paper): the update uses
+  e_max tanh(e_t / e_max), equal to e_t for |e_t| << e_max and bounded by e_max, as the
+  climbing-fibre signal of the inferior olive is bounded (docs/parameters.md).
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ class CerebellumParams(NamedTuple):
   enabled: jax.Array  # () bool, learning on/off (the DS estimate always runs)
   y_max: jax.Array    # () rad, bound on |y|
   signed: jax.Array   # () bool, signed DS (Appendix A; negative = both feet up) instead of 0
+  e_max: jax.Array = float("inf")  # () s, saturation of the olivary error (inf = linear rule)
 
 
 class CerebellumState(NamedTuple):
@@ -71,11 +75,18 @@ def error(ds: jax.Array, slow: jax.Array, fast: jax.Array) -> jax.Array:
   return ds[slow] - ds[fast]
 
 
+def teaching_signal(e_t: jax.Array, e_max: jax.Array) -> jax.Array:
+  """e_max tanh(e_t / e_max) (s); e_t itself where e_max is infinite (the paper's rule)."""
+  finite = jnp.isfinite(e_max)
+  scale = jnp.where(finite, e_max, 1.0)
+  return jnp.where(finite, scale * jnp.tanh(e_t / scale), e_t)
+
+
 def update(y: jax.Array, e_t: jax.Array, alpha: jax.Array, slow: jax.Array, fast: jax.Array,
-           y_max: jax.Array) -> jax.Array:
-  """y_s <- y_s - alpha e_t, y_f <- y_f + alpha e_t, clipped to +/- y_max."""
+           y_max: jax.Array, e_max: jax.Array = float("inf")) -> jax.Array:
+  """y_s <- y_s - alpha e, y_f <- y_f + alpha e, clipped to +/- y_max; e = teaching_signal(e_t)."""
   sign = jnp.zeros(2).at[slow].set(-1.0).at[fast].set(1.0)
-  return jnp.clip(y + sign * alpha * e_t, -y_max, y_max)
+  return jnp.clip(y + sign * alpha * teaching_signal(e_t, e_max), -y_max, y_max)
 
 
 def step(params: CerebellumParams, state: CerebellumState, liftoff: jax.Array,
@@ -97,7 +108,8 @@ def step(params: CerebellumParams, state: CerebellumState, liftoff: jax.Array,
   e_t = error(ds, slow, fast)
   ready = jnp.any(ended) & have[0] & have[1]
   learn = ready & params.enabled
-  y = jnp.where(learn, update(state.y, e_t, params.alpha, slow, fast, params.y_max), state.y)
+  y = jnp.where(learn, update(state.y, e_t, params.alpha, slow, fast, params.y_max,
+                                      params.e_max), state.y)
   new = CerebellumState(ds=ds, have_ds=have, pending=pending,
                         e_t=jnp.where(ready, e_t, state.e_t), y=y,
                         n_updates=state.n_updates + learn.astype(jnp.int32))

@@ -31,7 +31,7 @@ PROTOCOL_SCHEMA = {"base_speed_m_per_min": float, "t_split_s": float, "t_post_s"
 _SCHEMA = {
     "protocol": PROTOCOL_SCHEMA,
     "runs": {"ratio": list, "cerebellum": list},
-    "cerebellum": {"alpha": float, "y_max": float, "signed_ds": bool},
+    "cerebellum": {"alpha": float, "y_max": float, "signed_ds": bool, "e_max": float},
 }
 
 
@@ -69,7 +69,8 @@ def check_tables(raw: dict, schema: dict, optional: set = frozenset()) -> None:
       typ = keys[k]
       ok = (isinstance(v, typ) and (typ is bool or not isinstance(v, bool))) or (
           typ is float and isinstance(v, int) and not isinstance(v, bool))
-      _check(ok, f"{table}.{k}", v, f"must be a {typ.__name__}")
+      art = "an" if typ.__name__[0] in "aeiou" else "a"
+      _check(ok, f"{table}.{k}", v, f"must be {art} {typ.__name__}")
       if typ is float:
         _check(math.isfinite(v), f"{table}.{k}", v, "must be finite")
     for k in keys:
@@ -88,11 +89,13 @@ def check_protocol(p: dict) -> None:
 def load_config(path: str | Path) -> dict:
   """Reads and validates an experiment TOML; raises ConfigError naming key, value, allowed."""
   raw, _ = read_toml(path)
-  check_tables(raw, _SCHEMA)
+  check_tables(raw, _SCHEMA, optional={"cerebellum.e_max"})  # no e_max: the linear rule
   p, c, r = raw["protocol"], raw["cerebellum"], raw["runs"]
   check_protocol(p)
   _check(c["alpha"] >= 0, "cerebellum.alpha", c["alpha"], "must be >= 0")
   _check(c["y_max"] > 0, "cerebellum.y_max", c["y_max"], "must be > 0")
+  e_max = c.get("e_max", math.inf)
+  _check(e_max > 0, "cerebellum.e_max", e_max, "must be > 0 s (omit it for the paper's linear rule)")
   _check(len(r["ratio"]) > 0, "runs.ratio", r["ratio"], "must be a non-empty list")
   for q in r["ratio"]:
     _check(isinstance(q, (int, float)) and math.isfinite(q) and q >= 1, "runs.ratio", q,
@@ -115,7 +118,8 @@ def build_runs(cfg: dict, base: P.Params) -> tuple[list[dict], P.Params]:
           cerebellum=cerebellum.CerebellumParams(alpha=jnp.float32(cb["alpha"]),
                                                  enabled=jnp.asarray(on),
                                                  y_max=jnp.float32(cb["y_max"]),
-                                                 signed=jnp.asarray(cb["signed_ds"])))
+                                                 signed=jnp.asarray(cb["signed_ds"]),
+                                                 e_max=jnp.float32(cb.get("e_max", math.inf))))
       labels.append({"ratio": float(q), "cerebellum": bool(on), "fast": fast})
       plist.append(p)
   return labels, P.stack(plist)

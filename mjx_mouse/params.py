@@ -58,7 +58,8 @@ def load_controller(path: str | Path, muscle_names: tuple[str, ...]
   cparams = cerebellum.CerebellumParams(alpha=_f32(cb.get("alpha", 0.0)),
                                         enabled=jnp.asarray(bool(cb.get("enabled", False))),
                                         y_max=_f32(cb.get("y_max", 1.0)),
-                                        signed=jnp.asarray(bool(cb.get("signed_ds", True))))
+                                        signed=jnp.asarray(bool(cb.get("signed_ds", True))),
+                                        e_max=_f32(cb.get("e_max", float("inf"))))
   return params, cparams, raw.get("sim", {})
 
 

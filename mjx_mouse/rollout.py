@@ -124,7 +124,9 @@ def step(hl: Hindlimb, cfg: SimConfig, params: Params, state: State) -> tuple[St
   t = state.step.astype(jnp.float32) * dt
   ang = joint_angles(hl, d.qpos)
   contact = toe_contact(hl, d, cfg.contact_threshold)
-  rec, touchdown, liftoff = recorder.step(state.recorder, contact, t,
+  # A diverged world (frozen below) records no further events: its contact is held.
+  seen = jnp.where(state.finite, contact, state.recorder.contact)
+  rec, touchdown, liftoff = recorder.step(state.recorder, seen, t,
                                           toe_position(hl, d)[:, 0], cfg.n_debounce(dt))
   slow, fast = protocol.slow_fast(params.protocol)
   cb, ended = cerebellum.step(params.cerebellum, state.cerebellum, liftoff, touchdown,
@@ -139,13 +141,15 @@ def step(hl: Hindlimb, cfg: SimConfig, params: Params, state: State) -> tuple[St
   qfrc = jnp.zeros_like(d.qfrc_applied).at[hl.joint_dof.reshape(-1)].set(tau.reshape(-1))
   d = drive_belts(hl, d.replace(qfrc_applied=qfrc), belt_speed(params, t))
   d = mjx.step(hl.mjx_model, d)
-  new = State(data=d, muscle=ms, cpg=cs, step=state.step + 1, finite=state.finite,
-              n_resets=state.n_resets + cs.reset.astype(jnp.int32), contact=contact,
-              cerebellum=cb, recorder=rec)
   ok = _all_finite((d.qpos, d.qvel, ms))
   # A diverged world is frozen at its last finite state and flagged; it never spreads NaN.
-  new = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new, state)
-  new = new._replace(finite=state.finite & ok, step=state.step + 1)
+  # The recorder is left out of the select: it only ever sees finite (pre-step) data, and
+  # selecting its stride buffers every step would copy them every step.
+  keep = lambda a, b: jax.tree.map(lambda x, y: jnp.where(ok, x, y), a, b)
+  d, ms, cs, cb = keep((d, ms, cs, cb), (state.data, state.muscle, state.cpg, state.cerebellum))
+  new = State(data=d, muscle=ms, cpg=cs, step=state.step + 1, finite=state.finite & ok,
+              n_resets=state.n_resets + jnp.where(ok, cs.reset, False).astype(jnp.int32),
+              contact=jnp.where(ok, contact, state.contact), cerebellum=cb, recorder=rec)
   return new, force
 
 

@@ -39,9 +39,14 @@ RANGES = {
     "protocol.fast_side": (0, 1), "cerebellum.alpha": (0.0, 100.0),
     "cerebellum.y_max": (1e-6, 10.0), "cpg.omega": (1e-3, 200.0), "cpg.k_phi": (0.0, 200.0),
     "cpg.hip_threshold": (-1.0, 1.0), "muscle.f_max": (0.0, 100.0),
+    "cerebellum.e_max": (1e-6, math.inf),
 }
+ALLOW_INF = {"cerebellum.e_max"}  # inf = the paper's linear learning rule
 _TABLES = {"sweep": {"name": str, "output": str, "chunk_memory_mb": float},
-           "protocol": PROTOCOL_SCHEMA, "fixed": None, "axes": None}
+           "protocol": PROTOCOL_SCHEMA, "fixed": None, "axes": None,
+           "sim": {"timestep_s": float, "muscle_substeps": int, "scan_unroll": int}}
+_SIM_OPTIONAL = {f"sim.{k}" for k in _TABLES["sim"]}
+MAX_TIMESTEP_S = 2e-3  # above this the contact and muscle integration are not resolved
 
 
 def _axis_values(name: str, spec) -> list:
@@ -73,8 +78,9 @@ def _check_value(name: str, value, base: P.Params):
     raise ConfigError(f"{name} = {value!r}: {e.args[0]}") from None
   arr = np.asarray(value, dtype=float) if not isinstance(value, bool) else np.asarray(value)
   _check(arr.dtype != object, name, value, "must be a number, a bool or a list of numbers")
-  if arr.dtype.kind == "f":
+  if arr.dtype.kind == "f" and name not in ALLOW_INF:
     _check(bool(np.all(np.isfinite(arr))), name, value, "must be finite (no NaN or inf)")
+  _check(not np.any(np.isnan(arr)) if arr.dtype.kind == "f" else True, name, value, "must not be NaN")
   try:
     np.broadcast_to(arr, np.shape(leaf))
   except ValueError:
@@ -90,8 +96,15 @@ def load_config(path: str | Path) -> dict:
   raw, text = read_toml(path)
   for t in ("sweep", "protocol", "axes"):
     _check(t in raw, t, None, "required table")
-  check_tables(raw, _TABLES, optional={"sweep.chunk_memory_mb"})
+  check_tables(raw, _TABLES, optional={"sweep.chunk_memory_mb"} | _SIM_OPTIONAL)
   check_protocol(raw["protocol"])
+  sim = raw.get("sim", {})
+  if "timestep_s" in sim:
+    dt = sim["timestep_s"]
+    _check(0 < dt <= MAX_TIMESTEP_S, "sim.timestep_s", dt, f"must be > 0 and <= {MAX_TIMESTEP_S} s")
+  for k in ("muscle_substeps", "scan_unroll"):
+    if k in sim:
+      _check(sim[k] >= 1, f"sim.{k}", sim[k], "must be an integer >= 1")
   mb = raw["sweep"].get("chunk_memory_mb", 1024.0)
   _check(mb > 0, "sweep.chunk_memory_mb", mb, "must be > 0")
   base, _ = P.default_params()
@@ -141,12 +154,18 @@ def _state_bytes(hl, cfg_sim, base) -> int:
   return int(sum(np.prod(s.shape) * s.dtype.itemsize for s in jax.tree.leaves(shapes)))
 
 
+def simulation(cfg: dict) -> tuple[model.Hindlimb, R.SimConfig]:
+  """The model (with the config's ``sim.timestep_s``) and the static simulation settings."""
+  over = dict(cfg["raw"].get("sim", {}))
+  hl = model.load(timestep=over.pop("timestep_s", None))
+  _, sim = P.default_params()
+  return hl, R.SimConfig.from_table(sim, duration=cfg["raw"]["protocol"]["duration_s"], **over)
+
+
 def plan(cfg: dict) -> dict:
   """Cells, chunk size (from the memory budget and the device count) and a memory estimate."""
-  hl = model.load()
+  hl, cfg_sim = simulation(cfg)
   base = base_params(cfg)
-  _, sim = P.default_params()
-  cfg_sim = R.SimConfig.from_table(sim, duration=cfg["raw"]["protocol"]["duration_s"])
   per_cell = 4 * _state_bytes(hl, cfg_sim, base)  # carry, its copy, params, outputs (estimate)
   budget = cfg["raw"]["sweep"].get("chunk_memory_mb", 1024.0) * 2**20
   n_dev = jax.local_device_count()
@@ -201,14 +220,14 @@ def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int 
   bar = tqdm(total=pl["n_cells"], initial=pl["n_cells"] - sum(
       len(grid[k * pl["chunk"]:(k + 1) * pl["chunk"]]) for k in todo), unit="cell",
       disable=not progress, desc=cfg["raw"]["sweep"]["name"])
-  for n_done, k in enumerate(todo):
-    if stop_after is not None and n_done >= stop_after:
-      break
+  def launch(k):
     idx = grid[k * pl["chunk"]:(k + 1) * pl["chunk"]]
     plist = [cell_params(cfg, base, i) for i in idx]
     plist += [plist[-1]] * (pl["chunk"] - len(plist))  # pad the last chunk
-    batch = jax.device_put(P.stack(plist), shard)
-    state, _ = fn(batch)
+    state, _ = fn(jax.device_put(P.stack(plist), shard))  # asynchronous dispatch
+    return k, idx, plist, state
+
+  def finish(k, idx, plist, state):
     rec = jax.tree.map(np.asarray, state.recorder)
     finite = np.asarray(state.finite)
     res = {name: [] for name in METRICS + ("status",)}
@@ -231,6 +250,19 @@ def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int 
                **{f"s_{n}": np.stack(v) for n, v in strides.items()})
     os.replace(tmp, final)  # atomic: a killed sweep never leaves half a chunk
     bar.update(len(idx))
+
+  # The next chunk is dispatched before the host analyses the last one, so the device never
+  # waits for the per-stride analysis and file writes.
+  if stop_after is not None:
+    todo = todo[:stop_after]
+  in_flight = None
+  for k in todo:
+    launched = launch(k)
+    if in_flight is not None:
+      finish(*in_flight)
+    in_flight = launched
+  if in_flight is not None:
+    finish(*in_flight)
   bar.close()
   if any(not _chunk_path(out, k).exists() for k in range(pl["n_chunks"])):
     return out
@@ -278,6 +310,7 @@ def assemble(cfg: dict, out: Path, pl: dict) -> Path:
       "config": cfg["text"], "mjx_mouse_version": md.version("mjx-mouse"),
       "git_commit": _git_commit(), "jax_version": jax.__version__,
       "mujoco_version": mujoco.__version__, "device": str(jax.devices()[0].device_kind),
+      "timestep_s": pl["hindlimb"].timestep, "muscle_substeps": pl["sim"].muscle_substeps,
       "n_devices": jax.local_device_count(),
       "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
   })

@@ -116,3 +116,16 @@ def test_error_of_latest_values(alpha):
   seq = _sequence([(5, 1, 1), (10, 0, 1), (7, 1, 1), (9, 1, 0), (3, 1, 1), (4, 0, 1)])
   state, _ = _run(seq, alpha=alpha, enabled=True)
   np.testing.assert_allclose(np.asarray(state.ds), [3 * DT, 7 * DT], atol=1e-6)
+
+
+def test_saturating_teaching_signal():
+  """e_max tanh(e / e_max): hand values; linear for small errors; bounded; inf = paper's rule."""
+  e = jnp.array([0.005, -0.005, 0.1, 1e-5])
+  np.testing.assert_allclose(cb.teaching_signal(e, jnp.float32(0.01)),
+                             [0.0046211716, -0.0046211716, 0.0099999959, 9.9999997e-06],
+                             rtol=1e-5)
+  np.testing.assert_array_equal(cb.teaching_signal(e, jnp.float32(jnp.inf)), e)
+  # in the update: a huge error moves y by at most alpha e_max, with the rule's signs
+  y = cb.update(jnp.zeros(2), jnp.float32(0.5), jnp.float32(0.3), jnp.int32(SLOW),
+                jnp.int32(FAST), jnp.float32(1.0), jnp.float32(0.01))
+  np.testing.assert_allclose(y, [-0.003, 0.003], rtol=1e-5)

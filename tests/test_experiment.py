@@ -35,10 +35,11 @@ def test_paper_config_is_valid():
     ("ratio = [1.5, 1.7, 2.0]", "ratio = [0.8, 1.7]", "runs.ratio = 0.8: each ratio must be a finite number >= 1"),
     ("t_split_s = 10.0", "t_split_s = 40.0", "need 0 <= t_split_s < t_post_s <= duration_s"),
     ('fast_side = "right"', 'fast_side = "up"', "protocol.fast_side = 'up'"),
-    ("alpha = 0.3", 'alpha = "fast"', "cerebellum.alpha = 'fast': must be a float"),
-    ("alpha = 0.3", "alpha = nan", "cerebellum.alpha = nan: must be finite"),
+    ("alpha = 0.6", 'alpha = "fast"', "cerebellum.alpha = 'fast': must be a float"),
+    ("alpha = 0.6", "alpha = nan", "cerebellum.alpha = nan: must be finite"),
     ("y_max = 1.0", "y_max = 1.0\nbeta = 2", "cerebellum.beta = 2: unknown key"),
     ("signed_ds = true", "signed_ds = 1", "cerebellum.signed_ds = 1: must be a bool"),
+    ("e_max = 0.01", "e_max = -0.01", "cerebellum.e_max = -0.01: must be > 0 s"),
 ])
 def test_bad_config_is_refused(tmp_path, old, new, needle):
   path = _write(tmp_path, _paper_with(**{old: new}))

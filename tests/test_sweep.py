@@ -57,6 +57,11 @@ def _config(tmp_path, name="out", text=CONFIG, **edits):
     ("log = [0.1, 1.0, 2]", "log = [0.0, 1.0, 2]", "axes.cerebellum.alpha.log = [0.0, 1.0, 2]: start and stop must be > 0"),
     ("log = [0.1, 1.0, 2]", "log = [0.1, 1.0, -2]", "must be [start, stop, n] with an integer n >= 1"),
     ("chunk_memory_mb = 0.3", "chunk_memory_mb = 0", "sweep.chunk_memory_mb = 0: must be > 0"),
+    ("[fixed]", "[sim]\ntimestep_s = 0.0\n[fixed]", "sim.timestep_s = 0.0: must be > 0 and <= 0.002 s"),
+    ("[fixed]", "[sim]\ntimestep_s = -1e-4\n[fixed]", "sim.timestep_s = -0.0001: must be > 0"),
+    ("[fixed]", "[sim]\nmuscle_substeps = 0\n[fixed]", "sim.muscle_substeps = 0: must be an integer >= 1"),
+    ("[fixed]", "[sim]\nmuscle_substeps = 2.5\n[fixed]", "sim.muscle_substeps = 2.5: must be an int"),
+    ('"cerebellum.enabled" = true', '"cerebellum.enabled" = true\n"cerebellum.e_max" = nan', "cerebellum.e_max = nan: must not be NaN"),
 ])
 def test_bad_config_is_refused(tmp_path, old, new, needle, capsys):
   path = _config(tmp_path, **{old: new})
