@@ -1,5 +1,6 @@
-"""Figures (matplotlib, Agg). Every figure has labelled axes with units, the split period shaded
-where time is on the x axis, the colours of ``COLORS`` and is saved as PNG and PDF."""
+"""Figures (matplotlib, Agg). Every figure has labelled axes with units, the colours of
+``COLORS``, the split period shaded in the time plots of split-belt runs, and is saved as PNG
+and PDF."""
 
 from __future__ import annotations
 
