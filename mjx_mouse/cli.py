@@ -142,8 +142,18 @@ def cmd_sweep(args) -> int:
     else:
       print("estimated time: no calibration for this backend yet")
     return 0
-  path = S.run(cfg, resume=args.resume, progress=not args.no_progress)
-  print(f"wrote {path}")
+  if args.distributed:
+    jax.distributed.initialize()  # cluster auto-detection (SLURM, Open MPI, ...) or JAX_* env
+  process = None
+  if args.process is not None:
+    i, _, n = args.process.partition("/")
+    if not (i.isdigit() and n.isdigit() and 0 <= int(i) < int(n)):
+      raise UsageError(f"--process = {args.process!r}: must be INDEX/COUNT with 0 <= INDEX < COUNT")
+    process = (int(i), int(n))
+  path = S.run(cfg, resume=args.resume, progress=not args.no_progress, process=process)
+  print(f"wrote {path}" if path.name == "dataset.nc" else
+        f"this process's chunks are in {path / 'chunks'}; the dataset is assembled by the "
+        "process that finishes last (or by a later --resume)")
   return 0
 
 
@@ -345,6 +355,11 @@ def build_parser() -> argparse.ArgumentParser:
   w.add_argument("--resume", action="store_true", help="continue: compute only missing chunks")
   w.add_argument("--dry-run", action="store_true", help="print cells, chunks, memory and time")
   w.add_argument("--no-progress", action="store_true", help="no progress bar")
+  w.add_argument("--distributed", action="store_true", help="call jax.distributed.initialize() "
+                 "and take this process's share of the chunks (multi-host)")
+  w.add_argument("--process", metavar="INDEX/COUNT", default=None, help="take the share of "
+                 "process INDEX of COUNT independent processes (e.g. a job array), no JAX "
+                 "communication")
   w.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
   w.set_defaults(func=cmd_sweep)
   u = sub.add_parser("tune", help="gradient-based tuning of controller parameters (optax) from "

@@ -196,10 +196,22 @@ def _chunk_path(out: Path, k: int) -> Path:
   return out / "chunks" / f"chunk_{k:05d}.npz"
 
 
-def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int | None = None
-        ) -> Path:
-  """Runs every missing chunk, then assembles ``dataset.nc``; returns the dataset path."""
+def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int | None = None,
+        process: tuple[int, int] | None = None) -> Path:
+  """Runs every missing chunk of this process's share, then, once every chunk of the sweep
+  exists, assembles ``dataset.nc``; returns the dataset path (or the output directory while
+  chunks are missing).
+
+  ``process = (index, count)`` (default ``(jax.process_index(), jax.process_count())``, i.e.
+  the ``jax.distributed`` job, or (0, 1)): this process takes chunks k with
+  k % count == index. Processes share nothing but the output directory (a shared file system
+  past one host); whichever finishes last assembles the dataset.
+  """
   from tqdm import tqdm
+  index, count = process or (jax.process_index(), jax.process_count())
+  _check(isinstance(count, int) and count >= 1, "process count", count, "must be an integer >= 1")
+  _check(isinstance(index, int) and 0 <= index < count, "process index", index,
+         f"must be an integer in [0, {count})")
   pl = plan(cfg)
   out = Path(cfg["raw"]["sweep"]["output"])
   (out / "chunks").mkdir(parents=True, exist_ok=True)
@@ -207,19 +219,23 @@ def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int 
   if marker.exists() and marker.read_text() != cfg["text"]:
     raise ConfigError(f"sweep.output = {str(out)!r}: holds a sweep of another config; "
                       "choose another output or delete it")
-  if not resume and any((out / "chunks").glob("chunk_*.npz")):
+  mine = [k for k in range(pl["n_chunks"]) if k % count == index]
+  if not resume and any(_chunk_path(out, k).exists() for k in mine):
     raise ConfigError(f"sweep.output = {str(out)!r}: has results; pass --resume to continue")
-  marker.write_text(cfg["text"])
+  if not marker.exists():
+    marker.write_text(cfg["text"])
   grid = cells(cfg)
   hl, base, sim = pl["hindlimb"], pl["base"], pl["sim"]
   duration = cfg["raw"]["protocol"]["duration_s"]
   mesh = jax.sharding.Mesh(np.array(jax.local_devices()), ("batch",))
   shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
   fn = jax.jit(jax.vmap(functools.partial(R.rollout, hl, sim)))
-  todo = [k for k in range(pl["n_chunks"]) if not _chunk_path(out, k).exists()]
-  bar = tqdm(total=pl["n_cells"], initial=pl["n_cells"] - sum(
+  todo = [k for k in mine if not _chunk_path(out, k).exists()]
+  n_mine = sum(len(grid[k * pl["chunk"]:(k + 1) * pl["chunk"]]) for k in mine)
+  bar = tqdm(total=n_mine, initial=n_mine - sum(
       len(grid[k * pl["chunk"]:(k + 1) * pl["chunk"]]) for k in todo), unit="cell",
-      disable=not progress, desc=cfg["raw"]["sweep"]["name"])
+      disable=not progress, desc=cfg["raw"]["sweep"]["name"] + (
+          f" [process {index}/{count}]" if count > 1 else ""))
   def launch(k):
     idx = grid[k * pl["chunk"]:(k + 1) * pl["chunk"]]
     plist = [cell_params(cfg, base, i) for i in idx]
@@ -266,7 +282,7 @@ def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int 
   bar.close()
   if any(not _chunk_path(out, k).exists() for k in range(pl["n_chunks"])):
     return out
-  return assemble(cfg, out, pl)
+  return assemble(cfg, out, pl, tag=str(index))
 
 
 def _git_commit() -> str:
@@ -277,7 +293,7 @@ def _git_commit() -> str:
     return "unknown"
 
 
-def assemble(cfg: dict, out: Path, pl: dict) -> Path:
+def assemble(cfg: dict, out: Path, pl: dict, tag: str = "0") -> Path:
   """All chunk files -> ``dataset.nc`` (netCDF via scipy) with labelled dims and attrs."""
   import importlib.metadata as md
 
@@ -315,7 +331,7 @@ def assemble(cfg: dict, out: Path, pl: dict) -> Path:
       "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
   })
   path = out / "dataset.nc"
-  tmp = out / "dataset.tmp.nc"
+  tmp = out / f"dataset.tmp{tag}.nc"  # per process: two finishing together never collide
   ds.to_netcdf(tmp, engine="scipy")
   os.replace(tmp, path)
   return path

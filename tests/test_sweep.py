@@ -148,6 +148,25 @@ def test_resume_after_kill_gives_identical_dataset(tmp_path, full_run):
     np.testing.assert_array_equal(ds[v].values, ds_full[v].values, err_msg=v)
 
 
+def test_processes_share_the_chunks_and_the_last_assembles(tmp_path, full_run):
+  """Two processes of a job (index k of 2, as jax.distributed or a job array would number them)
+  take alternate chunks of one output; the second to finish assembles the same dataset."""
+  cfg_full, ds_full = full_run
+  cfg = S.load_config(_config(tmp_path, name="shared"))
+  n_chunks = S.plan(cfg)["n_chunks"]
+  assert n_chunks >= 2
+  out = S.run(cfg, progress=False, process=(1, 2))
+  chunks = sorted(p.name for p in (out / "chunks").glob("chunk_*.npz"))
+  assert chunks == [f"chunk_{k:05d}.npz" for k in range(1, n_chunks, 2)]
+  assert not (out / "dataset.nc").exists()
+  ds = S.load(S.run(cfg, progress=False, process=(0, 2)))
+  for v in ds.data_vars:
+    np.testing.assert_array_equal(ds[v].values, ds_full[v].values, err_msg=v)
+  with pytest.raises(X.ConfigError, match="process index = 2"):
+    S.run(cfg, progress=False, process=(2, 2))
+  assert cli.main(["sweep", str(_config(tmp_path, name="p")), "--process", "3/2"]) == 2
+
+
 def test_diverging_cell_is_flagged_and_neighbours_unchanged(tmp_path):
   text = CONFIG.replace('"cerebellum.alpha" = {{ log = [0.1, 1.0, 2] }}', '"muscle.f_max" = {{ list = [1.338, 100.0] }}')
   text = text.replace("[1.5, 2.0]", "[1.5]")
