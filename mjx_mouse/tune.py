@@ -25,21 +25,27 @@ from mjx_mouse.objectives import GAIT_SCALES, GAIT_TERMS
 
 KNOBS = ("knob.y", "knob.flexion_duration", "knob.e1_onset")
 OBJECTIVES = ("gait", "symmetry")
+# "sgd" after global-norm clipping is normalised gradient descent whenever the raw gradient
+# norm exceeds clip_norm (through the full gait rollout it is 1e5-1e6: docs/tuning.md).
+OPTIMIZERS = ("adam", "sgd")
 
 _SCHEMA = {
     "tune": {"objective": str, "output": str, "steps": int, "learning_rate": float,
              "clip_norm": float, "starts": int, "start_spread": float, "seed": int,
-             "mode": str, "precision": str},
+             "mode": str, "precision": str, "optimizer": str, "backtrack": bool},
     "sim": {"duration_s": float, "settle_s": float, "belt_speed_m_per_min": float,
             "speed_ratio": float, "fast_side": str, "truncate_s": float, "checkpoint": bool,
             "solver_iterations": int, "contact_temperature_m": float,
             "order_temperature_m": float},
     "free": None, "perturb": None, "targets": None, "weights": None, "scales": None,
 }
-_OPTIONAL = {"tune.start_spread", "tune.seed", "tune.mode", "tune.precision", "sim.fast_side",
+_OPTIONAL = {"tune.start_spread", "tune.seed", "tune.mode", "tune.precision", "tune.optimizer",
+             "tune.backtrack",
+             "sim.fast_side",
              "sim.speed_ratio", "sim.truncate_s", "sim.checkpoint", "sim.solver_iterations",
              "sim.contact_temperature_m", "sim.order_temperature_m"}
-DEFAULTS = {"tune": {"start_spread": 0.0, "seed": 0, "mode": "reverse", "precision": "float64"},
+DEFAULTS = {"tune": {"start_spread": 0.0, "seed": 0, "mode": "reverse", "precision": "float64",
+                     "optimizer": "adam", "backtrack": False},
             "sim": {"fast_side": "right", "speed_ratio": 1.0, "truncate_s": 0.0,
                     "checkpoint": True, "contact_temperature_m": 2e-5,
                     "order_temperature_m": 1e-3}}
@@ -101,6 +107,7 @@ def load_config(path: str | Path) -> dict:
   _check(1 <= t["starts"] <= 64, "tune.starts", t["starts"], "must be an integer in 1..64")
   _check(t["start_spread"] >= 0, "tune.start_spread", t["start_spread"], "must be >= 0")
   _check(t["mode"] in ("reverse", "forward"), "tune.mode", t["mode"], "'reverse' or 'forward'")
+  _check(t["optimizer"] in OPTIMIZERS, "tune.optimizer", t["optimizer"], f"one of {list(OPTIMIZERS)}")
   _check(t["precision"] in ("float64", "float32"), "tune.precision", t["precision"],
          "'float64' or 'float32'")
   _check(s["duration_s"] > 0, "sim.duration_s", s["duration_s"], "must be > 0")
@@ -436,16 +443,22 @@ def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
   with jax.enable_x64(t["precision"] == "float64"):
     setup = build(cfg)
     vg = value_and_grad(setup, t["mode"])
-    opt = optax.chain(optax.clip_by_global_norm(t["clip_norm"]), optax.adam(t["learning_rate"]))
+    step_rule = optax.adam if t["optimizer"] == "adam" else optax.sgd
+    opt = optax.chain(optax.clip_by_global_norm(t["clip_norm"]), step_rule(t["learning_rate"]))
     z = starts(setup["z0"], t["starts"], t["start_spread"], t["seed"])
     opt_state = jax.vmap(opt.init)(z)
     update = jax.jit(jax.vmap(opt.update))
     active = np.ones(t["starts"], bool)
     best = {"loss": math.inf, "step": -1, "start": -1}
+    # per start: best loss, its point and gradient (for backtracking), step scale
+    own_loss = np.full(t["starts"], np.inf)
+    own_z, own_g = z, jax.tree.map(jnp.zeros_like, z)
+    scale = np.ones(t["starts"])
+    n_back = 0
     hist, terms_hist, events = [], [], []
     progress(f"tune {cfg['path']}: objective {t['objective']}, {len(cfg['free'])} free leaves "
              f"({sum(f['x0'].size for f in cfg['free'].values())} numbers), {t['starts']} "
-             f"start(s), {n_steps} steps, {t['mode']} mode, {t['precision']}, solver "
+             f"start(s), {n_steps} steps of {t['optimizer']}, {t['mode']} mode, {t['precision']}, solver "
              f"iterations {setup['iterations'] or 'file'}")
     t0 = time.time()
     for k in range(n_steps + 1):  # the last evaluation only scores the final update
@@ -472,9 +485,25 @@ def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
           f"  best {best['loss']:.4g}  ({time.time() - ts:.1f} s)")
       if k == n_steps or not active.any():
         break
+      better = np.isfinite(loss_np) & (loss_np < own_loss)
+      if t["backtrack"]:
+        # a step that raised a start's loss is undone: back to its best point and gradient,
+        # with half the step length; a step that lowered it lets the length grow back (x 1.5,
+        # at most the learning rate)
+        worse = active & ~better
+        scale = np.where(worse, 0.5 * scale, np.minimum(1.0, 1.5 * scale))  # grow on success
+        n_back += int(worse.sum())
+      sel = lambda m, a, b: jnp.where(jnp.asarray(m).reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
+      own_z = jax.tree.map(lambda a, b: sel(better, a, b), z, own_z)
+      own_g = jax.tree.map(lambda a, b: sel(better, a, b), g, own_g)
+      own_loss = np.where(better, loss_np, own_loss)
+      if t["backtrack"]:
+        z, g = own_z, own_g
       g = jax.tree.map(lambda a: jnp.where(jnp.asarray(active).reshape((-1,) + (1,) * (a.ndim - 1)),
                                            jnp.nan_to_num(a), 0.0), g)
       upd, new_state = update(g, opt_state, z)
+      upd = jax.tree.map(lambda a: a * jnp.asarray(scale, a.dtype).reshape(
+          (-1,) + (1,) * (a.ndim - 1)), upd)
       keep = lambda new, old: jnp.where(
           jnp.asarray(active).reshape((-1,) + (1,) * (new.ndim - 1)), new, old)
       opt_state = jax.tree.map(keep, new_state, opt_state)
@@ -490,7 +519,8 @@ def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
                  "terms": best.get("terms")},
              "initial_terms_start0": {n: v[0] for n, v in terms_hist[0].items()},
              "reduction": 1.0 - best["loss"] / loss0 if loss0 > 0 else float("nan"),
-             "nonfinite_events": events, "mode": t["mode"], "precision": t["precision"],
+             "nonfinite_events": events, "backtracks": n_back,
+             "mode": t["mode"], "precision": t["precision"],
              "solver_iterations": setup["iterations"], "device": str(jax.devices()[0])}
   (out / "history.json").write_text(json.dumps(
       {"loss": [[None if not np.isfinite(v) else float(v) for v in row] for row in history],

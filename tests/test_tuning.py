@@ -123,6 +123,7 @@ stride_frequency_hz = 1.0
     ("steps = 3", "steps = 3\nsteps_max = 4", "tune.steps_max = 4: unknown key"),
     ("learning_rate = 0.1", "learning_rate = \"fast\"", "tune.learning_rate = 'fast': must be a float"),
     ("steps = 3", "steps = 0", "tune.steps = 0: must be an integer >= 1"),
+    ("steps = 3", 'steps = 3\noptimizer = "lbfgs"', "tune.optimizer = 'lbfgs': one of"),
     ('"cpg.hip_threshold" = {lo = -0.2, hi = 0.5}', '"cpg.hip_threshold" = {lo = 0.5, hi = -0.2}',
      "need lo < hi"),
     ('"cpg.hip_threshold" = {lo = -0.2, hi = 0.5}', '"cpg.omegaa" = {lo = 1.0, hi = 30.0}',
@@ -225,3 +226,24 @@ def test_driver_reports_nonfinite_gradient_and_keeps_best_on_disk(tmp_path, monk
   from mjx_mouse import rollout as R
   assert R.SimConfig.from_table(sim).smooth_pulses is True
   assert not bool(cb.enabled)
+
+
+def test_backtracking_undoes_bad_steps_and_halves_them(tmp_path, monkeypatch):
+  """Normalised gradient descent with a step far too long for a quadratic bowl: each step
+  that raises the loss is undone and halved, so the loss still falls by > 95 %."""
+  text = GOOD.replace("OUT", str(tmp_path / "out")).replace(
+      "clip_norm = 1.0", 'clip_norm = 1.0\noptimizer = "sgd"\nbacktrack = true').replace(
+      "learning_rate = 0.1", "learning_rate = 4.0").replace("starts = 2", "starts = 1")
+  cfg = TU.load_config(_write(tmp_path, text))
+  real_build = TU.build
+
+  def build(cfg):
+    setup = real_build(cfg)
+    setup["loss"] = lambda z: (jnp.sum((z["cpg.onset"] - 0.2) ** 2) + (z["cpg.hip_threshold"]
+                                                                     - 0.1) ** 2, {})
+    return setup
+
+  monkeypatch.setattr(TU, "build", build)
+  summary = TU.run(cfg, steps=12, progress=lambda *a: None, validate=False)
+  assert summary["backtracks"] >= 2
+  assert summary["best"]["loss"] < 0.05 * summary["loss_start0_initial"]
