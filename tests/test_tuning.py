@@ -21,7 +21,10 @@ ROOT = Path(__file__).resolve().parent.parent
 # per-leg knob of the symmetry objective (44 numbers).
 GRAD_FREE = ("cpg.omega", "cpg.onset", "cpg.duration", "cpg.weights", "cpg.hip_threshold",
              "knob.y")
-FD_STEP = 1e-6         # central difference step (float64)
+# Central difference step (float64). The loss is rough at small scales (stiff contacts and
+# muscles): at 1e-5 the truncation error of some weight derivatives reaches 24 %, at 1e-6
+# 1e-4 (relative to max |g|), at 1e-7 1e-6; below, roundoff grows (1e-8: 7e-6).
+FD_STEP = 1e-7
 GRAD_RTOL = 1e-4       # |g - g_fd| <= GRAD_RTOL * max(|g|) + GRAD_ATOL, entry by entry
 GRAD_ATOL = 1e-7
 
