@@ -250,3 +250,36 @@ def test_backtracking_undoes_bad_steps_and_halves_them(tmp_path, monkeypatch):
   summary = TU.run(cfg, steps=12, progress=lambda *a: None, validate=False)
   assert summary["backtracks"] >= 2
   assert summary["best"]["loss"] < 0.05 * summary["loss_start0_initial"]
+
+
+def test_soft_gait_terms_match_the_hard_summary_of_the_same_trajectory(hindlimb, default):
+  """The objective's soft terms against gait.tied_summary on the same 3 s trajectory (hard
+  contact = clearance below the contact threshold), default controller at 6 m/min. The duty
+  factor is compared with the fraction of time in hard contact: the soft indicator does not
+  merge contact bounces as the summary's 10 ms debounce does (that one reads ~0.03 higher)."""
+  params, _ = default
+  sim = T.Sim(duration=3.0)
+  _, out = jax.jit(functools.partial(T.rollout, hindlimb, sim))(params, T.zero_knobs())
+  assert bool(out.finite[-1])
+  soft = {k: np.asarray(v) for k, v in O.gait_terms(out, 1.0).items()}
+  from mjx_mouse import gait
+  hard = gait.tied_summary(np.asarray(out.time), np.asarray(out.contact_dist) < sim.contact_threshold,
+                           np.asarray(out.toe_x), np.asarray(out.belt_speed), t_start=1.0)
+  assert hard["n_strides"] >= 5
+  assert soft["stride_frequency_hz"] == pytest.approx(hard["stride_frequency_hz"], rel=0.02)
+  window = np.asarray(out.time) >= 1.0
+  in_contact = np.mean(np.asarray(out.contact_dist)[window] < sim.contact_threshold, axis=0)
+  # the soft duty factor converges to it as the temperature falls (2e-5 m: light stance
+  # contacts with clearance just below the threshold count partly)
+  err = np.abs(soft["duty_factor"] - in_contact)
+  sharp = np.asarray(O.gait_terms(out, 1.0, O.Soft(contact_temperature=2e-6))["duty_factor"])
+  err_sharp = np.abs(sharp - in_contact)
+  assert np.all(err < 0.03) and np.all(err_sharp < 0.3 * err) and np.all(err_sharp < 0.01)
+  assert abs(soft["relative_phase_rad"] - hard["relative_phase_rad"]) < 0.05
+  np.testing.assert_allclose(soft["step_length_m"], hard["step_length_m"], rtol=0.05)
+  # whole stance (soft) vs its middle half (hard): the toe moves with the belt in both
+  np.testing.assert_allclose(soft["stance_toe_speed_ratio"],
+                             [hard["stance_toe_speed_ratio_left"],
+                              hard["stance_toe_speed_ratio_right"]], atol=0.06)
+  ds = {k: float(v) for k, v in O.double_support(out, 1.0, 1).items()}
+  assert abs(ds["e_t_s"]) < 0.005  # tied belts: symmetric double support
