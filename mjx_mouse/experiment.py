@@ -32,6 +32,7 @@ _SCHEMA = {
     "protocol": PROTOCOL_SCHEMA,
     "runs": {"ratio": list, "cerebellum": list},
     "cerebellum": {"alpha": float, "y_max": float, "signed_ds": bool, "e_max": float},
+    "controller": {"file": str},  # optional: a controller TOML instead of models/controller.toml
 }
 
 
@@ -89,7 +90,12 @@ def check_protocol(p: dict) -> None:
 def load_config(path: str | Path) -> dict:
   """Reads and validates an experiment TOML; raises ConfigError naming key, value, allowed."""
   raw, _ = read_toml(path)
-  check_tables(raw, _SCHEMA, optional={"cerebellum.e_max"})  # no e_max: the linear rule
+  check_tables(raw, _SCHEMA, optional={"cerebellum.e_max", "controller.file"})  # no e_max: linear
+  if "controller" in raw:  # e.g. the tuned.toml of `mjx-mouse tune`; relative to the config
+    f = Path(raw["controller"].get("file", ""))
+    f = f if f.is_absolute() or f.is_file() else Path(path).parent / f
+    _check(f.is_file(), "controller.file", raw["controller"].get("file"), "no such file")
+    raw["controller"]["file"] = str(f)
   p, c, r = raw["protocol"], raw["cerebellum"], raw["runs"]
   check_protocol(p)
   _check(c["alpha"] >= 0, "cerebellum.alpha", c["alpha"], "must be >= 0")
@@ -146,7 +152,7 @@ def period_labels(t_td: np.ndarray, t_lo: np.ndarray, t_split: float, t_post: fl
 def run_experiment(cfg: dict, progress=print) -> dict:
   """Runs every run of ``cfg`` in one batch; returns labels, strides, summary rows, timing."""
   hl = model.load()
-  base, sim = P.default_params()
+  base, sim = P.default_params(controller_file=cfg.get("controller", {}).get("file"))
   labels, batch = build_runs(cfg, base)
   pr = cfg["protocol"]
   sc = R.SimConfig.from_table(sim, duration=pr["duration_s"], record_every=0)

@@ -283,3 +283,14 @@ def test_soft_gait_terms_match_the_hard_summary_of_the_same_trajectory(hindlimb,
                               hard["stance_toe_speed_ratio_right"]], atol=0.06)
   ds = {k: float(v) for k, v in O.double_support(out, 1.0, 1).items()}
   assert abs(ds["e_t_s"]) < 0.005  # tied belts: symmetric double support
+
+
+def test_experiment_config_takes_a_controller_file(tmp_path):
+  from mjx_mouse import experiment as X
+  text = (ROOT / "sweeps" / "paper.toml").read_text()
+  good = _write(tmp_path, text + '\n[controller]\nfile = "%s"\n' % (model.MODELS_DIR / "controller.toml"))
+  assert X.load_config(good)["controller"]["file"] == str(model.MODELS_DIR / "controller.toml")
+  bad = tmp_path / "bad.toml"
+  bad.write_text(text + '\n[controller]\nfile = "missing_tuned.toml"\n')
+  with pytest.raises(cli.UsageError, match="controller.file = 'missing_tuned.toml': no such file"):
+    X.load_config(bad)
