@@ -13,7 +13,7 @@ mm() { python3 -m mjx_mouse.cli "$@"; }
 for stage in "$@"; do
   SECONDS=0
   case $stage in
-    bench) mm bench --batches 1 64 1024 4096 16384 --duration 0.5 --cpu-batch 256 \
+    bench) mm bench --batches 1 256 4096 16384 --duration 0.5 --cpu-batch 256 \
              --memory-check --variant-batch 4096 --out "$OUT/bench" ;;
     variants) mm bench --kinds closed bare --batches 4096 --duration 0.5 --variant-batch 4096 \
              --variant it2:iterations=2,ls_iterations=4 --variant it1:iterations=1,ls_iterations=4 \
@@ -22,9 +22,9 @@ for stage in "$@"; do
         (cd .bench_old && PYTHONPATH=/tmp/site python3 -m mjx_mouse.cli bench --kinds closed \
           --batches 4096 --duration 0.5 --out "$OUT/before")
         mm bench --kinds closed --batches 4096 --duration 0.5 --out "$OUT/after" ;;
-    check) mm sweep benchmarks/gpu_check.toml --no-progress && cp runs/gpu_check/dataset.nc "$OUT/gpu_check.nc" ;;
-    sweep512) mm sweep sweeps/ratio_x_learning_rate.toml && mm summarize runs/ratio_x_learning_rate | tail -5 ;;
-    sweep4096) mm sweep sweeps/ratio_x_learning_rate_4096.toml && mm summarize runs/ratio_x_learning_rate_4096 | tail -3 ;;
+    check) rm -rf runs/gpu_check; mm sweep benchmarks/gpu_check.toml --no-progress && cp runs/gpu_check/dataset.nc "$OUT/gpu_check.nc" ;;
+    sweep512) rm -rf runs/ratio_x_learning_rate; mm sweep sweeps/ratio_x_learning_rate.toml && mm summarize runs/ratio_x_learning_rate | tail -5 ;;
+    sweep4096) rm -rf runs/ratio_x_learning_rate_4096; mm sweep sweeps/ratio_x_learning_rate_4096.toml && mm summarize runs/ratio_x_learning_rate_4096 | tail -3 ;;
   esac
   echo "STAGE $stage: rc=$? wall ${SECONDS} s"
 done

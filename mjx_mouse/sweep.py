@@ -285,6 +285,17 @@ def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int 
   return assemble(cfg, out, pl, tag=str(index))
 
 
+def _package_version() -> str:
+  """Installed version, else the source tree's pyproject.toml (package on PYTHONPATH only)."""
+  import importlib.metadata as md
+  import tomllib
+  try:
+    return md.version("mjx-mouse")
+  except md.PackageNotFoundError:
+    pp = Path(__file__).resolve().parent.parent / "pyproject.toml"
+    return tomllib.loads(pp.read_text())["project"]["version"] + " (not installed)"
+
+
 def _git_commit() -> str:
   try:
     return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
@@ -295,8 +306,6 @@ def _git_commit() -> str:
 
 def assemble(cfg: dict, out: Path, pl: dict, tag: str = "0") -> Path:
   """All chunk files -> ``dataset.nc`` (netCDF via scipy) with labelled dims and attrs."""
-  import importlib.metadata as md
-
   import mujoco
   import xarray as xr
   names = list(cfg["axes"])
@@ -323,7 +332,7 @@ def assemble(cfg: dict, out: Path, pl: dict, tag: str = "0") -> Path:
   ds = xr.Dataset(data, coords=coords)
   ds["status"].attrs["meaning"] = ", ".join(f"{i} = {s}" for i, s in enumerate(STATUS))
   ds.attrs.update({
-      "config": cfg["text"], "mjx_mouse_version": md.version("mjx-mouse"),
+      "config": cfg["text"], "mjx_mouse_version": _package_version(),
       "git_commit": _git_commit(), "jax_version": jax.__version__,
       "mujoco_version": mujoco.__version__, "device": str(jax.devices()[0].device_kind),
       "timestep_s": pl["hindlimb"].timestep, "muscle_substeps": pl["sim"].muscle_substeps,
