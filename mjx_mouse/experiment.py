@@ -87,15 +87,27 @@ def check_protocol(p: dict) -> None:
   _check(p["fast_side"] in ("left", "right"), "protocol.fast_side", p["fast_side"], "'left' or 'right'")
 
 
+def resolve_controller(raw: dict, path: str | Path) -> None:
+  """An optional ``[controller] file`` (e.g. the tuned.toml of `mjx-mouse tune`), relative to
+  the config's directory, made absolute in place; ConfigError if it does not load."""
+  if "controller" not in raw:
+    return
+  given = raw["controller"].get("file", "")
+  f = Path(given)
+  f = f if f.is_absolute() or f.is_file() else Path(path).parent / f
+  _check(f.is_file(), "controller.file", given, "no such file")
+  try:
+    P.default_params(controller_file=f)
+  except (ValueError, KeyError, TypeError) as e:
+    raise ConfigError(f"controller.file = {given!r}: not a valid controller file ({e})") from None
+  raw["controller"]["file"] = str(f)
+
+
 def load_config(path: str | Path) -> dict:
   """Reads and validates an experiment TOML; raises ConfigError naming key, value, allowed."""
   raw, _ = read_toml(path)
   check_tables(raw, _SCHEMA, optional={"cerebellum.e_max", "controller.file"})  # no e_max: linear
-  if "controller" in raw:  # e.g. the tuned.toml of `mjx-mouse tune`; relative to the config
-    f = Path(raw["controller"].get("file", ""))
-    f = f if f.is_absolute() or f.is_file() else Path(path).parent / f
-    _check(f.is_file(), "controller.file", raw["controller"].get("file"), "no such file")
-    raw["controller"]["file"] = str(f)
+  resolve_controller(raw, path)
   p, c, r = raw["protocol"], raw["cerebellum"], raw["runs"]
   check_protocol(p)
   _check(c["alpha"] >= 0, "cerebellum.alpha", c["alpha"], "must be >= 0")

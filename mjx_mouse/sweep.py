@@ -23,7 +23,7 @@ import numpy as np
 
 from mjx_mouse import gait, model, params as P, protocol, rollout as R
 from mjx_mouse.experiment import (PROTOCOL_SCHEMA, ConfigError, _check, check_protocol,
-                                  check_tables, read_toml)
+                                  check_tables, read_toml, resolve_controller)
 
 STATUS = ("ok", "diverged", "no_gait", "buffer_overflow")
 NO_GAIT_S = 1.0  # a leg without touchdown for this long (s) means the gait broke down
@@ -44,7 +44,8 @@ RANGES = {
 ALLOW_INF = {"cerebellum.e_max"}  # inf = the paper's linear learning rule
 _TABLES = {"sweep": {"name": str, "output": str, "chunk_memory_mb": float},
            "protocol": PROTOCOL_SCHEMA, "fixed": None, "axes": None,
-           "sim": {"timestep_s": float, "muscle_substeps": int, "scan_unroll": int}}
+           "sim": {"timestep_s": float, "muscle_substeps": int, "scan_unroll": int},
+           "controller": {"file": str}}
 _SIM_OPTIONAL = {f"sim.{k}" for k in _TABLES["sim"]}
 MAX_TIMESTEP_S = 2e-3  # above this the contact and muscle integration are not resolved
 
@@ -91,12 +92,18 @@ def _check_value(name: str, value, base: P.Params):
     _check(bool(np.all((arr >= lo) & (arr <= hi))), name, value, f"allowed range [{lo}, {hi}]")
 
 
+def _defaults(raw: dict):
+  """(Params, [sim] table) of the config's controller file (default models/controller.toml)."""
+  return P.default_params(controller_file=raw.get("controller", {}).get("file"))
+
+
 def load_config(path: str | Path) -> dict:
   """Reads and validates a sweep TOML (errors name the key, the value and what is allowed)."""
   raw, text = read_toml(path)
   for t in ("sweep", "protocol", "axes"):
     _check(t in raw, t, None, "required table")
-  check_tables(raw, _TABLES, optional={"sweep.chunk_memory_mb"} | _SIM_OPTIONAL)
+  check_tables(raw, _TABLES, optional={"sweep.chunk_memory_mb", "controller.file"} | _SIM_OPTIONAL)
+  resolve_controller(raw, path)
   check_protocol(raw["protocol"])
   sim = raw.get("sim", {})
   if "timestep_s" in sim:
@@ -107,7 +114,7 @@ def load_config(path: str | Path) -> dict:
       _check(sim[k] >= 1, f"sim.{k}", sim[k], "must be an integer >= 1")
   mb = raw["sweep"].get("chunk_memory_mb", 1024.0)
   _check(mb > 0, "sweep.chunk_memory_mb", mb, "must be > 0")
-  base, _ = P.default_params()
+  base, _ = _defaults(raw)
   for k, v in raw.get("fixed", {}).items():
     _check_value(k, v, base)
   axes = {}
@@ -122,7 +129,7 @@ def load_config(path: str | Path) -> dict:
 
 def base_params(cfg: dict) -> P.Params:
   """Default params with the config's protocol and fixed overrides."""
-  base, _ = P.default_params()
+  base, _ = _defaults(cfg["raw"])
   pr = cfg["raw"]["protocol"]
   base = base._replace(protocol=protocol.split_belt(
       pr["base_speed_m_per_min"] * P.M_PER_MIN, 1.0, pr["t_split_s"], pr["t_post_s"],
@@ -158,7 +165,7 @@ def simulation(cfg: dict) -> tuple[model.Hindlimb, R.SimConfig]:
   """The model (with the config's ``sim.timestep_s``) and the static simulation settings."""
   over = dict(cfg["raw"].get("sim", {}))
   hl = model.load(timestep=over.pop("timestep_s", None))
-  _, sim = P.default_params()
+  _, sim = _defaults(cfg["raw"])
   return hl, R.SimConfig.from_table(sim, duration=cfg["raw"]["protocol"]["duration_s"], **over)
 
 

@@ -217,3 +217,19 @@ def test_sweep_plots(full_run, tmp_path):
   assert (tmp_path / "heat.png").stat().st_size > 5000
   assert (tmp_path / "lines.pdf").exists()
   assert "tau_adapt_strides" in ds
+
+
+def test_controller_file_sets_the_base_parameters(tmp_path):
+  """A [controller] file (e.g. tune's tuned.toml) replaces models/controller.toml for every
+  cell; a missing or broken one is refused before anything is compiled."""
+  from mjx_mouse import model, params as P
+  src = (model.MODELS_DIR / "controller.toml").read_text()
+  assert "omega = 19.0" in src
+  (tmp_path / "ctl.toml").write_text(src.replace("omega = 19.0", "omega = 17.5"))
+  cfg = S.load_config(_config(tmp_path, **{"[fixed]": '[controller]\nfile = "ctl.toml"\n[fixed]'}))
+  assert float(P.get(S.base_params(cfg), "cpg.omega")) == 17.5
+  with pytest.raises(X.ConfigError, match="controller.file = 'nope.toml': no such file"):
+    S.load_config(_config(tmp_path, name="b", **{"[fixed]": '[controller]\nfile = "nope.toml"\n[fixed]'}))
+  (tmp_path / "bad.toml").write_text("[cpg]\nomega = 1.0\n")
+  with pytest.raises(X.ConfigError, match="controller.file = 'bad.toml': not a valid controller"):
+    S.load_config(_config(tmp_path, name="c", **{"[fixed]": '[controller]\nfile = "bad.toml"\n[fixed]'}))
