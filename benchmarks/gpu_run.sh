@@ -15,7 +15,7 @@ for stage in "$@"; do
   case $stage in
     bench) mm bench --batches 1 256 4096 16384 --duration 0.5 --cpu-batch 256 \
              --memory-check --variant-batch 4096 --out "$OUT/bench" ;;
-    variants) mm bench --kinds closed bare --batches 4096 --duration 0.5 --variant-batch 4096 \
+    variants) mm bench --kinds closed replay --batches 4096 --duration 0.5 --variant-batch 4096 \
              --variant it2:iterations=2,ls_iterations=4 --variant it1:iterations=1,ls_iterations=4 \
              --variant ms4:muscle_substeps=4 --variant u4:unroll=4 --out "$OUT/variants" ;;
     ab) # before/after of a code change, same machine: .bench_old holds the previous package

@@ -6,7 +6,9 @@ Three numbers, in simulated env-steps per second (one step = one physics timeste
   recorder, belts, ``mjx.step``) in ``lax.scan``, vmapped over a batch of parameter sets on a
   1.5x split-belt protocol;
 - ``bare``: ``mjx.step`` alone on the same model and contact pairs, belts driven the same way,
-  with open-loop applied joint torques (the ceiling the controller can approach);
+  with open-loop applied joint torques;
+- ``replay``: ``mjx.step`` alone replaying the closed loop's own torques and belt speeds, so the
+  physics follows the same trajectories (the ceiling the controller can approach);
 - ``mujoco_c``: native MuJoCo C (``mujoco.rollout``, all host threads) on the same model with
   the same open-loop torques (what a user without a GPU gets at best).
 
@@ -103,8 +105,8 @@ def _time(fn, args, repeats: int) -> float:
   return best
 
 
-def closed_loop(b: int, duration: float, v: Variant = Variant(), repeats: int = 1) -> dict:
-  """Closed-loop rollout of ``b`` worlds for ``duration`` s of simulated time."""
+def _closed_setup(b: int, duration: float, v: Variant):
+  """Model, static config, step count and a batch of ``b`` parameter sets (1.5x split)."""
   hl = load_hindlimb(v)
   base, sim = P.default_params()
   base = base._replace(protocol=protocol.split_belt(0.1, 1.5, 0.1 * duration, 1e6),
@@ -113,8 +115,12 @@ def closed_loop(b: int, duration: float, v: Variant = Variant(), repeats: int = 
   if v.muscle_substeps is not None:
     over["muscle_substeps"] = v.muscle_substeps
   cfg = R.SimConfig.from_table(sim, **over)
-  n = cfg.n_steps(hl.timestep)
-  batch = _batch(base, b)
+  return hl, cfg, cfg.n_steps(hl.timestep), _batch(base, b)
+
+
+def closed_loop(b: int, duration: float, v: Variant = Variant(), repeats: int = 1) -> dict:
+  """Closed-loop rollout of ``b`` worlds for ``duration`` s of simulated time."""
+  hl, cfg, n, batch = _closed_setup(b, duration, v)
   t0 = time.perf_counter()
   fn = jax.jit(jax.vmap(functools.partial(R.rollout, hl, cfg))).lower(batch).compile()
   t_compile = time.perf_counter() - t0
@@ -158,6 +164,45 @@ def bare_mjx(b: int, duration: float, v: Variant = Variant(), repeats: int = 1) 
   return {"kind": "bare", "variant": v.name, "batch": b, "steps": n, "compile_s": t_compile,
           "run_s": t_run, "steps_per_s": b * n / t_run, "bytes_per_sim": _memory(fn, b),
           "finite": int(np.sum(np.all(np.isfinite(np.asarray(fn(phases))), -1)))}
+
+
+def replay_mjx(b: int, duration: float, v: Variant = Variant(), repeats: int = 1) -> dict:
+  """Bare ``mjx.step`` replaying the closed loop's own applied torques and belt speeds: the
+  physics of exactly the closed-loop trajectories without the controller (the fair ceiling).
+
+  The closed loop runs once (untimed) to record the torques, (b, steps, nv) floats in memory.
+  """
+  hl, cfg, n, batch = _closed_setup(b, duration, v)
+
+  def record(p):
+    def one(s, _):
+      s, _ = R.step(hl, cfg, p, s)
+      return s, s.data.qfrc_applied
+    s, qfrc = jax.lax.scan(one, R.init(hl, p, cfg), None, length=n)
+    return s.data.qpos, qfrc
+
+  qpos_closed, qfrc = jax.block_until_ready(jax.jit(jax.vmap(record))(batch))
+
+  def run(p, qfrc):
+    def one(d, inp):
+      i, q = inp
+      t = i.astype(jnp.float32) * hl.timestep
+      d = model.drive_belts(hl, d.replace(qfrc_applied=q), R.belt_speed(p, t))
+      return model.mjx.step(hl.mjx_model, d), None
+    d, _ = jax.lax.scan(one, model.initial_data(hl), (jnp.arange(n), qfrc), unroll=v.unroll)
+    return d.qpos
+
+  t0 = time.perf_counter()
+  fn = jax.jit(jax.vmap(run)).lower(batch, qfrc).compile()
+  t_compile = time.perf_counter() - t0
+  t_run = _time(fn, (batch, qfrc), repeats)
+  qpos = np.asarray(fn(batch, qfrc))
+  joints = hl.joint_qpos.reshape(-1)  # belts are re-centred: compare the joints
+  return {"kind": "replay", "variant": v.name, "batch": b, "steps": n, "compile_s": t_compile,
+          "run_s": t_run, "steps_per_s": b * n / t_run, "bytes_per_sim": _memory(fn, b),
+          "finite": int(np.sum(np.all(np.isfinite(qpos), -1))),
+          "max_joint_diff_rad": float(np.max(np.abs(qpos[:, joints] -
+                                                    np.asarray(qpos_closed)[:, joints])))}
 
 
 def mujoco_c(b: int, duration: float, nthread: int | None = None, repeats: int = 1) -> dict:
@@ -236,12 +281,13 @@ def plot(rows: list[dict], env: dict, stem: Path) -> Path:
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
   fig, ax = plt.subplots(figsize=(6, 4))
-  for kind, style in (("closed", "o-"), ("bare", "s--"), ("mujoco_c", "^:")):
+  for kind, style in (("closed", "o-"), ("replay", "d-."), ("bare", "s--"), ("mujoco_c", "^:")):
     rs = sorted((r for r in rows if r["kind"] == kind and
                  (r["variant"] == "default" or kind == "mujoco_c")), key=lambda r: r["batch"])
     if rs:
       ax.plot([r["batch"] for r in rs], [r["steps_per_s"] for r in rs], style,
-              label={"closed": "closed loop (MJX)", "bare": "bare MJX physics",
+              label={"closed": "closed loop (MJX)", "bare": "bare MJX, open-loop torques",
+                     "replay": "bare MJX replaying the closed loop's torques",
                      "mujoco_c": f"MuJoCo C, {env['host_cpus']} CPU threads"}[kind])
   ax.set_xscale("log", base=2)
   ax.set_yscale("log")

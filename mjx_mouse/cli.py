@@ -210,6 +210,8 @@ def cmd_bench(args) -> int:
     for b in (batches if v.name == "default" else [args.variant_batch]):
       if "bare" in kinds:
         add(B.bare_mjx(b, args.duration, v, args.repeats))
+      if "replay" in kinds:
+        add(B.replay_mjx(b, args.duration, v, args.repeats))
       if "closed" in kinds:
         add(B.closed_loop(b, args.duration, v, args.repeats))
   if args.memory_check and "closed" in kinds:
@@ -377,8 +379,8 @@ def build_parser() -> argparse.ArgumentParser:
   b.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16],
                  help="batch sizes for the default variant (default 1 4 16)")
   b.add_argument("--duration", type=float, default=0.25, help="simulated s per world (0.25)")
-  b.add_argument("--kinds", nargs="+", default=["closed", "bare", "mujoco_c"],
-                 choices=["closed", "bare", "mujoco_c"])
+  b.add_argument("--kinds", nargs="+", default=["closed", "replay", "bare", "mujoco_c"],
+                 choices=["closed", "replay", "bare", "mujoco_c"])
   b.add_argument("--cpu-batch", type=int, default=64, help="worlds for the MuJoCo C baseline")
   b.add_argument("--variant", action="append", default=[], metavar="NAME:K=V,...",
                  help="extra settings to time at --variant-batch, e.g. "

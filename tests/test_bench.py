@@ -28,3 +28,11 @@ def test_bad_variant_is_refused(capsys):
   assert cli.main(["bench", "--variant", "x:solver=2"]) == 2
   assert "--variant" in capsys.readouterr().err
   assert cli.main(["bench", "--batches", "0"]) == 2
+
+
+def test_replay_follows_the_closed_loop_trajectory():
+  """The replay ceiling is the same physics: replaying the closed loop's torques and belt
+  speeds lands on the closed loop's joint angles (0.05 s, through touchdowns at the start)."""
+  r = B.replay_mjx(2, 0.05)
+  assert r["finite"] == 2 and r["steps_per_s"] > 0
+  assert r["max_joint_diff_rad"] < 1e-4, r["max_joint_diff_rad"]
