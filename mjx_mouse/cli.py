@@ -299,8 +299,8 @@ def cmd_render(args) -> int:
     if t_post <= t_split:
       raise UsageError(f"--t-post = {t_post!r}: must be above --t-split = {t_split!r}")
     on = (args.cerebellum or "on") == "on"
-    alpha = 0.3 if args.alpha is None else args.alpha
-    if not (math.isfinite(alpha) and 0.0 <= alpha <= 100.0):
+    alpha = args.alpha  # None: the controller file's
+    if alpha is not None and not (math.isfinite(alpha) and 0.0 <= alpha <= 100.0):
       raise UsageError(f"--alpha = {alpha!r}: must be in [0, 100] rad/s")
     side = 0 if (args.fast_side or "right") == "left" else 1
     params = RD.protocol_params(kind, speed, ratio, t_split, t_post, on, alpha, side)
@@ -400,7 +400,7 @@ def build_parser() -> argparse.ArgumentParser:
   v.add_argument("--t-split", type=float, default=None, help="split onset, s (2)")
   v.add_argument("--t-post", type=float, default=None, help="back to tied belts, s (after --end)")
   v.add_argument("--cerebellum", choices=["on", "off"], default=None, help="learning (on)")
-  v.add_argument("--alpha", type=float, default=None, help="learning rate alpha*, rad/s (0.3)")
+  v.add_argument("--alpha", type=float, default=None, help="learning rate alpha*, rad/s (default: models/controller.toml's)")
   v.add_argument("--fast-side", choices=["left", "right"], default=None, help="fast belt (right)")
   v.add_argument("--sweep", default=None, metavar="RESULTS",
                  help="re-simulate one cell of this sweep result (directory or dataset.nc)")

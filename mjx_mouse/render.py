@@ -337,8 +337,9 @@ def render_video(params, stem: str | Path, t_start: float, t_end: float, fps: fl
 # --- Parameters: a protocol, or one cell of a sweep result --------------------------------------
 
 def protocol_params(kind: str, speed_m_per_min: float, ratio: float, t_split: float,
-                    t_post: float, cerebellum: bool, alpha: float, fast_side: int = 1):
-  """Default params with a tied or split-belt protocol (speeds m/min, times s, alpha rad/s)."""
+                    t_post: float, cerebellum: bool, alpha: float | None, fast_side: int = 1):
+  """Default params with a tied or split-belt protocol (speeds m/min, times s, alpha rad/s;
+  None = the controller file's)."""
   import jax.numpy as jnp
 
   from mjx_mouse import params as P, protocol
@@ -346,7 +347,9 @@ def protocol_params(kind: str, speed_m_per_min: float, ratio: float, t_split: fl
   v = speed_m_per_min * P.M_PER_MIN
   prot = (protocol.tied(v) if kind == "tied"
           else protocol.split_belt(v, ratio, t_split, t_post, fast_side))
-  cb = base.cerebellum._replace(enabled=jnp.asarray(bool(cerebellum)), alpha=jnp.float32(alpha))
+  cb = base.cerebellum._replace(enabled=jnp.asarray(bool(cerebellum)))
+  if alpha is not None:
+    cb = cb._replace(alpha=jnp.float32(alpha))
   return base._replace(protocol=prot, cerebellum=cb)
 
 
