@@ -31,6 +31,7 @@ class CerebellumParams(NamedTuple):
   y_max: jax.Array    # () rad, bound on |y|
   signed: jax.Array   # () bool, signed DS (Appendix A; negative = both feet up) instead of 0
   e_max: jax.Array = float("inf")  # () s, saturation of the olivary error (inf = linear rule)
+  y0: jax.Array | None = None  # (2,) rad, initial output (left, right); None = zeros
 
 
 class CerebellumState(NamedTuple):
@@ -43,9 +44,11 @@ class CerebellumState(NamedTuple):
 
 
 def init(params: CerebellumParams) -> CerebellumState:
-  del params  # Unused.
+  """Initial state; y starts at ``params.y0`` (e.g. tuned knobs), clipped to +/- y_max."""
+  y = jnp.zeros(2) if params.y0 is None else jnp.clip(
+      jnp.broadcast_to(jnp.asarray(params.y0, jnp.float32), (2,)), -params.y_max, params.y_max)
   return CerebellumState(ds=jnp.zeros(2), have_ds=jnp.zeros(2, bool),
-                         pending=jnp.zeros(2, bool), e_t=jnp.float32(0.0), y=jnp.zeros(2),
+                         pending=jnp.zeros(2, bool), e_t=jnp.float32(0.0), y=y,
                          n_updates=jnp.int32(0))
 
 

@@ -137,7 +137,8 @@ def build_runs(cfg: dict, base: P.Params) -> tuple[list[dict], P.Params]:
                                                  enabled=jnp.asarray(on),
                                                  y_max=jnp.float32(cb["y_max"]),
                                                  signed=jnp.asarray(cb["signed_ds"]),
-                                                 e_max=jnp.float32(cb.get("e_max", math.inf))))
+                                                 e_max=jnp.float32(cb.get("e_max", math.inf)),
+                                                 y0=base.cerebellum.y0))
       labels.append({"ratio": float(q), "cerebellum": bool(on), "fast": fast})
       plist.append(p)
   return labels, P.stack(plist)

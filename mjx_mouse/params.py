@@ -59,7 +59,8 @@ def load_controller(path: str | Path, muscle_names: tuple[str, ...]
                                         enabled=jnp.asarray(bool(cb.get("enabled", False))),
                                         y_max=_f32(cb.get("y_max", 1.0)),
                                         signed=jnp.asarray(bool(cb.get("signed_ds", True))),
-                                        e_max=_f32(cb.get("e_max", float("inf"))))
+                                        e_max=_f32(cb.get("e_max", float("inf"))),
+                                        y0=_f32(np.broadcast_to(cb.get("y0", 0.0), (2,))))
   return params, cparams, raw.get("sim", {})
 
 

@@ -39,7 +39,7 @@ RANGES = {
     "protocol.fast_side": (0, 1), "cerebellum.alpha": (0.0, 100.0),
     "cerebellum.y_max": (1e-6, 10.0), "cpg.omega": (1e-3, 200.0), "cpg.k_phi": (0.0, 200.0),
     "cpg.hip_threshold": (-1.0, 1.0), "muscle.f_max": (0.0, 100.0),
-    "cerebellum.e_max": (1e-6, math.inf),
+    "cerebellum.e_max": (1e-6, math.inf), "cerebellum.y0": (-10.0, 10.0),
 }
 ALLOW_INF = {"cerebellum.e_max"}  # inf = the paper's linear learning rule
 _TABLES = {"sweep": {"name": str, "output": str, "chunk_memory_mb": float},

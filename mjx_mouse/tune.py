@@ -315,8 +315,9 @@ def controller_text(params, knobs, muscle_names, header: list[str], tuned: dict)
   """A complete controller TOML (``params.load_controller`` layout) for ``params``.
 
   ``[sim]`` sets ``smooth_pulses = true`` (the pulses the parameters were tuned with); the
-  ``[tuned]`` table records the tuning (and the per-leg knobs, which the controller format
-  cannot express and ``load_controller`` ignores).
+  ``[tuned]`` table records the tuning and the per-leg knobs; ``knob.y`` is also written as
+  the cerebellum's initial output ``y0`` (held when learning is off), while the flexion and
+  E1 knobs have no controller-file equivalent and are only recorded.
   """
   c, cb = params.cpg, params.cerebellum
   lines = [f"# {h}" for h in header] + ["", "[cpg]"]
@@ -331,12 +332,13 @@ def controller_text(params, knobs, muscle_names, header: list[str], tuned: dict)
             f"signed_ds = {str(bool(cb.signed)).lower()}"]
   if math.isfinite(float(getattr(cb, "e_max", math.inf))):
     lines.append(f"e_max = {_fmt(cb.e_max)}")
+  lines.append(f"y0 = {_fmt(knobs.y)}  # rad (left, right): the tuned knob.y as initial output")
   lines += ["", "[sim]",
             "muscle_substeps = 8", "contact_threshold = 1e-05",
             "smooth_pulses = true  # tuned with smooth pulses", "", "[tuned]"]
   for k, v in tuned.items():
     lines.append(f"{k} = {json.dumps(v) if isinstance(v, str) else _fmt(v)}")
-  lines += [f"knob_{k} = {_fmt(getattr(knobs, k))}  # rad (left, right); not read by run"
+  lines += [f"knob_{k} = {_fmt(getattr(knobs, k))}  # rad (left, right); record only"
             for k in knobs._fields]
   return "\n".join(lines) + "\n"
 

@@ -16,9 +16,10 @@ DT = 1e-3
 SLOW, FAST = 0, 1
 
 
-def _run(contacts, alpha=0.0, enabled=False, signed=False):
+def _run(contacts, alpha=0.0, enabled=False, signed=False, y0=None):
   p = cb.CerebellumParams(alpha=jnp.float32(alpha), enabled=jnp.asarray(enabled),
-                          y_max=jnp.float32(1.0), signed=jnp.asarray(signed))
+                          y_max=jnp.float32(1.0), signed=jnp.asarray(signed),
+                          y0=None if y0 is None else jnp.asarray(y0, jnp.float32))
 
   def body(carry, inp):
     rec, s = carry
@@ -129,3 +130,23 @@ def test_saturating_teaching_signal():
   y = cb.update(jnp.zeros(2), jnp.float32(0.5), jnp.float32(0.3), jnp.int32(SLOW),
                 jnp.int32(FAST), jnp.float32(1.0), jnp.float32(0.01))
   np.testing.assert_allclose(y, [-0.003, 0.003], rtol=1e-5)
+
+
+def test_initial_output_y0_from_the_controller_file(tmp_path):
+  """[cerebellum] y0 (e.g. tune's knob.y) is the initial y, clipped to y_max; absent -> 0."""
+  from mjx_mouse import model, params as P
+  src = (model.MODELS_DIR / "controller.toml").read_text()
+  base, _ = P.default_params()
+  np.testing.assert_array_equal(cb.init(base.cerebellum).y, [0.0, 0.0])
+  f = tmp_path / "c.toml"
+  f.write_text(src.replace("[cerebellum]\n", "[cerebellum]\ny0 = [-0.25, 1.5]\n"))
+  p, _ = P.default_params(controller_file=f)
+  np.testing.assert_allclose(p.cerebellum.y0, [-0.25, 1.5])
+  np.testing.assert_allclose(cb.init(p.cerebellum).y, [-0.25, 1.0])  # y_max = 1
+  # held when learning is off; the start of learning when it is on
+  seq = _sequence([(20, 1, 1), (10, 1, 0), (20, 1, 1), (10, 0, 1), (5, 1, 1), (10, 1, 0)])
+  s, _ = _run(seq, alpha=0.5, y0=[-0.25, 0.5])
+  np.testing.assert_array_equal(s.y, np.float32([-0.25, 0.5]))
+  s, _ = _run(seq, alpha=0.5, enabled=True, y0=[-0.25, 0.5])
+  assert int(s.n_updates) >= 1 and not np.allclose(s.y, [-0.25, 0.5])
+  np.testing.assert_allclose(np.asarray(s.y).sum(), 0.25, atol=1e-6)  # updates are +/- pairs
