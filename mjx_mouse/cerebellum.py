@@ -45,10 +45,11 @@ class CerebellumState(NamedTuple):
 
 def init(params: CerebellumParams) -> CerebellumState:
   """Initial state; y starts at ``params.y0`` (e.g. tuned knobs), clipped to +/- y_max."""
-  y = jnp.zeros(2) if params.y0 is None else jnp.clip(
-      jnp.broadcast_to(jnp.asarray(params.y0, jnp.float32), (2,)), -params.y_max, params.y_max)
-  return CerebellumState(ds=jnp.zeros(2), have_ds=jnp.zeros(2, bool),
-                         pending=jnp.zeros(2, bool), e_t=jnp.float32(0.0), y=y,
+  dtype = jnp.asarray(params.y_max).dtype  # float32, or float64 for an x64 run
+  y = jnp.zeros(2, dtype) if params.y0 is None else jnp.clip(
+      jnp.broadcast_to(jnp.asarray(params.y0, dtype), (2,)), -params.y_max, params.y_max)
+  return CerebellumState(ds=jnp.zeros(2, dtype), have_ds=jnp.zeros(2, bool),
+                         pending=jnp.zeros(2, bool), e_t=jnp.zeros((), dtype), y=y,
                          n_updates=jnp.int32(0))
 
 

@@ -41,12 +41,13 @@ class RecorderState(NamedTuple):
   overflow: jax.Array     # () bool
 
 
-def init(max_strides: int) -> RecorderState:
-  nan = jnp.full((2, max_strides), NAN, jnp.float32)
+def init(max_strides: int, dtype=jnp.float32) -> RecorderState:
+  """Empty buffers of ``max_strides`` strides per leg; times and positions in ``dtype``."""
+  nan = jnp.full((2, max_strides), NAN, dtype)
   z2 = jnp.zeros(2, jnp.int32)
-  never = jnp.full(2, -jnp.inf)
-  return RecorderState(contact=jnp.zeros(2, bool), pending=z2, pending_t=jnp.zeros(2),
-                       pending_x=jnp.zeros((2, 2)), last_td=never, last_lo=never, n_td=z2, n_lo=z2, td_t=nan, td_x=nan,
+  never = jnp.full(2, -jnp.inf, dtype)
+  return RecorderState(contact=jnp.zeros(2, bool), pending=z2, pending_t=jnp.zeros(2, dtype),
+                       pending_x=jnp.zeros((2, 2), dtype), last_td=never, last_lo=never, n_td=z2, n_lo=z2, td_t=nan, td_x=nan,
                        td_x_other=nan, lo_t=nan, lo_x=nan, ds=nan, e_t=nan, y=nan,
                        overflow=jnp.asarray(False))
 

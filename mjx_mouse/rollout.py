@@ -103,7 +103,7 @@ def init(hl: Hindlimb, params: Params, cfg: SimConfig | None = None) -> State:
   return State(data=d, muscle=ms, cpg=cs, step=jnp.int32(0), finite=jnp.asarray(True),
                n_resets=jnp.zeros(2, jnp.int32), contact=jnp.zeros(2, bool),
                cerebellum=cerebellum.init(params.cerebellum),
-               recorder=recorder.init(cfg.max_strides))
+               recorder=recorder.init(cfg.max_strides, d.qpos.dtype))
 
 
 def belt_speed(params: Params, t: jax.Array) -> jax.Array:

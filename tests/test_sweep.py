@@ -113,12 +113,37 @@ def _single_vs_batched(full_run):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "issue target not met: batched and unbatched float32 kernels differ by rounding, and over "
-    "a 5 s cell with learning single touchdowns drift by up to 4 steps (1.0 ms measured)"))
+    "issue target not met in float32: batched and unbatched kernels differ by rounding, and "
+    "over a 5 s cell with learning single touchdowns drift by up to 6 steps (1.5 ms measured); "
+    "in float64 they are identical (test_in_float64_each_cell_equals_its_single_run_exactly)"))
 def test_each_cell_equals_a_single_run_within_one_timestep(full_run):
   dt_max, dm_max, n = _single_vs_batched(full_run)
   assert n > 80
   assert dt_max <= 2.6e-4 and dm_max <= 2.6e-4, (dt_max, dm_max)
+
+
+@pytest.mark.slow
+def test_in_float64_each_cell_equals_its_single_run_exactly(full_run):
+  """The float32 drift above is rounding amplified at contact events, not a batching error:
+  in float64 the batched cells and the single runs give identical touchdown times (every
+  event of the 5 s cells with learning)."""
+  from mjx_mouse import params as P, tuning
+  cfg, _ = full_run
+  pl = S.plan(cfg)
+  with jax.enable_x64(True):
+    hl = tuning.load_hindlimb(x64=True)
+    ps = [tuning.cast(S.cell_params(cfg, pl["base"], i), jax.numpy.float64) for i in S.cells(cfg)]
+    batched, _ = jax.jit(jax.vmap(functools.partial(R.rollout, hl, pl["sim"])))(P.stack(ps))
+    single = jax.jit(functools.partial(R.rollout, hl, pl["sim"]))
+    n = 0
+    for c, p in enumerate(ps):
+      s1, _ = single(p)
+      assert s1.data.qpos.dtype == np.float64
+      a, b = np.asarray(s1.recorder.td_t), np.asarray(batched.recorder.td_t[c])
+      np.testing.assert_array_equal(a, b)
+      n += np.isfinite(a).sum()
+  assert not jax.config.jax_enable_x64
+  assert n > 80
 
 
 def test_resume_after_kill_gives_identical_dataset(tmp_path, full_run):
