@@ -229,6 +229,8 @@ def test_driver_reports_nonfinite_gradient_and_keeps_best_on_disk(tmp_path, monk
   from mjx_mouse import rollout as R
   assert R.SimConfig.from_table(sim).smooth_pulses is True
   assert not bool(cb.enabled)
+  # the knob.y of the best start is the cerebellum's initial output y0
+  np.testing.assert_allclose(np.asarray(cb.y0), best["x"].get("knob.y", [0.0, 0.0]), atol=1e-5)
 
 
 def test_backtracking_undoes_bad_steps_and_halves_them(tmp_path, monkeypatch):
@@ -294,3 +296,17 @@ def test_experiment_config_takes_a_controller_file(tmp_path):
   bad.write_text(text + '\n[controller]\nfile = "missing_tuned.toml"\n')
   with pytest.raises(cli.UsageError, match="controller.file = 'missing_tuned.toml': no such file"):
     X.load_config(bad)
+
+
+def test_tuned_knob_y_becomes_the_initial_cerebellar_output(tmp_path):
+  """controller_text writes knob.y as [cerebellum] y0, which the loader reads back."""
+  import jax.numpy as jnp
+  from mjx_mouse import tuning
+  base, _ = P.default_params()
+  _, names = muscles.load_params(model.MODELS_DIR / "muscles.toml")
+  z = jnp.zeros(2)
+  knobs = tuning.Knobs(y=jnp.array([-0.26, 0.36]), flexion_duration=z, e1_onset=z)
+  f = tmp_path / "tuned.toml"
+  f.write_text(TU.controller_text(base, knobs, names, ["test"], {"loss": 1.0}))
+  _, cb, _ = P.load_controller(f, names)
+  np.testing.assert_allclose(np.asarray(cb.y0), [-0.26, 0.36], atol=1e-6)
