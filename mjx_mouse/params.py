@@ -125,5 +125,7 @@ def with_tied_speed(params: Params, speed_m_per_min: float) -> Params:
 
 
 def stack(params_list: list[Params]) -> Params:
-  """Stacks parameter sets along a new leading batch axis."""
-  return jax.tree.map(lambda *xs: jnp.stack(xs), *params_list)
+  """Stacks parameter sets along a new leading batch axis (on the host, then one transfer per
+  leaf: a per-cell device op per leaf made large chunks slow to assemble)."""
+  return jax.tree.map(lambda *xs: jnp.asarray(np.stack([np.asarray(x) for x in xs])),
+                      *params_list)
