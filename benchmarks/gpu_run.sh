@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # One device call for issue 5 (see docs/performance.md): installs the carried wheels, then runs
 # the benchmark table, the GPU-vs-CPU check sweep and the full-length sweep timings.
+# Wheels (Python 3.12 on the device): pip download --no-deps --only-binary=:all:
+# --python-version 3.12 --platform manylinux_2_28_x86_64 -d .whl mujoco==3.17.0
+# mujoco-mjx==3.17.0 trimesh glfw pyopengl websockets; carry .whl (git-excluded).
 # Usage on the device machine: bash benchmarks/gpu_run.sh STAGE...  (stages: bench, check,
 # sweep512, sweep4096, variants). Output under $OUT (or runs/gpu when unset).
 set -uo pipefail
@@ -18,7 +21,9 @@ for stage in "$@"; do
     variants) mm bench --kinds closed replay --batches 4096 --duration 0.5 --variant-batch 4096 \
              --variant it2:iterations=2,ls_iterations=4 --variant it1:iterations=1,ls_iterations=4 \
              --variant ms4:muscle_substeps=4 --variant u4:unroll=4 --out "$OUT/variants" ;;
-    ab) # before/after of a code change, same machine: .bench_old holds the previous package
+    ab) # before/after of a code change, same machine: .bench_old holds the previous package,
+        # e.g. (here) git archive 3cbe32d mjx_mouse models | tar -x -C .bench_old (before the
+        # divergence-select change); carry .bench_old
         (cd .bench_old && PYTHONPATH=/tmp/site python3 -m mjx_mouse.cli bench --kinds closed \
           --batches 4096 --duration 0.5 --out "$OUT/before")
         mm bench --kinds closed --batches 4096 --duration 0.5 --out "$OUT/after" ;;
