@@ -66,15 +66,7 @@ class Variant:
 
 
 def load_hindlimb(v: Variant) -> model.Hindlimb:
-  hl = model.load(timestep=v.timestep)
-  m = hl.mj_model
-  if v.iterations is not None:
-    m.opt.iterations = v.iterations
-  if v.ls_iterations is not None:
-    m.opt.ls_iterations = v.ls_iterations
-  if v.iterations is not None or v.ls_iterations is not None:
-    hl = dataclasses.replace(hl, mjx_model=model.mjx.put_model(m))
-  return hl
+  return model.load(timestep=v.timestep, iterations=v.iterations, ls_iterations=v.ls_iterations)
 
 
 def _batch(base: P.Params, b: int) -> P.Params:

@@ -51,8 +51,10 @@ class Hindlimb:
 
 
 def load(path: str | Path | None = None, timestep: float | None = None,
-         impl: str = "jax") -> Hindlimb:
-  """Loads ``models/hindlimb.xml`` (or ``path``); ``timestep`` (s) overrides the file's."""
+         impl: str = "jax", iterations: int | None = None,
+         ls_iterations: int | None = None) -> Hindlimb:
+  """Loads ``models/hindlimb.xml`` (or ``path``); ``timestep`` (s) and the constraint solver's
+  ``iterations`` / ``ls_iterations`` override the file's (None = the file's)."""
   path = Path(path) if path is not None else MODELS_DIR / "hindlimb.xml"
   if not path.exists():
     raise FileNotFoundError(f"model file {path} does not exist")
@@ -61,6 +63,11 @@ def load(path: str | Path | None = None, timestep: float | None = None,
     if not (timestep > 0 and np.isfinite(timestep)):
       raise ValueError(f"timestep = {timestep!r}: must be a positive finite number of seconds")
     m.opt.timestep = timestep
+  for name, value in (("iterations", iterations), ("ls_iterations", ls_iterations)):
+    if value is not None:
+      if not (isinstance(value, int) and value >= 1):
+        raise ValueError(f"{name} = {value!r}: must be an integer >= 1")
+      setattr(m.opt, name, value)
   jq = np.array([[m.joint(f"{j}_{leg}").qposadr[0] for j in JOINT_NAMES] for leg in LEGS])
   jd = np.array([[m.joint(f"{j}_{leg}").dofadr[0] for j in JOINT_NAMES] for leg in LEGS])
   jr = np.array([[m.joint(f"{j}_{leg}").range for j in JOINT_NAMES] for leg in LEGS])

@@ -95,17 +95,10 @@ def load_hindlimb(iterations: int | None = None, x64: bool = False) -> Hindlimb:
 
   With ``x64`` the MJX model arrays are float64 (call inside ``jax.enable_x64(True)``).
   """
-  hl = model.load()
-  if iterations is None and not x64:
+  hl = model.load(iterations=None if iterations is None else int(iterations))
+  if not x64:
     return hl
-  m = hl.mj_model
-  if iterations is not None:
-    m.opt.iterations = int(iterations)
-  mx = mjx.put_model(m, impl="jax")
-  if x64:
-    mx = jax.tree.map(lambda a: a.astype(jnp.float64) if isinstance(a, jax.Array)
-                      and jnp.issubdtype(a.dtype, jnp.floating) else a, mx)
-  return dataclasses.replace(hl, mj_model=m, mjx_model=mx)
+  return dataclasses.replace(hl, mjx_model=cast(hl.mjx_model, jnp.float64))
 
 
 @functools.lru_cache(maxsize=8)
