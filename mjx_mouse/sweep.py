@@ -204,7 +204,7 @@ def _chunk_path(out: Path, k: int) -> Path:
 
 
 def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int | None = None,
-        process: tuple[int, int] | None = None) -> Path:
+        process: tuple[int, int] | None = None, pl: dict | None = None) -> Path:
   """Runs every missing chunk of this process's share, then, once every chunk of the sweep
   exists, assembles ``dataset.nc``; returns the dataset path (or the output directory while
   chunks are missing).
@@ -219,7 +219,7 @@ def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int 
   _check(isinstance(count, int) and count >= 1, "process count", count, "must be an integer >= 1")
   _check(isinstance(index, int) and 0 <= index < count, "process index", index,
          f"must be an integer in [0, {count})")
-  pl = plan(cfg)
+  pl = pl or plan(cfg)  # a caller that printed the plan passes it
   out = Path(cfg["raw"]["sweep"]["output"])
   (out / "chunks").mkdir(parents=True, exist_ok=True)
   marker = out / "config.toml"
