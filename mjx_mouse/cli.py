@@ -124,6 +124,15 @@ CPU_STEPS_PER_S = 3.8e4
 
 
 def cmd_sweep(args) -> int:
+  process = None
+  if args.process is not None:
+    i, _, n = args.process.partition("/")
+    if not (i.isdigit() and n.isdigit() and 0 <= int(i) < int(n)):
+      raise UsageError(f"--process = {args.process!r}: must be INDEX/COUNT with 0 <= INDEX < COUNT")
+    process = (int(i), int(n))
+  if args.distributed:  # before anything touches JAX: loading a config already creates arrays
+    import jax
+    jax.distributed.initialize()  # cluster auto-detection (SLURM, Open MPI, ...) or JAX_* env
   from mjx_mouse import sweep as S
   cfg = S.load_config(args.config)  # ConfigError is a UsageError
   enable_compilation_cache()
@@ -142,15 +151,7 @@ def cmd_sweep(args) -> int:
     else:
       print("estimated time: no calibration for this backend yet")
     return 0
-  if args.distributed:
-    jax.distributed.initialize()  # cluster auto-detection (SLURM, Open MPI, ...) or JAX_* env
-  process = None
-  if args.process is not None:
-    i, _, n = args.process.partition("/")
-    if not (i.isdigit() and n.isdigit() and 0 <= int(i) < int(n)):
-      raise UsageError(f"--process = {args.process!r}: must be INDEX/COUNT with 0 <= INDEX < COUNT")
-    process = (int(i), int(n))
-  path = S.run(cfg, resume=args.resume, progress=not args.no_progress, process=process)
+  path = S.run(cfg, resume=args.resume, progress=not args.no_progress, process=process, pl=pl)
   print(f"wrote {path}" if path.name == "dataset.nc" else
         f"this process's chunks are in {path / 'chunks'}; the dataset is assembled by the "
         "process that finishes last (or by a later --resume)")

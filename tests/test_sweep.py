@@ -192,6 +192,24 @@ def test_processes_share_the_chunks_and_the_last_assembles(tmp_path, full_run):
   assert cli.main(["sweep", str(_config(tmp_path, name="p")), "--process", "3/2"]) == 2
 
 
+def test_distributed_initialises_before_jax_is_used(tmp_path):
+  """`--distributed` must call jax.distributed.initialize() before any JAX backend use (JAX
+  refuses it afterwards, and loading a config creates arrays): a one-process job runs the
+  sweep to its dataset."""
+  path = _config(tmp_path, name="dist")
+  code = ("import socket, sys, jax\n"
+          "s = socket.socket(); s.bind(('localhost', 0)); port = s.getsockname()[1]; s.close()\n"
+          "real = jax.distributed.initialize\n"
+          "jax.distributed.initialize = lambda: real(f'localhost:{port}', 1, 0)\n"
+          "from mjx_mouse import cli\n"
+          f"rc = cli.main(['sweep', {str(path)!r}, '--distributed', '--no-progress'])\n"
+          "assert jax.process_count() == 1\n"
+          "sys.exit(rc)\n")
+  r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+  assert r.returncode == 0, r.stderr[-2000:]
+  assert "4 cells" in r.stdout and (tmp_path / "dist" / "dataset.nc").is_file()
+
+
 def test_diverging_cell_is_flagged_and_neighbours_unchanged(tmp_path):
   text = CONFIG.replace('"cerebellum.alpha" = {{ log = [0.1, 1.0, 2] }}', '"muscle.f_max" = {{ list = [1.338, 100.0] }}')
   text = text.replace("[1.5, 2.0]", "[1.5]")
