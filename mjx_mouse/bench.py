@@ -87,14 +87,27 @@ def _memory(compiled, b: int) -> float:
     return float("nan")
 
 
-def _time(fn, args, repeats: int) -> float:
-  jax.block_until_ready(fn(*args))  # warm-up
+def _time(fn, args, repeats: int):
+  """(best of ``repeats`` timed calls in s, the warm-up call's output)."""
+  out = jax.block_until_ready(fn(*args))  # warm-up
   best = float("inf")
   for _ in range(repeats):
     t0 = time.perf_counter()
     jax.block_until_ready(fn(*args))
     best = min(best, time.perf_counter() - t0)
-  return best
+  return best, out
+
+
+def _measure(kind: str, v: "Variant", b: int, n: int, fn, args, repeats: int):
+  """Compiles ``jax.jit(fn)`` for ``args`` and times it; returns (table row without
+  ``finite``, the output)."""
+  t0 = time.perf_counter()
+  compiled = jax.jit(fn).lower(*args).compile()
+  t_compile = time.perf_counter() - t0
+  t_run, out = _time(compiled, args, repeats)
+  return {"kind": kind, "variant": v.name, "batch": b, "steps": n, "compile_s": t_compile,
+          "run_s": t_run, "steps_per_s": b * n / t_run,
+          "bytes_per_sim": _memory(compiled, b)}, out
 
 
 def _closed_setup(b: int, duration: float, v: Variant):
@@ -113,14 +126,9 @@ def _closed_setup(b: int, duration: float, v: Variant):
 def closed_loop(b: int, duration: float, v: Variant = Variant(), repeats: int = 1) -> dict:
   """Closed-loop rollout of ``b`` worlds for ``duration`` s of simulated time."""
   hl, cfg, n, batch = _closed_setup(b, duration, v)
-  t0 = time.perf_counter()
-  fn = jax.jit(jax.vmap(functools.partial(R.rollout, hl, cfg))).lower(batch).compile()
-  t_compile = time.perf_counter() - t0
-  t_run = _time(fn, (batch,), repeats)
-  state, _ = fn(batch)
-  return {"kind": "closed", "variant": v.name, "batch": b, "steps": n, "compile_s": t_compile,
-          "run_s": t_run, "steps_per_s": b * n / t_run, "bytes_per_sim": _memory(fn, b),
-          "finite": int(np.sum(np.asarray(state.finite)))}
+  row, (state, _) = _measure("closed", v, b, n, jax.vmap(functools.partial(R.rollout, hl, cfg)),
+                             (batch,), repeats)
+  return {**row, "finite": int(np.sum(np.asarray(state.finite)))}
 
 
 def open_loop_torque(hl: model.Hindlimb, t):
@@ -148,14 +156,8 @@ def bare_mjx(b: int, duration: float, v: Variant = Variant(), repeats: int = 1) 
     d, _ = jax.lax.scan(one, d, jnp.arange(n), unroll=v.unroll)
     return d.qpos
 
-  phases = jnp.linspace(0.0, 0.3, b)
-  t0 = time.perf_counter()
-  fn = jax.jit(jax.vmap(run)).lower(phases).compile()
-  t_compile = time.perf_counter() - t0
-  t_run = _time(fn, (phases,), repeats)
-  return {"kind": "bare", "variant": v.name, "batch": b, "steps": n, "compile_s": t_compile,
-          "run_s": t_run, "steps_per_s": b * n / t_run, "bytes_per_sim": _memory(fn, b),
-          "finite": int(np.sum(np.all(np.isfinite(np.asarray(fn(phases))), -1)))}
+  row, qpos = _measure("bare", v, b, n, jax.vmap(run), (jnp.linspace(0.0, 0.3, b),), repeats)
+  return {**row, "finite": int(np.sum(np.all(np.isfinite(np.asarray(qpos)), -1)))}
 
 
 def replay_mjx(b: int, duration: float, v: Variant = Variant(), repeats: int = 1) -> dict:
@@ -184,15 +186,10 @@ def replay_mjx(b: int, duration: float, v: Variant = Variant(), repeats: int = 1
     d, _ = jax.lax.scan(one, model.initial_data(hl), (jnp.arange(n), qfrc), unroll=v.unroll)
     return d.qpos
 
-  t0 = time.perf_counter()
-  fn = jax.jit(jax.vmap(run)).lower(batch, qfrc).compile()
-  t_compile = time.perf_counter() - t0
-  t_run = _time(fn, (batch, qfrc), repeats)
-  qpos = np.asarray(fn(batch, qfrc))
+  row, qpos = _measure("replay", v, b, n, jax.vmap(run), (batch, qfrc), repeats)
+  qpos = np.asarray(qpos)
   joints = hl.joint_qpos.reshape(-1)  # belts are re-centred: compare the joints
-  return {"kind": "replay", "variant": v.name, "batch": b, "steps": n, "compile_s": t_compile,
-          "run_s": t_run, "steps_per_s": b * n / t_run, "bytes_per_sim": _memory(fn, b),
-          "finite": int(np.sum(np.all(np.isfinite(qpos), -1))),
+  return {**row, "finite": int(np.sum(np.all(np.isfinite(qpos), -1))),
           "max_joint_diff_rad": float(np.max(np.abs(qpos[:, joints] -
                                                     np.asarray(qpos_closed)[:, joints])))}
 
@@ -212,7 +209,7 @@ def mujoco_c(b: int, duration: float, nthread: int | None = None, repeats: int =
   s0 = np.zeros(mujoco.mj_stateSize(m, spec))
   mujoco.mj_getState(m, d, s0, spec)
   t = np.arange(n) * hl.timestep
-  ctrl = np.stack([np.asarray(open_loop_torque(hl, ti)) for ti in t])[None]  # (1, n, nv)
+  ctrl = np.asarray(jax.vmap(lambda ti: open_loop_torque(hl, ti))(t))[None]  # (1, n, nv)
   ctrl = np.ascontiguousarray(np.broadcast_to(ctrl, (b, n, m.nv)))
   datas = [mujoco.MjData(m) for _ in range(nthread)]
   cspec = mujoco.mjtState.mjSTATE_QFRC_APPLIED
@@ -222,12 +219,7 @@ def mujoco_c(b: int, duration: float, nthread: int | None = None, repeats: int =
   def go():
     mr.rollout(m, datas, init, ctrl, control_spec=cspec, state=state, persistent_pool=True)
 
-  go()  # warm-up (starts the pool)
-  best = float("inf")
-  for _ in range(repeats):
-    t0 = time.perf_counter()
-    go()
-    best = min(best, time.perf_counter() - t0)
+  best, _ = _time(go, (), repeats)  # the warm-up starts the thread pool
   return {"kind": "mujoco_c", "variant": f"{nthread} threads", "batch": b, "steps": n,
           "compile_s": 0.0, "run_s": best, "steps_per_s": b * n / best,
           "bytes_per_sim": float("nan"), "finite": int(np.sum(np.all(np.isfinite(state[:, -1]), -1)))}
