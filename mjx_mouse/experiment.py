@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_mouse import cerebellum, gait, model, params as P, protocol, rollout as R
+from mjx_mouse import gait, model, params as P, protocol, rollout as R
 from mjx_mouse.cli import UsageError
 
 LIMBS = ("slow", "fast")
@@ -133,12 +133,12 @@ def build_runs(cfg: dict, base: P.Params) -> tuple[list[dict], P.Params]:
       p = base._replace(
           protocol=protocol.split_belt(pr["base_speed_m_per_min"] * P.M_PER_MIN, q,
                                        pr["t_split_s"], pr["t_post_s"], fast),
-          cerebellum=cerebellum.CerebellumParams(alpha=jnp.float32(cb["alpha"]),
-                                                 enabled=jnp.asarray(on),
-                                                 y_max=jnp.float32(cb["y_max"]),
-                                                 signed=jnp.asarray(cb["signed_ds"]),
-                                                 e_max=jnp.float32(cb.get("e_max", math.inf)),
-                                                 y0=base.cerebellum.y0))
+          # the config sets the learning rule; anything else (y0) comes from the controller
+          cerebellum=base.cerebellum._replace(alpha=jnp.float32(cb["alpha"]),
+                                              enabled=jnp.asarray(on),
+                                              y_max=jnp.float32(cb["y_max"]),
+                                              signed=jnp.asarray(cb["signed_ds"]),
+                                              e_max=jnp.float32(cb.get("e_max", math.inf))))
       labels.append({"ratio": float(q), "cerebellum": bool(on), "fast": fast})
       plist.append(p)
   return labels, P.stack(plist)
