@@ -79,9 +79,11 @@ def _check_value(name: str, value, base: P.Params):
     raise ConfigError(f"{name} = {value!r}: {e.args[0]}") from None
   arr = np.asarray(value, dtype=float) if not isinstance(value, bool) else np.asarray(value)
   _check(arr.dtype != object, name, value, "must be a number, a bool or a list of numbers")
-  if arr.dtype.kind == "f" and name not in ALLOW_INF:
-    _check(bool(np.all(np.isfinite(arr))), name, value, "must be finite (no NaN or inf)")
-  _check(not np.any(np.isnan(arr)) if arr.dtype.kind == "f" else True, name, value, "must not be NaN")
+  if arr.dtype.kind == "f":
+    if name in ALLOW_INF:
+      _check(not np.any(np.isnan(arr)), name, value, "must not be NaN")
+    else:
+      _check(bool(np.all(np.isfinite(arr))), name, value, "must be finite (no NaN or inf)")
   try:
     np.broadcast_to(arr, np.shape(leaf))
   except ValueError:
