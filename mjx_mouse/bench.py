@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_mouse import model, params as P, protocol, rollout as R
+from mjx_mouse.core import model, params as P, protocol, rollout as R
 
 # Open-loop torques (N m) for the bare-physics and C baselines: a 3 Hz stepping-like pattern of
 # the size of the closed loop's joint torques (hip, knee, ankle), left and right in anti-phase.

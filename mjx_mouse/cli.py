@@ -14,6 +14,8 @@ import sys
 import time
 from pathlib import Path
 
+from mjx_mouse.paths import SWEEPS_DIR
+
 
 def enable_compilation_cache() -> None:
   """JAX persistent compilation cache (``MJX_MOUSE_CACHE`` or ~/.cache/mjx_mouse/jax)."""
@@ -59,7 +61,9 @@ def cmd_run(args) -> int:
   import jax
   import numpy as np
 
-  from mjx_mouse import gait, model, muscles, params as P, plots, rollout as R
+  from mjx_mouse.core import model, muscles, params as P, rollout as R
+
+  from mjx_mouse.analysis import gait, plots
 
   hl = model.load(timestep=args.timestep)
   params, sim = P.default_params(muscle_file=args.muscles, controller_file=args.controller,
@@ -102,7 +106,7 @@ def cmd_experiment(args) -> int:
   from mjx_mouse import experiment as X
   cfg = X.load_config(args.config)  # ConfigError is a UsageError
   enable_compilation_cache()
-  from mjx_mouse import plots
+  from mjx_mouse.analysis import plots
   log = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
   result = X.run_experiment(cfg, progress=log)
   out = Path(args.out)
@@ -348,8 +352,7 @@ def build_parser() -> argparse.ArgumentParser:
   r.set_defaults(func=cmd_run)
   e = sub.add_parser("experiment", help="the paper's split-belt runs as one batch: per-stride "
                      "results, summary.csv and figures")
-  e.add_argument("--config", default=str(Path(__file__).resolve().parent.parent / "sweeps" /
-                                         "paper.toml"), help="experiment TOML (default sweeps/paper.toml)")
+  e.add_argument("--config", default=str(SWEEPS_DIR / "paper.toml"), help="experiment TOML (default sweeps/paper.toml)")
   e.add_argument("--out", default="runs/experiment", help="output directory")
   e.add_argument("--json", action="store_true", help="print the summary rows as JSON")
   e.set_defaults(func=cmd_experiment)

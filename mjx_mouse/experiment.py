@@ -18,14 +18,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_mouse import gait, model, params as P, protocol, rollout as R
+from mjx_mouse.core import model, params as P, protocol, rollout as R
+
+from mjx_mouse.analysis import gait
 from mjx_mouse.cli import UsageError
+from mjx_mouse.paths import SWEEPS_DIR
 
 LIMBS = ("slow", "fast")
 PERIOD_NAMES = ("baseline", "early_split", "split", "late_split", "early_post", "post",
                 "late_post")
 
-PAPER_CONFIG = Path(__file__).resolve().parent.parent / "sweeps" / "paper.toml"  # the six runs
+PAPER_CONFIG = SWEEPS_DIR / "paper.toml"  # the six runs
 PROTOCOL_SCHEMA = {"base_speed_m_per_min": float, "t_split_s": float, "t_post_s": float,
                    "duration_s": float, "fast_side": str}
 _SCHEMA = {

@@ -109,7 +109,7 @@ def simulate(params, t_start: float, t_end: float, frame_dt: float, hl=None) -> 
   ``frame_dt`` (s, rounded to whole physics steps)."""
   import jax
 
-  from mjx_mouse import model, params as P, rollout as R
+  from mjx_mouse.core import model, params as P, rollout as R
   hl = hl or model.load()
   _, sim = P.default_params()
   every = max(1, int(round(frame_dt / hl.timestep)))
@@ -136,7 +136,9 @@ def render_model(width: int, height: int, fast_side: int, period: float, path=No
   ``width`` x ``height``, a sky, and checker belts of ``period`` (m) in the limb colours."""
   import mujoco
 
-  from mjx_mouse import model, plots
+  from mjx_mouse.core import model
+
+  from mjx_mouse.analysis import plots
   spec = mujoco.MjSpec.from_file(str(path or model.MODELS_DIR / "hindlimb.xml"))
   g = spec.visual.global_
   g.offwidth, g.offheight = max(g.offwidth, width), max(g.offheight, height)
@@ -172,7 +174,7 @@ def _font(size: int):
 def overlay_lines(t: float, speed, e_t: float, y_fast: float, fast_side: int,
                   period: str) -> list[tuple[str, str]]:
   """(text, colour) lines of the overlay; speeds in m/s, e_t in s, y in rad."""
-  from mjx_mouse import plots
+  from mjx_mouse.analysis import plots
   lines = [(f"t = {t:6.2f} s   {period}", "white")]
   for leg, side in enumerate(("left", "right")):
     limb = "fast" if leg == fast_side else "slow"
@@ -207,7 +209,7 @@ class GaitRenderer:
   def __init__(self, width: int, height: int, fast_side: int, period: float):
     import mujoco
 
-    from mjx_mouse import model
+    from mjx_mouse.core import model
     configure_gl()
     self.period = period
     self.model = render_model(width, height, fast_side, period)
@@ -342,7 +344,7 @@ def protocol_params(kind: str, speed_m_per_min: float, ratio: float, t_split: fl
   None = the controller file's)."""
   import jax.numpy as jnp
 
-  from mjx_mouse import params as P, protocol
+  from mjx_mouse.core import params as P, protocol
   base, _ = P.default_params()
   v = speed_m_per_min * P.M_PER_MIN
   prot = (protocol.tied(v) if kind == "tied"

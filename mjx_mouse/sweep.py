@@ -21,7 +21,10 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from mjx_mouse import gait, model, params as P, protocol, rollout as R
+from mjx_mouse.core import model, params as P, protocol, rollout as R
+
+from mjx_mouse.analysis import gait
+from mjx_mouse.paths import REPO
 from mjx_mouse.experiment import (PROTOCOL_SCHEMA, ConfigError, _check, check_protocol,
                                   check_tables, read_toml, resolve_controller)
 
@@ -301,7 +304,7 @@ def _package_version() -> str:
   try:
     return md.version("mjx-mouse")
   except md.PackageNotFoundError:
-    pp = Path(__file__).resolve().parent.parent / "pyproject.toml"
+    pp = REPO / "pyproject.toml"
     return tomllib.loads(pp.read_text())["project"]["version"] + " (not installed)"
 
 

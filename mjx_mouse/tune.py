@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from mjx_mouse.experiment import ConfigError, _check, check_tables, read_toml
-from mjx_mouse.objectives import GAIT_SCALES, GAIT_TERMS
+from mjx_mouse.analysis.objectives import GAIT_SCALES, GAIT_TERMS
 
 KNOBS = ("knob.y", "knob.flexion_duration", "knob.e1_onset")
 OBJECTIVES = ("gait", "symmetry")
@@ -75,7 +75,7 @@ def _fit(key: str, a: np.ndarray, shape: tuple) -> np.ndarray:
 def param_shapes() -> dict:
   """Dotted name -> (shape, default value) of every tunable (floating) leaf and knob."""
   import jax.numpy as jnp
-  from mjx_mouse import params as P
+  from mjx_mouse.core import params as P
   base, _ = P.default_params()
   out = {}
   for n in P.leaf_names(base):
@@ -212,7 +212,8 @@ def build(cfg: dict) -> dict:
   """
   import jax
   import jax.numpy as jnp
-  from mjx_mouse import objectives as O, params as P, protocol, tuning as T
+  from mjx_mouse.core import params as P, protocol, tuning as T
+  from mjx_mouse.analysis import objectives as O
 
   t, s = cfg["raw"]["tune"], cfg["raw"]["sim"]
   dtype = jnp.float64 if t["precision"] == "float64" else jnp.float32
@@ -364,7 +365,8 @@ def hard_check(cfg: dict, x: dict, duration: float | None = None) -> dict:
   import functools
   import jax
   import jax.numpy as jnp
-  from mjx_mouse import gait, model, params as P, protocol, rollout as R
+  from mjx_mouse.core import model, params as P, protocol, rollout as R
+  from mjx_mouse.analysis import gait
 
   s = cfg["raw"]["sim"]
   for k in ("knob.flexion_duration", "knob.e1_onset"):
@@ -435,7 +437,7 @@ def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
   import jax
   import jax.numpy as jnp
   import optax
-  from mjx_mouse import model, muscles
+  from mjx_mouse.core import model, muscles
 
   t = cfg["raw"]["tune"]
   n_steps = int(steps or t["steps"])

@@ -14,7 +14,7 @@ from mjx_mouse.cli import enable_compilation_cache  # noqa: E402
 
 enable_compilation_cache()
 
-from mjx_mouse import model, muscles, params as P, rollout as R  # noqa: E402
+from mjx_mouse.core import model, muscles, params as P, rollout as R  # noqa: E402
 
 # Gait trials: 2 s settle + 5 s measured (issue: >= 5 s after a 2 s settle).
 GAIT_DURATION = 7.0

@@ -9,8 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_mouse import cerebellum as cb
-from mjx_mouse import recorder
+from mjx_mouse.core import cerebellum as cb
+from mjx_mouse.core import recorder
 
 DT = 1e-3
 SLOW, FAST = 0, 1
@@ -134,7 +134,7 @@ def test_saturating_teaching_signal():
 
 def test_initial_output_y0_from_the_controller_file(tmp_path):
   """[cerebellum] y0 (e.g. tune's knob.y) is the initial y, clipped to y_max; absent -> 0."""
-  from mjx_mouse import model, params as P
+  from mjx_mouse.core import model, params as P
   src = (model.MODELS_DIR / "controller.toml").read_text()
   base, _ = P.default_params()
   np.testing.assert_array_equal(cb.init(base.cerebellum).y, [0.0, 0.0])

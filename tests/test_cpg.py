@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_mouse import cpg
+from mjx_mouse.core import cpg
 
 
 def _run(params, phase0, t, dt=1e-3, hip=None, reset=False):

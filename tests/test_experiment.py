@@ -6,7 +6,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_mouse import cli, experiment as X, protocol
+from mjx_mouse import cli, experiment as X
+
+from mjx_mouse.core import protocol
 
 PAPER = Path(__file__).resolve().parent.parent / "sweeps" / "paper.toml"
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import GAIT_SPEEDS, SETTLE
-from mjx_mouse import gait
+from mjx_mouse.analysis import gait
 
 
 def _summary(trials, i):

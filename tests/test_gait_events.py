@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from mjx_mouse import gait
+from mjx_mouse.analysis import gait
 
 
 def test_debounce_removes_short_runs():

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_mouse import muscles as mu
+from mjx_mouse.core import muscles as mu
 
 W, C, N, K = 0.56, math.log(0.05), 1.5, 5.0
 

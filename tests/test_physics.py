@@ -7,8 +7,10 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from mjx_mouse import gait, model, params as P, posture, protocol, rollout as R
-from mjx_mouse.model import mjx
+from mjx_mouse.core import model, params as P, posture, protocol, rollout as R
+
+from mjx_mouse.analysis import gait
+from mjx_mouse.core.model import mjx
 
 N_STEPS = 1000
 

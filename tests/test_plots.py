@@ -8,7 +8,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
-from mjx_mouse import experiment as X, gait, plots
+from mjx_mouse import experiment as X
+
+from mjx_mouse.analysis import gait, plots
 
 T_SPLIT, T_POST = 2.0, 5.0
 

@@ -6,7 +6,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_mouse import gait, recorder
+from mjx_mouse.core import recorder
+
+from mjx_mouse.analysis import gait
 
 DT = 1e-3
 

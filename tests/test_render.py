@@ -4,7 +4,11 @@ belt cue moving, cell selection, and the CLI writing MP4 + GIF."""
 import numpy as np
 import pytest
 
-from mjx_mouse import cli, protocol, render as RD
+from mjx_mouse import cli, render as RD
+
+# One short split-belt replay shared by the tests (the CLI test uses the same shapes, so its
+
+from mjx_mouse.core import protocol
 
 # One short split-belt replay shared by the tests (the CLI test uses the same shapes, so its
 # rollout comes from the compilation cache): split at 0.1 s, 2x, frames every 20 ms
@@ -142,7 +146,9 @@ seed = { list = [0, 1] }
 def test_sweep_cell_rebuilds_the_cell_params(tmp_path):
   import xarray as xr
 
-  from mjx_mouse import params as P, sweep as S
+  from mjx_mouse import sweep as S
+
+  from mjx_mouse.core import params as P
   coords = {"protocol.ratio": [1.5, 2.0], "cerebellum.alpha": np.geomspace(0.1, 1.0, 3),
             "seed": [0.0, 1.0]}
   status = np.zeros((2, 3, 2), np.int8)

@@ -12,7 +12,11 @@ import jax
 import numpy as np
 import pytest
 
-from mjx_mouse import cli, experiment as X, gait, rollout as R, sweep as S
+from mjx_mouse import cli, experiment as X, sweep as S
+
+from mjx_mouse.core import rollout as R
+
+from mjx_mouse.analysis import gait
 
 CONFIG = """
 [sweep]
@@ -127,7 +131,7 @@ def test_in_float64_each_cell_equals_its_single_run_exactly(full_run):
   """The float32 drift above is rounding amplified at contact events, not a batching error:
   in float64 the batched cells and the single runs give identical touchdown times (every
   event of the 5 s cells with learning)."""
-  from mjx_mouse import params as P, tuning
+  from mjx_mouse.core import params as P, tuning
   cfg, _ = full_run
   pl = S.plan(cfg)
   with jax.enable_x64(True):
@@ -251,7 +255,7 @@ def test_adaptation_tau_recovers_a_synthetic_time_constant():
 
 
 def test_sweep_plots(full_run, tmp_path):
-  from mjx_mouse import plots
+  from mjx_mouse.analysis import plots
   _, ds = full_run
   plots.sweep_heatmap(ds, "late_split_asym_s", "cerebellum.alpha", "protocol.ratio",
                       tmp_path / "heat")
@@ -265,7 +269,7 @@ def test_sweep_plots(full_run, tmp_path):
 def test_controller_file_sets_the_base_parameters(tmp_path):
   """A [controller] file (e.g. tune's tuned.toml) replaces models/controller.toml for every
   cell; a missing or broken one is refused before anything is compiled."""
-  from mjx_mouse import model, params as P
+  from mjx_mouse.core import model, params as P
   src = (model.MODELS_DIR / "controller.toml").read_text()
   assert "omega = 19.0" in src
   (tmp_path / "ctl.toml").write_text(src.replace("omega = 19.0", "omega = 17.5"))

@@ -12,8 +12,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_mouse import cli, model, muscles, objectives as O, params as P, protocol
-from mjx_mouse import tune as TU, tuning as T
+from mjx_mouse import cli
+
+from mjx_mouse.core import model, muscles, params as P, protocol
+
+from mjx_mouse.analysis import objectives as O
+from mjx_mouse import tune as TU
+from mjx_mouse.core import tuning as T
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -226,7 +231,7 @@ def test_driver_reports_nonfinite_gradient_and_keeps_best_on_disk(tmp_path, monk
   np.testing.assert_allclose(np.asarray(cp.onset), best["x"]["cpg.onset"], atol=1e-5)
   base, _ = P.default_params()
   np.testing.assert_allclose(np.asarray(cp.weights), np.asarray(base.cpg.weights), atol=1e-6)
-  from mjx_mouse import rollout as R
+  from mjx_mouse.core import rollout as R
   assert R.SimConfig.from_table(sim).smooth_pulses is True
   assert not bool(cb.enabled)
   # the knob.y of the best start is the cerebellum's initial output y0
@@ -264,7 +269,7 @@ def test_soft_gait_terms_match_the_hard_summary_of_the_same_trajectory(hindlimb,
   _, out = jax.jit(functools.partial(T.rollout, hindlimb, sim))(params, T.zero_knobs())
   assert bool(out.finite[-1])
   soft = {k: np.asarray(v) for k, v in O.gait_terms(out, 1.0).items()}
-  from mjx_mouse import gait
+  from mjx_mouse.analysis import gait
   hard = gait.tied_summary(np.asarray(out.time), np.asarray(out.contact_dist) < sim.contact_threshold,
                            np.asarray(out.toe_x), np.asarray(out.belt_speed), t_start=1.0)
   assert hard["n_strides"] >= 5
@@ -301,7 +306,7 @@ def test_experiment_config_takes_a_controller_file(tmp_path):
 def test_tuned_knob_y_becomes_the_initial_cerebellar_output(tmp_path):
   """controller_text writes knob.y as [cerebellum] y0, which the loader reads back."""
   import jax.numpy as jnp
-  from mjx_mouse import tuning
+  from mjx_mouse.core import tuning
   base, _ = P.default_params()
   _, names = muscles.load_params(model.MODELS_DIR / "muscles.toml")
   z = jnp.zeros(2)

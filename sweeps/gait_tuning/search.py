@@ -21,7 +21,11 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from mjx_mouse import gait, model, muscles, params as P, rollout as R
+from mjx_mouse.core import model, muscles, params as P, rollout as R
+
+# Free weights (muscle, pulse) with anatomical meaning; all other weights stay as in the file.
+
+from mjx_mouse.analysis import gait
 
 # Free weights (muscle, pulse) with anatomical meaning; all other weights stay as in the file.
 FREE_WEIGHTS = [

@@ -9,8 +9,8 @@ import json
 import re
 from pathlib import Path
 
-from mjx_mouse.muscles import load_params
-from mjx_mouse.model import MODELS_DIR
+from mjx_mouse.core.muscles import load_params
+from mjx_mouse.core.model import MODELS_DIR
 
 
 def fmt(xs, nd=4):

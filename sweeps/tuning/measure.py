@@ -18,7 +18,8 @@ import numpy as np
 from mjx_mouse.cli import enable_compilation_cache
 
 enable_compilation_cache()
-from mjx_mouse import gait, objectives as O, params as P, rollout as R, tuning as T  # noqa: E402
+from mjx_mouse.core import params as P, rollout as R, tuning as T  # noqa: E402
+from mjx_mouse.analysis import gait, objectives as O  # noqa: E402
 
 TARGETS = {"stride_frequency_hz": 3.0, "duty_factor": 0.54, "relative_phase_rad": 3.14159,
            "stance_toe_speed_ratio": 1.0, "step_length_m": 0.0}

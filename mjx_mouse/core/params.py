@@ -16,8 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_mouse import cerebellum, cpg, muscles, protocol
-from mjx_mouse.model import MODELS_DIR
+from mjx_mouse.core import cerebellum, cpg, muscles, protocol
+from mjx_mouse.core.model import MODELS_DIR
 
 M_PER_MIN = 1.0 / 60.0  # m/s per m/min
 

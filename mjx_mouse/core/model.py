@@ -19,7 +19,7 @@ with warnings.catch_warnings(), contextlib.redirect_stdout(sys.stderr):
   warnings.simplefilter("ignore")
   from mujoco import mjx  # noqa: E402
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+from mjx_mouse.paths import MODELS_DIR  # noqa: E402,F401
 LEGS = ("l", "r")
 LEG_NAMES = ("left", "right")
 JOINT_NAMES = ("hip", "knee", "ankle")

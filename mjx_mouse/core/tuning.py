@@ -32,9 +32,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_mouse import cpg, model, muscles, protocol, rollout as R
-from mjx_mouse.model import Hindlimb, drive_belts, joint_angles, mjx, toe_position
-from mjx_mouse.params import Params
+from mjx_mouse.core import cpg, model, muscles, protocol, rollout as R
+from mjx_mouse.core.model import Hindlimb, drive_belts, joint_angles, mjx, toe_position
+from mjx_mouse.core.params import Params
 
 TWO_PI = 2.0 * math.pi
 

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 
-from mjx_mouse import muscles
+from mjx_mouse.core import muscles
 
 
 def _torques(mp: muscles.MuscleParams, angles: jax.Array, act: jax.Array) -> jax.Array:
@@ -30,7 +30,7 @@ def static_torques(mp: muscles.MuscleParams, angles: np.ndarray, act: np.ndarray
 
 def toe_jacobian(m: mujoco.MjModel, angles: np.ndarray, leg: int = 0) -> tuple[np.ndarray, np.ndarray]:
   """Toe position (x, z) in m and its Jacobian (2, 3) w.r.t. hip, knee, ankle of ``leg``."""
-  from mjx_mouse.model import JOINT_NAMES, LEGS
+  from mjx_mouse.core.model import JOINT_NAMES, LEGS
   d = mujoco.MjData(m)
   adr = [m.joint(f"{j}_{LEGS[leg]}").qposadr[0] for j in JOINT_NAMES]
   dof = [m.joint(f"{j}_{LEGS[leg]}").dofadr[0] for j in JOINT_NAMES]

@@ -13,9 +13,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from mjx_mouse import cerebellum, cpg, muscles, protocol, recorder
-from mjx_mouse.model import Hindlimb, drive_belts, initial_data, joint_angles, mjx, toe_contact, toe_position
-from mjx_mouse.params import Params
+from mjx_mouse.core import cerebellum, cpg, muscles, protocol, recorder
+from mjx_mouse.core.model import Hindlimb, drive_belts, initial_data, joint_angles, mjx, toe_contact, toe_position
+from mjx_mouse.core.params import Params
 
 
 @dataclasses.dataclass(frozen=True)

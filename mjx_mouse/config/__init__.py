@@ -1,0 +1,2 @@
+"""Layer 2, run specification: parameter files, TOML validation, the one table of bounds, and
+the resolver from a run specification to (Hindlimb, SimConfig, Params). Imports only the core."""
