@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+from mjx_mouse.config.errors import UsageError  # noqa: F401 (cli.UsageError)
 from mjx_mouse.paths import SWEEPS_DIR
 
 
@@ -26,8 +27,6 @@ def enable_compilation_cache() -> None:
   jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
 
 
-class UsageError(ValueError):
-  pass
 
 
 def _positive(name: str, value: float, allow_zero: bool = False) -> float:
@@ -61,17 +60,16 @@ def cmd_run(args) -> int:
   import jax
   import numpy as np
 
-  from mjx_mouse.core import model, muscles, params as P, rollout as R
-
+  from mjx_mouse.config import spec as SP
+  from mjx_mouse.core import muscles, rollout as R
   from mjx_mouse.analysis import gait, plots
 
-  hl = model.load(timestep=args.timestep)
-  params, sim = P.default_params(muscle_file=args.muscles, controller_file=args.controller,
-                                 belt_speed_m_per_min=speed)
-  if args.no_reset:
-    params = params._replace(reset_enabled=jax.numpy.asarray(False))
-  record_every = max(1, int(round(1e-3 / hl.timestep)))  # 1 ms traces
-  cfg = R.SimConfig.from_table(sim, duration=duration, record_every=record_every)
+  spec = SP.RunSpec(protocol=SP.ProtocolSpec.tied(speed, duration),
+                    model=SP.ModelSpec(timestep_s=args.timestep),
+                    controller=SP.ControllerSpec(file=args.controller, muscles=args.muscles,
+                                                 reset_enabled=not args.no_reset),
+                    sim=SP.SimSpec(record_every_s=1e-3))  # 1 ms traces
+  hl, cfg, params, _ = SP.resolve(spec)
   t0 = time.time()
   state, trace = jax.jit(functools.partial(R.rollout, hl, cfg))(params)
   jax.block_until_ready(state)
@@ -82,9 +80,10 @@ def cmd_run(args) -> int:
   out = Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
   np.savez_compressed(out / "trace.npz", **{k: np.asarray(v) for k, v in trace._asdict().items()})
-  _, names = muscles.load_params(args.muscles or model.MODELS_DIR / "muscles.toml")
+  _, names = muscles.load_params(spec.files()[2])
   png = plots.plot_trial(trace, names, out / "trial")
-  (out / "summary.json").write_text(json.dumps(summary, indent=1))
+  # the file also holds the run specification, to re-simulate this trial exactly
+  (out / "summary.json").write_text(json.dumps({**summary, "run_spec": spec.to_dict()}, indent=1))
   if args.json:
     print(json.dumps(summary))
   else:
@@ -108,8 +107,8 @@ def cmd_experiment(args) -> int:
   enable_compilation_cache()
   from mjx_mouse.analysis import plots
   log = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
-  result = X.run_experiment(cfg, progress=log)
   out = Path(args.out)
+  result = X.run_experiment(cfg, out, progress=log)  # the sweep's files in out/sweep
   paths = X.write_results(result, out)
   figs = [plots.plot_learning(result, out), plots.plot_gait_parameters(result, out, 1.5),
           plots.plot_double_support(result, out)]
@@ -280,9 +279,8 @@ def cmd_render(args) -> int:
       raise UsageError(f"--sweep = {args.sweep!r}: its config is not valid here ({e})") from None
     except ValueError as e:
       raise UsageError(f"--cell = {args.cell!r}: {e}") from None
-    params = cell["params"]
-    pr = params.protocol
-    start, end = _render_window(args, float(pr.t_split), cell["duration"])
+    spec = cell["spec"]
+    start, end = _render_window(args, spec.protocol.t_split_s, cell["duration"])
     what = ", ".join(f"{k} = {v:.4g}" for k, v in cell["values"].items())
     what = f"sweep cell {what} (status in the sweep: {cell['status']})"
   else:
@@ -308,7 +306,11 @@ def cmd_render(args) -> int:
     if alpha is not None and not (math.isfinite(alpha) and 0.0 <= alpha <= 100.0):
       raise UsageError(f"--alpha = {alpha!r}: must be in [0, 100] rad/s")
     side = 0 if (args.fast_side or "right") == "left" else 1
-    params = RD.protocol_params(kind, speed, ratio, t_split, t_post, on, alpha, side)
+    try:
+      spec = RD.protocol_spec(kind, speed, ratio, t_split, t_post, on, alpha, side,
+                              duration=max(end, t_post))
+    except UsageError as e:  # a ConfigError of the run specification
+      raise UsageError(f"render: {e}") from None
     what = (f"tied belts at {speed:g} m/min" if kind == "tied" else
             f"split belts {speed:g} m/min x {ratio:g} from {t_split:g} s to {t_post:g} s, "
             f"{args.fast_side or 'right'} fast") + f", cerebellum {'on' if on else 'off'}"
@@ -325,7 +327,7 @@ def cmd_render(args) -> int:
         f"{fps:g} fps, {playback:g} simulated s per video s, {args.width}x{args.height}, "
         f"MUJOCO_GL={backend})", flush=True)
   t0 = time.time()
-  res = RD.render_video(params, args.out, start, end, fps=fps, playback=playback,
+  res = RD.render_video(spec, args.out, start, end, fps=fps, playback=playback,
                         width=args.width, height=args.height, overlay=not args.no_overlay,
                         formats=formats)
   if not res["replay"].finite:

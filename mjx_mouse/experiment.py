@@ -1,27 +1,24 @@
-"""The paper's split-belt experiment: speed ratios x cerebellum on/off as one batched run.
+"""The paper's split-belt experiment, a preset of the sweep engine: speed ratios x cerebellum
+on/off, written as per-stride CSVs, a summary table and the paper's figures.
 
-``run_experiment(config)`` builds one ``Params`` per run (leading batch axis), runs them in a
-single jitted, vmapped rollout, and turns each run's recorder buffers into per-stride Appendix A
-parameters and a summary row. Config: ``sweeps/paper.toml`` (validated by ``load_config``).
+``load_config`` validates ``sweeps/paper.toml``; ``sweep_config`` turns it into a sweep over
+``protocol.ratio`` x ``cerebellum.enabled`` (the learning rule as ``[fixed]`` values);
+``run_experiment`` runs that sweep (``sweep.run``: one analysis path and one status vocabulary
+for both) and reads the runs back from its dataset.
 """
 
 from __future__ import annotations
 
 import csv
-import functools
 import math
-import time
-import tomllib
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from mjx_mouse.core import model, params as P, protocol, rollout as R
-
 from mjx_mouse.analysis import gait
-from mjx_mouse.cli import UsageError
+from mjx_mouse.config.errors import ConfigError  # noqa: F401 (experiment.ConfigError)
+from mjx_mouse.config.tables import (PROTOCOL_SCHEMA, check, check_protocol,  # noqa: F401
+                                     check_tables, read_toml, resolve_controller, to_toml)
 from mjx_mouse.paths import SWEEPS_DIR
 
 LIMBS = ("slow", "fast")
@@ -29,81 +26,13 @@ PERIOD_NAMES = ("baseline", "early_split", "split", "late_split", "early_post", 
                 "late_post")
 
 PAPER_CONFIG = SWEEPS_DIR / "paper.toml"  # the six runs
-PROTOCOL_SCHEMA = {"base_speed_m_per_min": float, "t_split_s": float, "t_post_s": float,
-                   "duration_s": float, "fast_side": str}
 _SCHEMA = {
     "protocol": PROTOCOL_SCHEMA,
     "runs": {"ratio": list, "cerebellum": list},
     "cerebellum": {"alpha": float, "y_max": float, "signed_ds": bool, "e_max": float},
     "controller": {"file": str},  # optional: a controller TOML instead of models/controller.toml
 }
-
-
-class ConfigError(UsageError):
-  """An invalid config value; the CLI reports it like any bad input (exit status 2)."""
-
-
-def _check(cond: bool, key: str, value, allowed: str):
-  if not cond:
-    raise ConfigError(f"{key} = {value!r}: {allowed}")
-
-
-def read_toml(path: str | Path) -> tuple[dict, str]:
-  """(parsed table, text) of a config file; ConfigError if missing or not TOML."""
-  path = Path(path)
-  _check(path.is_file(), "config", str(path), "no such file")
-  text = path.read_text()
-  try:
-    return tomllib.loads(text), text
-  except tomllib.TOMLDecodeError as e:
-    raise ConfigError(f"config = {str(path)!r}: not valid TOML ({e})") from None
-
-
-def check_tables(raw: dict, schema: dict, optional: set = frozenset()) -> None:
-  """Known tables only; in each typed table known keys of the right type, finite floats, and
-  every key present unless ``"table.key"`` is in ``optional``. A table typed None is free-form."""
-  for table in raw:
-    _check(table in schema, table, "[table]", f"unknown table; allowed: {sorted(schema)}")
-  for table, keys in schema.items():
-    if keys is None:
-      continue
-    got = raw.get(table, {})
-    for k, v in got.items():
-      _check(k in keys, f"{table}.{k}", v, f"unknown key; allowed: {sorted(keys)}")
-      typ = keys[k]
-      ok = (isinstance(v, typ) and (typ is bool or not isinstance(v, bool))) or (
-          typ is float and isinstance(v, int) and not isinstance(v, bool))
-      art = "an" if typ.__name__[0] in "aeiou" else "a"
-      _check(ok, f"{table}.{k}", v, f"must be {art} {typ.__name__}")
-      if typ is float:
-        _check(math.isfinite(v), f"{table}.{k}", v, "must be finite")
-    for k in keys:
-      _check(k in got or f"{table}.{k}" in optional, f"{table}.{k}", None, "required")
-
-
-def check_protocol(p: dict) -> None:
-  """Ranges of a ``[protocol]`` table."""
-  _check(p["base_speed_m_per_min"] > 0, "protocol.base_speed_m_per_min", p["base_speed_m_per_min"], "must be > 0")
-  _check(p["duration_s"] > 0, "protocol.duration_s", p["duration_s"], "must be > 0")
-  _check(0 <= p["t_split_s"] < p["t_post_s"] <= p["duration_s"], "protocol.t_split_s / t_post_s",
-         (p["t_split_s"], p["t_post_s"]), "need 0 <= t_split_s < t_post_s <= duration_s")
-  _check(p["fast_side"] in ("left", "right"), "protocol.fast_side", p["fast_side"], "'left' or 'right'")
-
-
-def resolve_controller(raw: dict, path: str | Path) -> None:
-  """An optional ``[controller] file`` (e.g. the tuned.toml of `mjx-mouse tune`), relative to
-  the config's directory, made absolute in place; ConfigError if it does not load."""
-  if "controller" not in raw:
-    return
-  given = raw["controller"].get("file", "")
-  f = Path(given)
-  f = f if f.is_absolute() or f.is_file() else Path(path).parent / f
-  _check(f.is_file(), "controller.file", given, "no such file")
-  try:
-    P.default_params(controller_file=f)
-  except (ValueError, KeyError, TypeError) as e:
-    raise ConfigError(f"controller.file = {given!r}: not a valid controller file ({e})") from None
-  raw["controller"]["file"] = str(f)
+_check = check
 
 
 def load_config(path: str | Path) -> dict:
@@ -126,25 +55,25 @@ def load_config(path: str | Path) -> dict:
   return raw
 
 
-def build_runs(cfg: dict, base: P.Params) -> tuple[list[dict], P.Params]:
-  """One run per (ratio, cerebellum); returns their labels and the stacked Params."""
-  pr, cb = cfg["protocol"], cfg["cerebellum"]
-  fast = 0 if pr["fast_side"] == "left" else 1
-  labels, plist = [], []
-  for q in cfg["runs"]["ratio"]:
-    for on in cfg["runs"]["cerebellum"]:
-      p = base._replace(
-          protocol=protocol.split_belt(pr["base_speed_m_per_min"] * P.M_PER_MIN, q,
-                                       pr["t_split_s"], pr["t_post_s"], fast),
-          # the config sets the learning rule; anything else (y0) comes from the controller
-          cerebellum=base.cerebellum._replace(alpha=jnp.float32(cb["alpha"]),
-                                              enabled=jnp.asarray(on),
-                                              y_max=jnp.float32(cb["y_max"]),
-                                              signed=jnp.asarray(cb["signed_ds"]),
-                                              e_max=jnp.float32(cb.get("e_max", math.inf))))
-      labels.append({"ratio": float(q), "cerebellum": bool(on), "fast": fast})
-      plist.append(p)
-  return labels, P.stack(plist)
+def sweep_config(cfg: dict, out: str | Path) -> dict:
+  """The experiment as a sweep (validated by ``sweep.load_config``), written to
+  ``out/sweep.toml`` with its results in ``out/sweep``: axes ``protocol.ratio`` x
+  ``cerebellum.enabled`` (ratio outer), the learning rule in ``[fixed]``."""
+  from mjx_mouse import sweep as S
+  out = Path(out)
+  cb = cfg["cerebellum"]
+  fixed = {"cerebellum.alpha": cb["alpha"], "cerebellum.y_max": cb["y_max"],
+           "cerebellum.signed": cb["signed_ds"], "cerebellum.e_max": cb.get("e_max", math.inf)}
+  raw = {"sweep": {"name": "experiment", "output": str(out / "sweep")},
+         "protocol": dict(cfg["protocol"]), "fixed": fixed,
+         "axes": {"protocol.ratio": {"list": [float(q) for q in cfg["runs"]["ratio"]]},
+                  "cerebellum.enabled": {"list": list(cfg["runs"]["cerebellum"])}}}
+  if "controller" in cfg:
+    raw["controller"] = dict(cfg["controller"])
+  out.mkdir(parents=True, exist_ok=True)
+  path = out / "sweep.toml"
+  path.write_text(to_toml(raw, "the split-belt experiment as a sweep (mjx-mouse experiment)"))
+  return S.load_config(path)
 
 
 def period_labels(t_td: np.ndarray, t_lo: np.ndarray, t_split: float, t_post: float) -> np.ndarray:
@@ -165,35 +94,52 @@ def period_labels(t_td: np.ndarray, t_lo: np.ndarray, t_split: float, t_post: fl
   return per
 
 
-def run_experiment(cfg: dict, progress=print) -> dict:
-  """Runs every run of ``cfg`` in one batch; returns labels, strides, summary rows, timing."""
-  hl = model.load()
-  base, sim = P.default_params(controller_file=cfg.get("controller", {}).get("file"))
-  labels, batch = build_runs(cfg, base)
+def run_experiment(cfg: dict, out: str | Path | None = None, progress=print) -> dict:
+  """Runs the experiment's sweep into ``out/sweep`` (a temporary directory if None) and returns
+  its runs: labels, per-stride parameters (2, K) slow/fast with period labels, summary rows
+  (metrics and status), wall time, config and device."""
+  import tempfile
+  if out is None:
+    with tempfile.TemporaryDirectory() as tmp:
+      return run_experiment(cfg, tmp, progress)
+  import shutil
+
+  from mjx_mouse import sweep as S
+  # the experiment owns out/sweep: a rerun recomputes it (as it rewrites the CSVs), never
+  # reusing chunks computed from other files or code
+  shutil.rmtree(Path(out) / "sweep", ignore_errors=True)
+  scfg = sweep_config(cfg, out)
+  pl = S.plan(scfg)
+  progress(f"{pl['n_cells']} runs x {cfg['protocol']['duration_s']:g} s in "
+           f"{pl['n_chunks']} batch(es) ({pl['steps']} steps each)")
+  path = S.run(scfg, progress=False, pl=pl)
+  result = from_dataset(S.load(path), cfg)
+  progress(f"done in {result['wall_s']:.1f} s")
+  return result
+
+
+def from_dataset(ds, cfg: dict) -> dict:
+  """The runs of an experiment sweep's dataset, as ``run_experiment`` returns them."""
+  from mjx_mouse import sweep as S
   pr = cfg["protocol"]
-  sc = R.SimConfig.from_table(sim, duration=pr["duration_s"], record_every=0)
-  progress(f"{len(labels)} runs x {pr['duration_s']:g} s in one batch "
-           f"({sc.n_steps(hl.timestep)} steps each)")
-  t0 = time.time()
-  state, _ = jax.jit(jax.vmap(functools.partial(R.rollout, hl, sc)))(batch)
-  jax.block_until_ready(state)
-  wall = time.time() - t0
-  rec = jax.tree.map(np.asarray, state.recorder)
-  finite = np.asarray(state.finite)
-  strides, rows = [], []
-  for i, lab in enumerate(labels):
-    one = jax.tree.map(lambda x: x[i], rec)
-    s = gait.recorder_strides(one, fast=lab["fast"])
-    s["period"] = np.stack([period_labels(s["t_touchdown"][j], s["t_liftoff"][j],
-                                          pr["t_split_s"], pr["t_post_s"]) for j in range(2)])
-    strides.append(s)
-    m = gait.split_metrics(s, 1, pr["t_split_s"], pr["t_post_s"])
-    status = "ok" if finite[i] and not bool(one.overflow) else (
-        "diverged" if not finite[i] else "buffer_overflow")
-    rows.append({**{k: lab[k] for k in ("ratio", "cerebellum")}, **m, "status": status})
-  progress(f"done in {wall:.1f} s")
-  return {"labels": labels, "strides": strides, "summary": rows, "wall_s": wall,
-          "config": cfg, "device": str(jax.devices()[0])}
+  fast = 0 if pr["fast_side"] == "left" else 1
+  labels, strides, rows = [], [], []
+  for q in ds["protocol.ratio"].values:
+    for on in ds["cerebellum.enabled"].values:
+      cell = ds.sel({"protocol.ratio": q, "cerebellum.enabled": on})
+      lab = {"ratio": float(q), "cerebellum": bool(on), "fast": fast}
+      s = {n: np.asarray(cell[n].values, float) for n in gait.STRIDE_FIELDS}
+      s["period"] = np.stack([period_labels(s["t_touchdown"][j], s["t_liftoff"][j],
+                                            pr["t_split_s"], pr["t_post_s"]) for j in range(2)])
+      status = S.STATUS[int(cell["status"])]
+      m = {n: (int(cell[n]) if n.startswith("n_") and status == "ok" else float(cell[n]))
+           for n in S.METRICS}
+      labels.append(lab)
+      strides.append(s)
+      rows.append({"ratio": lab["ratio"], "cerebellum": lab["cerebellum"], **m, "status": status})
+  return {"labels": labels, "strides": strides, "summary": rows,
+          "wall_s": float(ds.attrs.get("wall_s", float("nan"))), "config": cfg,
+          "device": ds.attrs.get("device", "")}
 
 
 SUMMARY_COLUMNS = ("ratio", "cerebellum", "early_split_asym_s", "late_split_asym_s",

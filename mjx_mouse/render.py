@@ -104,16 +104,18 @@ class Replay(NamedTuple):
   finite: bool            # False if the simulation diverged (then frozen)
 
 
-def simulate(params, t_start: float, t_end: float, frame_dt: float, hl=None) -> Replay:
-  """Runs the closed loop from 0 to ``t_end`` (s); samples frames from ``t_start`` every
-  ``frame_dt`` (s, rounded to whole physics steps)."""
+def simulate(spec, t_start: float, t_end: float, frame_dt: float) -> Replay:
+  """Runs the closed loop of run specification ``spec`` from 0 to ``t_end`` (s); samples frames
+  from ``t_start`` every ``frame_dt`` (s, rounded to whole physics steps)."""
+  import dataclasses
+
   import jax
 
-  from mjx_mouse.core import model, params as P, rollout as R
-  hl = hl or model.load()
-  _, sim = P.default_params()
+  from mjx_mouse.config import spec as SP
+  from mjx_mouse.core import rollout as R
+  hl, sim, params, _ = SP.resolve(spec)
   every = max(1, int(round(frame_dt / hl.timestep)))
-  cfg = R.SimConfig.from_table(sim, duration=t_end, record_every=every)
+  cfg = dataclasses.replace(sim, duration=t_end, record_every=every)
   state, trace = jax.jit(functools.partial(R.rollout, hl, cfg))(params)
   tr = jax.tree.map(np.asarray, trace)
   keep = tr.time >= t_start - 0.5 * hl.timestep
@@ -206,13 +208,14 @@ def draw_overlay(img: np.ndarray, lines: list[tuple[str, str]]) -> np.ndarray:
 class GaitRenderer:
   """Renders hindlimb frames offscreen; use as a context manager (closes the GL context)."""
 
-  def __init__(self, width: int, height: int, fast_side: int, period: float):
+  def __init__(self, width: int, height: int, fast_side: int, period: float,
+               model_file: str | None = None):
     import mujoco
 
     from mjx_mouse.core import model
     configure_gl()
     self.period = period
-    self.model = render_model(width, height, fast_side, period)
+    self.model = render_model(width, height, fast_side, period, model_file)
     self.data = mujoco.MjData(self.model)
     m = self.model
     self._joints = np.array([[m.joint(f"{j}_{leg}").qposadr[0] for j in model.JOINT_NAMES]
@@ -258,10 +261,11 @@ class GaitRenderer:
 
 
 def frames(replay: Replay, width: int, height: int, frame_dt: float, overlay: bool = True,
-           t_split: float | None = None, t_post: float | None = None):
-  """Yields the (H, W, 3) uint8 frames of ``replay``."""
+           t_split: float | None = None, t_post: float | None = None,
+           model_file: str | None = None):
+  """Yields the (H, W, 3) uint8 frames of ``replay`` (model: the spec's MJCF, None = default)."""
   period = checker_period(float(np.max(replay.belt_speed, initial=0.0)), frame_dt)
-  with GaitRenderer(width, height, replay.fast_side, period) as r:
+  with GaitRenderer(width, height, replay.fast_side, period, model_file) as r:
     for i in range(len(replay.time)):
       img = r.frame(replay.angles[i], replay.belt_shift[i])
       if overlay:
@@ -320,39 +324,39 @@ def _encode(images, writer, gif_frames: list, gif_every: int, formats) -> None:
       writer.close()
 
 
-def render_video(params, stem: str | Path, t_start: float, t_end: float, fps: float = 30.0,
+def render_video(spec, stem: str | Path, t_start: float, t_end: float, fps: float = 30.0,
                  playback: float = 0.25, width: int = 640, height: int = 480,
-                 overlay: bool = True, formats=("mp4", "gif"), hl=None) -> dict:
-  """Re-simulates ``params`` to ``t_end`` (s) and writes the video of [t_start, t_end].
+                 overlay: bool = True, formats=("mp4", "gif")) -> dict:
+  """Re-simulates run specification ``spec`` to ``t_end`` (s) and writes the video of
+  [t_start, t_end].
 
   ``playback``: simulated seconds per video second (0.25 = 4x slow motion). Returns the paths,
   the frame count and the replay.
   """
   frame_dt = playback / fps
-  replay = simulate(params, t_start, t_end, frame_dt, hl)
-  pr = params.protocol
-  split = (float(pr.t_split), float(pr.t_post)) if float(pr.ratio) != 1.0 else (None, None)
-  paths = write_video(frames(replay, width, height, frame_dt, overlay, *split), stem, fps, formats)
+  replay = simulate(spec, t_start, t_end, frame_dt)
+  pr = spec.protocol
+  split = (pr.t_split_s, pr.t_post_s) if pr.ratio != 1.0 else (None, None)
+  paths = write_video(frames(replay, width, height, frame_dt, overlay, *split, spec.model.file),
+                      stem, fps, formats)
   return {"paths": paths, "n_frames": len(replay.time), "replay": replay}
 
 
 # --- Parameters: a protocol, or one cell of a sweep result --------------------------------------
 
-def protocol_params(kind: str, speed_m_per_min: float, ratio: float, t_split: float,
-                    t_post: float, cerebellum: bool, alpha: float | None, fast_side: int = 1):
-  """Default params with a tied or split-belt protocol (speeds m/min, times s, alpha rad/s;
-  None = the controller file's)."""
-  import jax.numpy as jnp
-
-  from mjx_mouse.core import params as P, protocol
-  base, _ = P.default_params()
-  v = speed_m_per_min * P.M_PER_MIN
-  prot = (protocol.tied(v) if kind == "tied"
-          else protocol.split_belt(v, ratio, t_split, t_post, fast_side))
-  cb = base.cerebellum._replace(enabled=jnp.asarray(bool(cerebellum)))
-  if alpha is not None:
-    cb = cb._replace(alpha=jnp.float32(alpha))
-  return base._replace(protocol=prot, cerebellum=cb)
+def protocol_spec(kind: str, speed_m_per_min: float, ratio: float, t_split: float,
+                  t_post: float, cerebellum: bool, alpha: float | None, fast_side: int = 1,
+                  duration: float | None = None):
+  """The run specification of a tied or split-belt protocol (speeds m/min, times s, alpha
+  rad/s; None = the controller file's)."""
+  from mjx_mouse.config import spec as SP
+  duration = duration or max(t_post, 1.0)
+  prot = (SP.ProtocolSpec.tied(speed_m_per_min, duration) if kind == "tied" else
+          SP.ProtocolSpec(base_speed_m_per_min=speed_m_per_min, duration_s=duration,
+                          ratio=ratio, t_split_s=t_split, t_post_s=t_post,
+                          fast_side=SP.FAST_SIDES[fast_side]))
+  return SP.RunSpec(protocol=prot, learning=SP.LearningSpec(enabled=bool(cerebellum),
+                                                             alpha=alpha))
 
 
 def parse_cell(text: str) -> dict[str, float]:
@@ -410,19 +414,14 @@ def sweep_cell(results: str | Path, cell: str) -> dict:
   Returns {"params", "duration" (s), "index" (axis -> index), "values" (axis -> value),
   "status" (sweep.STATUS name)}. ValueError for a bad cell description.
   """
-  import tempfile
-
   from mjx_mouse import sweep as S
   ds = S.load(results)
-  with tempfile.TemporaryDirectory() as tmp:
-    path = Path(tmp) / "config.toml"
-    path.write_text(ds.attrs["config"])
-    cfg = S.load_config(path)
-  coords = {a: np.asarray(v, float) for a, v in cfg["axes"].items()}
+  spec = S.stored_spec(ds)
+  axes = list(ds["status"].dims)
+  coords = {a: np.asarray(ds[a].values, float) for a in axes}
   idx = select_cell(coords, parse_cell(cell))
-  order = tuple(idx[a] for a in cfg["axes"])
-  params = S.cell_params(cfg, S.base_params(cfg), order)
+  spec = S.cell_spec(spec, {a: ds[a].values[i].item() for a, i in idx.items()})
   status = int(ds["status"].isel({a: i for a, i in idx.items()}).values)
-  return {"params": params, "duration": float(cfg["raw"]["protocol"]["duration_s"]),
+  return {"spec": spec, "duration": spec.protocol.duration_s,
           "index": idx, "values": {a: float(coords[a][i]) for a, i in idx.items()},
           "status": S.STATUS[status]}

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import itertools
+import json
 import math
 import os
 import subprocess
@@ -24,16 +25,18 @@ import numpy as np
 from mjx_mouse.core import model, params as P, protocol, rollout as R
 
 from mjx_mouse.analysis import gait
+from mjx_mouse.config import spec as SP
+from mjx_mouse.config.errors import ConfigError
+from mjx_mouse.config.tables import (PROTOCOL_SCHEMA, check as _check, check_tables,
+                                     protocol_spec, read_toml, resolve_controller)
 from mjx_mouse.paths import REPO
-from mjx_mouse.experiment import (PROTOCOL_SCHEMA, ConfigError, _check, check_protocol,
-                                  check_tables, read_toml, resolve_controller)
 
 STATUS = ("ok", "diverged", "no_gait", "buffer_overflow")
 NO_GAIT_S = 1.0  # a leg without touchdown for this long (s) means the gait broke down
 METRICS = ("early_split_asym_s", "late_split_asym_s", "strides_to_adapt", "tau_adapt_strides",
-           "aftereffect_s", "strides_to_deadapt", "baseline_asym_s", "late_post_asym_s")
-STRIDE_VARS = ("t_touchdown", "t_liftoff", "stance_time", "stance_length", "step_time",
-               "step_length", "double_support", "e_t", "y")
+           "aftereffect_s", "strides_to_deadapt", "baseline_asym_s", "late_post_asym_s",
+           "n_split_strides", "n_post_strides")
+STRIDE_VARS = gait.STRIDE_FIELDS
 
 # Allowed ranges of sweepable leaves (inclusive lower, upper); others need only be finite.
 RANGES = {
@@ -50,7 +53,7 @@ _TABLES = {"sweep": {"name": str, "output": str, "chunk_memory_mb": float},
            "sim": {"timestep_s": float, "muscle_substeps": int, "scan_unroll": int},
            "controller": {"file": str}}
 _SIM_OPTIONAL = {f"sim.{k}" for k in _TABLES["sim"]}
-MAX_TIMESTEP_S = 2e-3  # above this the contact and muscle integration are not resolved
+MAX_TIMESTEP_S = SP.ModelSpec.MAX_TIMESTEP_S
 
 
 def _axis_values(name: str, spec) -> list:
@@ -109,14 +112,10 @@ def load_config(path: str | Path) -> dict:
     _check(t in raw, t, None, "required table")
   check_tables(raw, _TABLES, optional={"sweep.chunk_memory_mb", "controller.file"} | _SIM_OPTIONAL)
   resolve_controller(raw, path)
-  check_protocol(raw["protocol"])
-  sim = raw.get("sim", {})
-  if "timestep_s" in sim:
-    dt = sim["timestep_s"]
-    _check(0 < dt <= MAX_TIMESTEP_S, "sim.timestep_s", dt, f"must be > 0 and <= {MAX_TIMESTEP_S} s")
-  for k in ("muscle_substeps", "scan_unroll"):
-    if k in sim:
-      _check(sim[k] >= 1, f"sim.{k}", sim[k], "must be an integer >= 1")
+  dt = raw.get("sim", {}).get("timestep_s", MAX_TIMESTEP_S)
+  _check(0 < dt <= MAX_TIMESTEP_S, "sim.timestep_s", dt, f"must be > 0 and <= {MAX_TIMESTEP_S} s")
+  cfg = {"raw": raw, "text": text, "path": str(path)}
+  cfg["spec"] = base_spec(cfg)  # validates [protocol], [sim] and [controller]
   mb = raw["sweep"].get("chunk_memory_mb", 1024.0)
   _check(mb > 0, "sweep.chunk_memory_mb", mb, "must be > 0")
   base, _ = _defaults(raw)
@@ -129,19 +128,25 @@ def load_config(path: str | Path) -> dict:
     for v in vals:
       _check_value(k, v, base)
     axes[k] = vals
-  return {"raw": raw, "text": text, "axes": axes, "path": str(path)}
+  cfg["axes"] = axes
+  return cfg
+
+
+def base_spec(cfg: dict) -> SP.RunSpec:
+  """The run specification every cell starts from: the config's protocol (ratio 1 until an
+  axis sets it), ``[sim]``, ``[controller]`` and ``[fixed]``."""
+  raw = cfg["raw"]
+  sim = dict(raw.get("sim", {}))
+  return SP.RunSpec(
+      protocol=protocol_spec(raw["protocol"]),
+      model=SP.ModelSpec(timestep_s=sim.pop("timestep_s", None)),
+      controller=SP.ControllerSpec(file=raw.get("controller", {}).get("file")),
+      sim=SP.SimSpec(**sim), fixed=tuple(raw.get("fixed", {}).items()))
 
 
 def base_params(cfg: dict) -> P.Params:
   """Default params with the config's protocol and fixed overrides."""
-  base, _ = _defaults(cfg["raw"])
-  pr = cfg["raw"]["protocol"]
-  base = base._replace(protocol=protocol.split_belt(
-      pr["base_speed_m_per_min"] * P.M_PER_MIN, 1.0, pr["t_split_s"], pr["t_post_s"],
-      0 if pr["fast_side"] == "left" else 1))
-  for k, v in cfg["raw"].get("fixed", {}).items():
-    base = P.replace(base, k, v)
-  return base
+  return SP.resolve(cfg["spec"]).params
 
 
 def cells(cfg: dict) -> list[tuple]:
@@ -154,11 +159,28 @@ def cell_params(cfg: dict, base: P.Params, idx: tuple) -> P.Params:
   for (name, vals), i in zip(cfg["axes"].items(), idx):
     v = vals[i]
     if name == "seed":
-      jitter = np.random.default_rng(int(v)).normal(0.0, 0.3, 2) if v else np.zeros(2)
-      p = P.replace(p, "phase0", np.array([0.0, math.pi]) + jitter)
+      p = P.replace(p, "phase0", SP.seed_phase0(v))
     else:
       p = P.replace(p, name, v)
   return p
+
+
+def cell_spec(spec: SP.RunSpec, values: dict) -> SP.RunSpec:
+  """The run specification of one cell: ``spec`` with the cell's axis values (axis name ->
+  value; ``seed`` sets the individual, the others become ``fixed`` overrides). Resolves to
+  the same params as :func:`cell_params`."""
+  for name, v in values.items():
+    spec = spec.replace(seed=int(v)) if name == "seed" else spec.with_fixed(**{name: v})
+  return spec
+
+
+def stored_spec(ds) -> SP.RunSpec:
+  """The base run specification stored with a sweep dataset; ConfigError if a file it names
+  has changed since the sweep ran (its cells would no longer re-simulate exactly)."""
+  d = json.loads(ds.attrs["run_spec"])
+  changed = SP.check_files(d)
+  _check(not changed, "run_spec files", changed, "changed since the sweep ran")
+  return SP.RunSpec.from_dict(d)
 
 
 def _state_bytes(hl, cfg_sim, base) -> int:
@@ -168,10 +190,8 @@ def _state_bytes(hl, cfg_sim, base) -> int:
 
 def simulation(cfg: dict) -> tuple[model.Hindlimb, R.SimConfig]:
   """The model (with the config's ``sim.timestep_s``) and the static simulation settings."""
-  over = dict(cfg["raw"].get("sim", {}))
-  hl = model.load(timestep=over.pop("timestep_s", None))
-  _, sim = _defaults(cfg["raw"])
-  return hl, R.SimConfig.from_table(sim, duration=cfg["raw"]["protocol"]["duration_s"], **over)
+  r = SP.resolve(cfg["spec"])
+  return r.hindlimb, r.sim
 
 
 def plan(cfg: dict) -> dict:
@@ -220,6 +240,7 @@ def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int 
   past one host); whichever finishes last assembles the dataset.
   """
   from tqdm import tqdm
+  t_start = time.time()
   index, count = process or (jax.process_index(), jax.process_count())
   _check(isinstance(count, int) and count >= 1, "process count", count, "must be an integer >= 1")
   _check(isinstance(index, int) and 0 <= index < count, "process index", index,
@@ -294,7 +315,7 @@ def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int 
   bar.close()
   if any(not _chunk_path(out, k).exists() for k in range(pl["n_chunks"])):
     return out
-  return assemble(cfg, out, pl, tag=str(index))
+  return assemble(cfg, out, pl, tag=str(index), wall_s=time.time() - t_start)
 
 
 def _package_version() -> str:
@@ -316,7 +337,7 @@ def _git_commit() -> str:
     return "unknown"
 
 
-def assemble(cfg: dict, out: Path, pl: dict, tag: str = "0") -> Path:
+def assemble(cfg: dict, out: Path, pl: dict, tag: str = "0", wall_s: float = float("nan")) -> Path:
   """All chunk files -> ``dataset.nc`` (netCDF via scipy) with labelled dims and attrs."""
   import mujoco
   import xarray as xr
@@ -344,12 +365,13 @@ def assemble(cfg: dict, out: Path, pl: dict, tag: str = "0") -> Path:
   ds = xr.Dataset(data, coords=coords)
   ds["status"].attrs["meaning"] = ", ".join(f"{i} = {s}" for i, s in enumerate(STATUS))
   ds.attrs.update({
-      "config": cfg["text"], "mjx_mouse_version": _package_version(),
+      "config": cfg["text"], "run_spec": json.dumps(cfg["spec"].to_dict()), "mjx_mouse_version": _package_version(),
       "git_commit": _git_commit(), "jax_version": jax.__version__,
       "mujoco_version": mujoco.__version__, "device": str(jax.devices()[0].device_kind),
       "timestep_s": pl["hindlimb"].timestep, "muscle_substeps": pl["sim"].muscle_substeps,
       "n_devices": jax.local_device_count(),
       "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+      "wall_s": wall_s,  # this process's sweep.run, compile included
   })
   path = out / "dataset.nc"
   tmp = out / f"dataset.tmp{tag}.nc"  # per process: two finishing together never collide

@@ -1,8 +1,9 @@
 """``mjx-mouse tune CONFIG``: gradient-based tuning of controller parameters with optax.
 
 A config (``sweeps/tune_gait.toml``, ``sweeps/tune_symmetry.toml``) names the free parameters by
-dotted name (``params.leaf_names`` plus the per-leg knobs ``knob.y``, ``knob.flexion_duration``,
-``knob.e1_onset`` of ``tuning.Knobs``) with bounds; each is optimised in an unbounded space z
+dotted name (``params.leaf_names``; the per-leg knobs ``knob.y``, ``knob.flexion_duration``,
+``knob.e1_onset`` are names of ``cerebellum.y0``, ``knobs.flexion_duration``, ``knobs.e1_onset``)
+with bounds; each is optimised in an unbounded space z
 through x = lo + (hi - lo) sigmoid(z). Adam with global-norm gradient clipping runs from several
 starts at once (vmap); the gradient is reverse mode (``jax.grad``, solver iterations 1) or forward
 mode (``jax.jacfwd``) in float64 or float32, as configured. A start whose loss or gradient turns
@@ -23,7 +24,10 @@ import numpy as np
 from mjx_mouse.experiment import ConfigError, _check, check_tables, read_toml
 from mjx_mouse.analysis.objectives import GAIT_SCALES, GAIT_TERMS
 
-KNOBS = ("knob.y", "knob.flexion_duration", "knob.e1_onset")
+# Per-leg knobs (2,) rad by their tuning names: the cerebellum's output y held at y0 (F duration
+# and E1 onset together, as the cerebellum moves them) and the two pattern offsets alone.
+KNOBS = {"knob.y": "cerebellum.y0", "knob.flexion_duration": "knobs.flexion_duration",
+         "knob.e1_onset": "knobs.e1_onset"}
 OBJECTIVES = ("gait", "symmetry")
 # "sgd" after global-norm clipping is normalised gradient descent whenever the raw gradient
 # norm exceeds clip_norm (through the full gait rollout it is 1e5-1e6: docs/tuning.md).
@@ -82,8 +86,8 @@ def param_shapes() -> dict:
     v = jnp.asarray(P.get(base, n))
     if jnp.issubdtype(v.dtype, jnp.floating):
       out[n] = (tuple(v.shape), np.asarray(v, float))
-  for n in KNOBS:
-    out[n] = ((2,), np.zeros(2))
+  for n, leaf in KNOBS.items():
+    out[n] = out[leaf]
   return out
 
 
@@ -212,20 +216,18 @@ def build(cfg: dict) -> dict:
   """
   import jax
   import jax.numpy as jnp
-  from mjx_mouse.core import params as P, protocol, tuning as T
+  from mjx_mouse.config import spec as SP
+  from mjx_mouse.core import params as P, rollout as R
   from mjx_mouse.analysis import objectives as O
 
   t, s = cfg["raw"]["tune"], cfg["raw"]["sim"]
   dtype = jnp.float64 if t["precision"] == "float64" else jnp.float32
   iterations = s.get("solver_iterations", 1 if t["mode"] == "reverse" else None)
-  hl = T.load_hindlimb(iterations=iterations, x64=dtype == jnp.float64)
-  base, _ = P.default_params()
-  fast = 0 if s["fast_side"] == "left" else 1
-  v = s["belt_speed_m_per_min"] * P.M_PER_MIN
-  base = base._replace(protocol=protocol.split_belt(v, s["speed_ratio"], 0.0, 1e9, fast),
-                       cerebellum=base.cerebellum._replace(enabled=jnp.asarray(False)))
-  base = T.cast(base, dtype)
-  sim = T.Sim(duration=s["duration_s"], checkpoint=s["checkpoint"], truncate_s=s["truncate_s"])
+  # the one closed loop with its differentiable switches (y held at cerebellum.y0 = knob.y)
+  hl, sim, base, _ = SP.resolve(run_spec(cfg).replace(
+      model=SP.ModelSpec(solver_iterations=iterations, x64=dtype == jnp.float64),
+      sim=SP.SimSpec.differentiable(checkpoint=s["checkpoint"], truncate_s=s["truncate_s"])))
+  fast = SP.FAST_SIDES.index(s["fast_side"])
   soft = O.Soft(contact_temperature=s["contact_temperature_m"],
                 contact_threshold=sim.contact_threshold,
                 order_temperature=s["order_temperature_m"])
@@ -234,14 +236,11 @@ def build(cfg: dict) -> dict:
   raw = cfg["raw"]
 
   def assemble(x: dict):
-    """(params, knobs) with the free values x (bounded space) applied."""
-    p, kn = base, T.zero_knobs(dtype)
+    """Params with the free values x (bounded space) applied."""
+    p = base
     for n, val in x.items():
-      if n.startswith("knob."):
-        kn = kn._replace(**{n.split(".", 1)[1]: val})
-      else:
-        p = P.replace(p, n, val)
-    return p, kn
+      p = P.replace(p, KNOBS.get(n, n), val)
+    return p
 
   def bounded(z: dict) -> dict:
     return {n: to_bounded(z[n], free[n]["lo"], free[n]["hi"]) for n in z}
@@ -253,17 +252,30 @@ def build(cfg: dict) -> dict:
     return O.symmetry_loss(out, settle, fast, w, soft)
 
   def loss(z: dict):
-    p, kn = assemble(bounded(z))
-    _, out = T.rollout(hl, sim, p, kn)
+    state, out = R.rollout(hl, sim, assemble(bounded(z)))
     value, terms = objective(out)
     # a world that diverged (frozen by the rollout) must not look like a good solution
-    value = jnp.where(out.finite[-1], value, jnp.nan)
+    value = jnp.where(state.finite, value, jnp.nan)
     return value, terms
 
   z0 = {n: to_unbounded(f["x0"], f["lo"], f["hi"]) for n, f in free.items()}
   return {"hl": hl, "base": base, "sim": sim, "soft": soft, "loss": loss, "z0": z0,
           "bounded": bounded, "assemble": assemble, "dtype": dtype, "fast": fast,
           "iterations": iterations}
+
+
+def run_spec(cfg: dict, duration: float | None = None):
+  """The run specification of a tune config's ``[sim]``: belts at ``belt_speed_m_per_min``
+  (split at ``speed_ratio`` from t = 0 to the end), learning off (y held at ``knob.y``)."""
+  from mjx_mouse.config import spec as SP
+  s = cfg["raw"]["sim"]
+  duration = duration or s["duration_s"]
+  split = s["speed_ratio"] > 1
+  return SP.RunSpec(
+      protocol=SP.ProtocolSpec(base_speed_m_per_min=s["belt_speed_m_per_min"],
+                               duration_s=duration, ratio=s["speed_ratio"], t_split_s=0.0,
+                               t_post_s=duration if split else 0.0, fast_side=s["fast_side"]),
+      learning=SP.LearningSpec(enabled=False))
 
 
 def value_and_grad(setup: dict, mode: str):
@@ -312,13 +324,12 @@ def _fmt(x) -> str:
   return "[" + ", ".join(f"{float(v):.6g}" for v in a.ravel()) + "]"
 
 
-def controller_text(params, knobs, muscle_names, header: list[str], tuned: dict) -> str:
+def controller_text(params, muscle_names, header: list[str], tuned: dict) -> str:
   """A complete controller TOML (``params.load_controller`` layout) for ``params``.
 
   ``[sim]`` sets ``smooth_pulses = true`` (the pulses the parameters were tuned with); the
-  ``[tuned]`` table records the tuning and the per-leg knobs; ``knob.y`` is also written as
-  the cerebellum's initial output ``y0`` (held when learning is off), while the flexion and
-  E1 knobs have no controller-file equivalent and are only recorded.
+  tuned ``knob.y`` is the cerebellum's initial output ``y0`` (held when learning is off) and
+  the per-leg offsets are the ``[knobs]`` table; ``[tuned]`` records the tuning.
   """
   c, cb = params.cpg, params.cerebellum
   lines = [f"# {h}" for h in header] + ["", "[cpg]"]
@@ -333,14 +344,14 @@ def controller_text(params, knobs, muscle_names, header: list[str], tuned: dict)
             f"signed_ds = {str(bool(cb.signed)).lower()}"]
   if math.isfinite(float(getattr(cb, "e_max", math.inf))):
     lines.append(f"e_max = {_fmt(cb.e_max)}")
-  lines.append(f"y0 = {_fmt(knobs.y)}  # rad (left, right): the tuned knob.y as initial output")
+  lines.append(f"y0 = {_fmt(cb.y0)}  # rad (left, right): the tuned knob.y as initial output")
+  lines += ["", "[knobs]", "# per-leg pattern offsets, rad (left, right)"]
+  lines += [f"{k} = {_fmt(getattr(params.knobs, k))}" for k in params.knobs._fields]
   lines += ["", "[sim]",
             "muscle_substeps = 8", "contact_threshold = 1e-05",
             "smooth_pulses = true  # tuned with smooth pulses", "", "[tuned]"]
   for k, v in tuned.items():
     lines.append(f"{k} = {json.dumps(v) if isinstance(v, str) else _fmt(v)}")
-  lines += [f"knob_{k} = {_fmt(getattr(knobs, k))}  # rad (left, right); record only"
-            for k in knobs._fields]
   return "\n".join(lines) + "\n"
 
 
@@ -356,37 +367,25 @@ def atomic_write(path: Path, text: str) -> None:
 
 def hard_check(cfg: dict, x: dict, duration: float | None = None) -> dict:
   """The free values x (bounded, {name: array}) in the ordinary ``rollout`` (float32, the file's
-  solver, smooth pulses, hard contacts, cerebellum off, ``knob.y`` as its fixed output).
+  solver, smooth pulses, hard reset and contacts, event recorder on, cerebellum off so y stays
+  at ``knob.y``).
 
   Returns the ``gait.tied_summary`` keys (gait) or the recorder's mean DS_s, DS_f and e_t over
-  the strides after the settle time (symmetry). ``knob.flexion_duration`` / ``knob.e1_onset``
-  have no counterpart there: with either nonzero the check is skipped ({"skipped": reason}).
+  the strides after the settle time (symmetry).
   """
   import functools
   import jax
-  import jax.numpy as jnp
-  from mjx_mouse.core import model, params as P, protocol, rollout as R
+  from mjx_mouse.config import spec as SP
+  from mjx_mouse.core import rollout as R
   from mjx_mouse.analysis import gait
 
   s = cfg["raw"]["sim"]
-  for k in ("knob.flexion_duration", "knob.e1_onset"):
-    if k in x and np.any(np.asarray(x[k]) != 0):
-      return {"skipped": f"{k} has no counterpart in rollout.rollout"}
-  hl = model.load()
-  params, sim = P.default_params()
-  fast = 0 if s["fast_side"] == "left" else 1
-  v = s["belt_speed_m_per_min"] * P.M_PER_MIN
-  params = params._replace(protocol=protocol.split_belt(v, s["speed_ratio"], 0.0, 1e9, fast),
-                           cerebellum=params.cerebellum._replace(enabled=jnp.asarray(False)))
-  for n, val in x.items():
-    if not n.startswith("knob."):
-      params = P.replace(params, n, np.asarray(val, np.float32))
-  duration = duration or max(4.0, s["duration_s"])
-  cfg_sim = R.SimConfig.from_table(sim, duration=duration, record_every=4, smooth_pulses=True)
-  state = R.init(hl, params, cfg_sim)
-  y = jnp.asarray(np.asarray(x.get("knob.y", np.zeros(2)), np.float32))
-  state = state._replace(cerebellum=state.cerebellum._replace(y=y))
-  state, trace = jax.jit(functools.partial(R.rollout, hl, cfg_sim))(params, state)
+  fast = SP.FAST_SIDES.index(s["fast_side"])
+  spec = run_spec(cfg, duration or max(4.0, s["duration_s"])).replace(
+      sim=SP.SimSpec(record_every=4, smooth_pulses=True),
+      fixed=tuple((KNOBS.get(n, n), np.asarray(v, np.float32).tolist()) for n, v in x.items()))
+  hl, cfg_sim, params, _ = SP.resolve(spec)
+  state, trace = jax.jit(functools.partial(R.rollout, hl, cfg_sim))(params)
   settle = s["settle_s"]
   if cfg["raw"]["tune"]["objective"] == "gait":
     out = gait.summary_from_trace(trace, bool(state.finite), t_start=max(1.0, settle))
@@ -545,7 +544,7 @@ def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
 
 def _write_best(cfg: dict, setup: dict, best: dict, names, out: Path) -> None:
   import jax.numpy as jnp
-  params, knobs = setup["assemble"]({n: jnp.asarray(v, setup["dtype"]) for n, v in best["x"].items()})
+  params = setup["assemble"]({n: jnp.asarray(v, setup["dtype"]) for n, v in best["x"].items()})
   params = params._replace(cerebellum=params.cerebellum._replace(enabled=jnp.asarray(False)))
   header = [f"tuned by `mjx-mouse tune {cfg['path']}`: objective {cfg['raw']['tune']['objective']},"
             f" loss {best['loss']:.6g} (start {best['start']}, step {best['step']})",
@@ -553,10 +552,10 @@ def _write_best(cfg: dict, setup: dict, best: dict, names, out: Path) -> None:
             "the experiment switches it per run"]
   tuned = {"objective": cfg["raw"]["tune"]["objective"], "loss": best["loss"],
            "step": float(best["step"]), "start": float(best["start"])}
-  atomic_write(out / "tuned.toml", controller_text(params, knobs, names, header, tuned))
+  atomic_write(out / "tuned.toml", controller_text(params, names, header, tuned))
   fixed = ["# tuned values as a sweep [fixed] table (paste into a sweep config)", "[fixed]"]
-  fixed += [f'"{n}" = {_fmt(v) if np.asarray(v).ndim < 2 else json.dumps(np.round(np.asarray(v), 6).tolist())}'
-            for n, v in best["x"].items() if not n.startswith("knob.")]
+  fixed += [f'"{KNOBS.get(n, n)}" = {_fmt(v) if np.asarray(v).ndim < 2 else json.dumps(np.round(np.asarray(v), 6).tolist())}'
+            for n, v in best["x"].items()]
   atomic_write(out / "fixed.toml", "\n".join(fixed) + "\n")
   atomic_write(out / "best.json", json.dumps(
       {k: v for k, v in best.items() if k != "x"} | {"x": {n: np.asarray(v).tolist()

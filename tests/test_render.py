@@ -18,7 +18,7 @@ W, H = 160, 120
 
 
 def _params():
-  return RD.protocol_params("split", 6.0, 2.0, 0.1, T_END + 1.0, True, 0.3, fast_side=1)
+  return RD.protocol_spec("split", 6.0, 2.0, 0.1, T_END + 1.0, True, 0.3, fast_side=1)
 
 
 @pytest.fixture(scope="module")
@@ -153,19 +153,24 @@ def test_sweep_cell_rebuilds_the_cell_params(tmp_path):
             "seed": [0.0, 1.0]}
   status = np.zeros((2, 3, 2), np.int8)
   status[1, 2, 1] = 1
+  import json
+
+  from mjx_mouse.config import spec as SP
+  cfg = S.load_config(_write(tmp_path, SWEEP_TOML))
   xr.Dataset({"status": (list(coords), status)}, coords=coords,
-             attrs={"config": SWEEP_TOML}).to_netcdf(tmp_path / "dataset.nc", engine="scipy")
+             attrs={"config": SWEEP_TOML, "run_spec": json.dumps(cfg["spec"].to_dict())}
+             ).to_netcdf(tmp_path / "dataset.nc", engine="scipy")
   cell = RD.sweep_cell(tmp_path, "ratio=2,alpha=1,seed=1")
   assert cell["index"] == {"protocol.ratio": 1, "cerebellum.alpha": 2, "seed": 1}
   assert cell["status"] == "diverged" and cell["duration"] == 7.0
-  p = cell["params"]
+  p = SP.resolve(cell["spec"]).params
   assert float(P.get(p, "protocol.ratio")) == 2.0 and int(P.get(p, "protocol.fast_side")) == 0
   assert float(P.get(p, "cerebellum.alpha")) == pytest.approx(1.0)
   assert bool(P.get(p, "cerebellum.enabled"))
   assert float(P.get(p, "protocol.t_split")) == 2.0
-  cfg = S.load_config(_write(tmp_path, SWEEP_TOML))
   want = S.cell_params(cfg, S.base_params(cfg), (1, 2, 1))
-  np.testing.assert_array_equal(np.asarray(p.phase0), np.asarray(want.phase0))  # seed jitter
+  for name in P.leaf_names(want):  # the spec resolves to the sweep's own cell params
+    np.testing.assert_array_equal(np.asarray(P.get(p, name)), np.asarray(P.get(want, name)))
   assert RD.sweep_cell(tmp_path, "ratio=1.5,alpha=0.316,seed=0")["status"] == "ok"
   assert cli.main(["render", "--sweep", str(tmp_path), "--cell", "ratio=1.7,alpha=1,seed=0"]) == 2
   assert cli.main(["render", "--sweep", str(tmp_path), "--cell", "ratio=2,alpha=1,seed=0",
@@ -176,3 +181,51 @@ def _write(tmp_path, text):
   path = tmp_path / "c.toml"
   path.write_text(text)
   return path
+
+
+def test_sweep_cell_with_its_own_sim_table_re_simulates_that_cell(tmp_path):
+  """A sweep with a non-default [sim] table (0.5 ms timestep, 4 muscle sub-steps, a controller
+  file with smooth pulses): the cell's run specification resolves to that model and those
+  settings, and its rollout (batch of one, as the sweep ran it) gives the dataset's touchdown
+  times exactly."""
+  import functools
+
+  import jax
+
+  from mjx_mouse import sweep as S
+  from mjx_mouse.config import spec as SP
+  from mjx_mouse.core import rollout as R
+  from mjx_mouse.paths import MODELS_DIR
+  ctl = tmp_path / "smooth.toml"
+  ctl.write_text((MODELS_DIR / "controller.toml").read_text().replace(
+      "[sim]\n", "[sim]\nsmooth_pulses = true\n"))
+  text = f"""[sweep]
+name = "t"
+output = "{tmp_path / 'out'}"
+[protocol]
+base_speed_m_per_min = 6.0
+t_split_s = 0.5
+t_post_s = 1.5
+duration_s = 2.0
+fast_side = "right"
+[sim]
+timestep_s = 0.0005
+muscle_substeps = 4
+[controller]
+file = "{ctl}"
+[fixed]
+"cerebellum.enabled" = true
+[axes]
+"protocol.ratio" = {{ list = [1.5] }}
+"""
+  cfg = S.load_config(_write(tmp_path, text))
+  ds = S.load(S.run(cfg, progress=False))
+  cell = RD.sweep_cell(tmp_path / "out", "ratio=1.5")
+  hl, sim, params, _ = SP.resolve(cell["spec"])
+  assert hl.timestep == 5e-4 and sim.muscle_substeps == 4 and sim.smooth_pulses
+  state, _ = jax.jit(jax.vmap(functools.partial(R.rollout, hl, sim)))(
+      jax.tree.map(lambda x: x[None], params))
+  td = np.asarray(state.recorder.td_t[0])  # (left, right) = (slow, fast): right is fast
+  want = np.asarray(ds["t_touchdown"].isel({"protocol.ratio": 0}).values)  # (slow, fast)
+  assert np.isfinite(want).sum() >= 8
+  np.testing.assert_array_equal(td[:, :want.shape[1]], want[:, :td.shape[1]])

@@ -131,12 +131,12 @@ def test_in_float64_each_cell_equals_its_single_run_exactly(full_run):
   """The float32 drift above is rounding amplified at contact events, not a batching error:
   in float64 the batched cells and the single runs give identical touchdown times (every
   event of the 5 s cells with learning)."""
-  from mjx_mouse.core import params as P, tuning
+  from mjx_mouse.core import model, params as P
   cfg, _ = full_run
   pl = S.plan(cfg)
   with jax.enable_x64(True):
-    hl = tuning.load_hindlimb(x64=True)
-    ps = [tuning.cast(S.cell_params(cfg, pl["base"], i), jax.numpy.float64) for i in S.cells(cfg)]
+    hl = model.load(x64=True)
+    ps = [P.cast(S.cell_params(cfg, pl["base"], i), jax.numpy.float64) for i in S.cells(cfg)]
     batched, _ = jax.jit(jax.vmap(functools.partial(R.rollout, hl, pl["sim"])))(P.stack(ps))
     single = jax.jit(functools.partial(R.rollout, hl, pl["sim"]))
     n = 0

@@ -18,7 +18,7 @@ from mjx_mouse.core import model, muscles, params as P, protocol
 
 from mjx_mouse.analysis import objectives as O
 from mjx_mouse import tune as TU
-from mjx_mouse.core import tuning as T
+from mjx_mouse.core import rollout as R
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -41,13 +41,10 @@ def _gradcheck_loss(hl, sim, base):
   weights = {k: 1.0 for k in targets}
 
   def loss(x):
-    p, kn = base, T.zero_knobs(jnp.float64)
+    p = base
     for n, v in x.items():
-      if n.startswith("knob."):
-        kn = kn._replace(**{n.split(".", 1)[1]: v})
-      else:
-        p = P.replace(p, n, v)
-    _, out = T.rollout(hl, sim, p, kn)
+      p = P.replace(p, TU.KNOBS.get(n, n), v)
+    _, out = R.rollout(hl, sim, p)
     a, _ = O.gait_loss(out, 0.05, targets, weights)
     b, _ = O.symmetry_loss(out, 0.05, 1)
     return a + 1e-2 * b
@@ -59,10 +56,10 @@ def test_reverse_gradient_matches_central_differences_float64():
   """jax.grad through 0.15 s of the closed loop (600 physics steps, solver iterations 1, as the
   reverse-mode tuning uses) against central differences, for all 44 free numbers."""
   with jax.enable_x64(True):
-    hl = T.load_hindlimb(iterations=1, x64=True)
+    hl = model.load(iterations=1, x64=True)
     base, _ = P.default_params()
-    base = T.cast(base._replace(protocol=protocol.split_belt(0.1, 1.5, 0.0, 1e9)), jnp.float64)
-    sim = T.Sim(duration=0.15, record_every=4)
+    base = P.cast(base._replace(protocol=protocol.split_belt(0.1, 1.5, 0.0, 1e9)), jnp.float64)
+    sim = R.SimConfig(duration=0.15).differentiable()
     loss = _gradcheck_loss(hl, sim, base)
     x0 = {n: (P.get(base, n) if not n.startswith("knob.") else jnp.array([0.05, -0.05]))
           for n in GRAD_FREE}
@@ -265,17 +262,17 @@ def test_soft_gait_terms_match_the_hard_summary_of_the_same_trajectory(hindlimb,
   factor is compared with the fraction of time in hard contact: the soft indicator does not
   merge contact bounces as the summary's 10 ms debounce does (that one reads ~0.03 higher)."""
   params, _ = default
-  sim = T.Sim(duration=3.0)
-  _, out = jax.jit(functools.partial(T.rollout, hindlimb, sim))(params, T.zero_knobs())
-  assert bool(out.finite[-1])
+  sim = R.SimConfig(duration=3.0).differentiable()
+  state, out = jax.jit(functools.partial(R.rollout, hindlimb, sim))(params)
+  assert bool(state.finite)
   soft = {k: np.asarray(v) for k, v in O.gait_terms(out, 1.0).items()}
   from mjx_mouse.analysis import gait
-  hard = gait.tied_summary(np.asarray(out.time), np.asarray(out.contact_dist) < sim.contact_threshold,
-                           np.asarray(out.toe_x), np.asarray(out.belt_speed), t_start=1.0)
+  hard = gait.tied_summary(np.asarray(out.time), np.asarray(out.clearance) < sim.contact_threshold,
+                           np.asarray(out.toe[..., 0]), np.asarray(out.belt_speed), t_start=1.0)
   assert hard["n_strides"] >= 5
   assert soft["stride_frequency_hz"] == pytest.approx(hard["stride_frequency_hz"], rel=0.02)
   window = np.asarray(out.time) >= 1.0
-  in_contact = np.mean(np.asarray(out.contact_dist)[window] < sim.contact_threshold, axis=0)
+  in_contact = np.mean(np.asarray(out.clearance)[window] < sim.contact_threshold, axis=0)
   # the soft duty factor converges to it as the temperature falls (2e-5 m: light stance
   # contacts with clearance just below the threshold count partly)
   err = np.abs(soft["duty_factor"] - in_contact)
@@ -303,15 +300,44 @@ def test_experiment_config_takes_a_controller_file(tmp_path):
     X.load_config(bad)
 
 
-def test_tuned_knob_y_becomes_the_initial_cerebellar_output(tmp_path):
-  """controller_text writes knob.y as [cerebellum] y0, which the loader reads back."""
+def test_tuned_knobs_are_written_and_read_back(tmp_path):
+  """controller_text writes knob.y as [cerebellum] y0 and the per-leg offsets as [knobs]; the
+  loaders read back the same params."""
   import jax.numpy as jnp
-  from mjx_mouse.core import tuning
   base, _ = P.default_params()
   _, names = muscles.load_params(model.MODELS_DIR / "muscles.toml")
-  z = jnp.zeros(2)
-  knobs = tuning.Knobs(y=jnp.array([-0.26, 0.36]), flexion_duration=z, e1_onset=z)
+  tuned = P.replace(P.replace(base, "cerebellum.y0", jnp.array([-0.26, 0.36])),
+                    "knobs.e1_onset", jnp.array([0.05, -0.07]))
   f = tmp_path / "tuned.toml"
-  f.write_text(TU.controller_text(base, knobs, names, ["test"], {"loss": 1.0}))
-  _, cb, _ = P.load_controller(f, names)
-  np.testing.assert_allclose(np.asarray(cb.y0), [-0.26, 0.36], atol=1e-6)
+  f.write_text(TU.controller_text(tuned, names, ["test"], {"loss": 1.0}))
+  back, _ = P.default_params(controller_file=f)
+  np.testing.assert_allclose(np.asarray(back.cerebellum.y0), [-0.26, 0.36], atol=1e-6)
+  np.testing.assert_allclose(np.asarray(back.knobs.e1_onset), [0.05, -0.07], atol=1e-6)
+  np.testing.assert_array_equal(np.asarray(back.knobs.flexion_duration), [0.0, 0.0])
+
+
+def test_differentiable_loop_with_hard_switches_is_the_sweep_rollout(hindlimb, default):
+  """The one closed loop: with hard settings (hard reset, rectangular pulses) the tuning
+  configuration (no event logic, checkpointed steps) gives the sweep rollout's joint
+  trajectory exactly, for 1 s with a split belt and nonzero knobs."""
+  import jax.numpy as jnp
+  params, table = default
+  params = P.replace(params._replace(protocol=protocol.split_belt(0.1, 1.5, 0.3, 1e9)),
+                     "cerebellum.y0", jnp.array([0.1, -0.05]))
+  params = P.replace(params, "knobs.flexion_duration", jnp.array([0.02, -0.03]))
+  sweep = R.SimConfig.from_table(table, duration=1.0, record_every=4)
+  tuning = sweep.differentiable(reset="hard", smooth_pulses=sweep.smooth_pulses)
+  assert not tuning.events and tuning.checkpoint
+  a = jax.jit(functools.partial(R.rollout, hindlimb, sweep))(params)[1]
+  b = jax.jit(functools.partial(R.rollout, hindlimb, tuning))(params)[1]
+  np.testing.assert_array_equal(np.asarray(a.angles), np.asarray(b.angles))
+  np.testing.assert_array_equal(np.asarray(a.cycles), np.asarray(b.cycles))
+  assert np.asarray(a.n_resets)[-1].sum() >= 2  # the reset fired: the switch was exercised
+  # the interpolated reset dates the same resets inside the step: the phase differs, by at
+  # most omega dt (+ coupling) per reset until the trajectories part
+  c = jax.jit(functools.partial(R.rollout, hindlimb, sweep.differentiable(
+      smooth_pulses=sweep.smooth_pulses)))(params)[1]
+  first = int(np.argmax(np.asarray(a.n_resets).sum(1) > 0))
+  np.testing.assert_array_equal(np.asarray(c.cycles)[:first], np.asarray(a.cycles)[:first])
+  jump = np.abs(np.asarray(c.cycles)[first] - np.asarray(a.cycles)[first])
+  assert 0 < jump.max() <= 2 * 19.0 * hindlimb.timestep * 4  # within one record interval

@@ -1,4 +1,5 @@
-"""Tuning objectives: pure, differentiable functions of ``tuning.Outputs``.
+"""Tuning objectives: pure, differentiable functions of a ``rollout.Trace`` (the rollout with
+``SimConfig(events=False, ...)``; fields used: time, clearance, toe, toe_vx, cycles, belt_speed).
 
 Contact-based quantities use a soft contact indicator of the toe clearance h (m, the signed
 toe-belt distance, negative when penetrating):
@@ -47,12 +48,12 @@ class Soft(NamedTuple):
 
 def _window(out, settle: float) -> jax.Array:
   """Float mask (T,) of the measured samples."""
-  return (out.time >= settle).astype(out.toe_x.dtype)
+  return (out.time >= settle).astype(out.toe.dtype)
 
 
 def soft_contact(out, soft: Soft) -> jax.Array:
   """(T, 2) in (0, 1)."""
-  return jax.nn.sigmoid((soft.contact_threshold - out.contact_dist) / soft.contact_temperature)
+  return jax.nn.sigmoid((soft.contact_threshold - out.clearance) / soft.contact_temperature)
 
 
 def stride_frequency(out, settle: float) -> jax.Array:
@@ -70,7 +71,7 @@ def gait_terms(out, settle: float, soft: Soft = Soft()) -> dict:
   """The five gait quantities (duty, toe ratio and step length per leg (2,))."""
   m = _window(out, settle)[:, None]
   c = soft_contact(out, soft)
-  x = out.toe_x
+  x = out.toe[..., 0]
   xc = x - _wmean(x, m)
   clock = out.cycles[:, :1]  # left CPG phase, (T, 1)
   re = jnp.sum(m * xc * jnp.cos(clock), 0)
@@ -107,7 +108,7 @@ def double_support(out, settle: float, fast: int, soft: Soft = Soft()) -> dict:
   slow = 1 - fast
   dt = out.time[1] - out.time[0]
   signed = c[:, 0] * c[:, 1] - (1 - c[:, 0]) * (1 - c[:, 1])  # both down +, both up -
-  fast_behind = jax.nn.sigmoid((out.toe_x[:, slow] - out.toe_x[:, fast]) / soft.order_temperature)
+  fast_behind = jax.nn.sigmoid((out.toe[:, slow, 0] - out.toe[:, fast, 0]) / soft.order_temperature)
   i0 = jnp.argmax(m > 0)
   strides = jnp.mean(out.cycles[-1] - out.cycles[i0]) / (2 * jnp.pi)
   ds_f = jnp.sum(m * signed * fast_behind) * dt / strides

@@ -37,17 +37,31 @@ class CpgParams(NamedTuple):
   edge_width: jax.Array     # () rad, sigmoid edge width of the smooth pulses (0 = rectangular)
 
 
+class LegOffsets(NamedTuple):
+  """Constant per-leg pattern offsets (2,) rad (left, right), on top of the cerebellar output y
+  (which moves F duration and E1 onset together): tunable, zero by default."""
+  flexion_duration: jax.Array  # (2,) rad, added to the F pulse duration
+  e1_onset: jax.Array          # (2,) rad, added to the E1 pulse onset
+
+
 class CpgState(NamedTuple):
   phase: jax.Array     # (2,) rad in [0, 2 pi)
   hip_prev: jax.Array  # (2,) rad, hip angle at the previous step
   reset: jax.Array     # (2,) bool, reset fired at the last step
+  cycles: jax.Array    # (2,) rad, unwrapped phase: continuous advance plus reset jumps
+
+
+def zero_offsets(dtype=jnp.float32) -> LegOffsets:
+  z = jnp.zeros(2, dtype)
+  return LegOffsets(flexion_duration=z, e1_onset=z)
 
 
 def init(params: CpgParams, phase0: jax.Array, hip0: jax.Array) -> CpgState:
   """Initial state with the given phases (2,) and hip angles (2,)."""
   del params  # Unused.
-  return CpgState(phase=jnp.mod(phase0, TWO_PI), hip_prev=hip0,
-                  reset=jnp.zeros(phase0.shape, bool))
+  phase = jnp.mod(phase0, TWO_PI)
+  return CpgState(phase=phase, hip_prev=hip0, reset=jnp.zeros(phase0.shape, bool),
+                  cycles=phase)
 
 
 def wrap(x: jax.Array) -> jax.Array:
@@ -55,11 +69,16 @@ def wrap(x: jax.Array) -> jax.Array:
   return jnp.mod(x + jnp.pi, TWO_PI) - jnp.pi
 
 
-def pulse_onsets_durations(params: CpgParams, y: jax.Array) -> tuple[jax.Array, jax.Array]:
-  """Per-leg onsets and durations (2, 4) with the cerebellar correction y (2,) applied."""
+def pulse_onsets_durations(params: CpgParams, y: jax.Array,
+                           offsets: LegOffsets | None = None) -> tuple[jax.Array, jax.Array]:
+  """Per-leg onsets and durations (2, 4) with the cerebellar correction y (2,) applied (F
+  lengthened and E1 delayed by y), plus the constant per-leg ``offsets`` if given."""
   zero = jnp.zeros_like(y)
-  shift_on = jnp.stack([zero, y, zero, zero], -1)   # E1 onset delayed by y
-  shift_dur = jnp.stack([y, zero, zero, zero], -1)  # F lengthened by y
+  on, dur = y, y
+  if offsets is not None:
+    on, dur = y + offsets.e1_onset, y + offsets.flexion_duration
+  shift_on = jnp.stack([zero, on, zero, zero], -1)   # E1 onset delayed
+  shift_dur = jnp.stack([dur, zero, zero, zero], -1)  # F lengthened
   return params.onset + shift_on, jnp.maximum(params.duration + shift_dur, 0.0)
 
 
@@ -81,9 +100,10 @@ def pulses_smooth(phase: jax.Array, onset: jax.Array, duration: jax.Array,
   return jax.nn.sigmoid((d + half) / width) * jax.nn.sigmoid((half - d) / width)
 
 
-def pulses(params: CpgParams, phase: jax.Array, y: jax.Array, smooth: bool) -> jax.Array:
+def pulses(params: CpgParams, phase: jax.Array, y: jax.Array, smooth: bool,
+           offsets: LegOffsets | None = None) -> jax.Array:
   """Pulse activities (2, 4) of both legs; ``smooth`` is static."""
-  onset, duration = pulse_onsets_durations(params, y)
+  onset, duration = pulse_onsets_durations(params, y, offsets)
   if smooth:
     return pulses_smooth(phase, onset, duration, params.edge_width)
   return pulses_rect(phase, onset, duration)
@@ -101,17 +121,32 @@ def phase_velocity(params: CpgParams, phase: jax.Array) -> jax.Array:
 
 
 def step(params: CpgParams, state: CpgState, hip: jax.Array, dt: float,
-         reset_enabled: jax.Array | bool = True) -> CpgState:
+         reset_enabled: jax.Array | bool = True, interpolate: bool = False) -> CpgState:
   """Advances both oscillators by ``dt`` (s), then applies the hip-reflex phase reset.
+
+  A reset fires on a downward crossing of ``hip_threshold`` while the advanced phase is inside
+  ``reset_window``, and sets the phase to ``reset_phase``. With ``interpolate`` (static) the
+  crossing is dated inside the step (linear in the hip angle) and the phase restarts from
+  ``reset_phase`` advanced by the phase velocity times the time since the crossing: it differs
+  from the hard reset by at most ``omega dt`` and is differentiable in the event time.
 
   Args:
     hip: current hip angles (2,) in rad (+ = flexion).
     reset_enabled: scalar bool, False disables the reflex (for tests and ablations).
   """
-  phase = jnp.mod(state.phase + dt * phase_velocity(params, state.phase), TWO_PI)
-  crossed = (state.hip_prev >= params.hip_threshold) & (hip < params.hip_threshold)
+  vel = phase_velocity(params, state.phase)
+  moved = jnp.mod(state.phase + dt * vel, TWO_PI)
+  thr = params.hip_threshold
+  crossed = (state.hip_prev >= thr) & (hip < thr)
   lo, hi = params.reset_window[0], params.reset_window[1]
-  in_window = (phase >= lo) & (phase < hi)
+  in_window = (moved >= lo) & (moved < hi)
   fire = crossed & in_window & jnp.asarray(reset_enabled)
-  phase = jnp.where(fire, params.reset_phase, phase)
-  return CpgState(phase=phase, hip_prev=hip, reset=fire)
+  if interpolate:
+    drop = jnp.where(crossed, state.hip_prev - hip, 1.0)  # > 0 where crossed
+    after = jnp.clip((thr - hip) / drop, 0.0, 1.0)      # fraction of the step after the crossing
+    target = jnp.mod(params.reset_phase + vel * dt * after, TWO_PI)
+  else:
+    target = params.reset_phase
+  phase = jnp.where(fire, target, moved)
+  advance = jnp.where(fire, jnp.mod(phase - state.phase, TWO_PI), dt * vel)
+  return CpgState(phase=phase, hip_prev=hip, reset=fire, cycles=state.cycles + advance)

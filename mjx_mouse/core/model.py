@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import sys
 import warnings
 from pathlib import Path
@@ -52,9 +53,10 @@ class Hindlimb:
 
 def load(path: str | Path | None = None, timestep: float | None = None,
          impl: str = "jax", iterations: int | None = None,
-         ls_iterations: int | None = None) -> Hindlimb:
+         ls_iterations: int | None = None, x64: bool = False) -> Hindlimb:
   """Loads ``models/hindlimb.xml`` (or ``path``); ``timestep`` (s) and the constraint solver's
-  ``iterations`` / ``ls_iterations`` override the file's (None = the file's)."""
+  ``iterations`` / ``ls_iterations`` override the file's (None = the file's). With ``x64`` the
+  MJX model arrays are float64 (call inside ``jax.enable_x64(True)``)."""
   path = Path(path) if path is not None else MODELS_DIR / "hindlimb.xml"
   if not path.exists():
     raise FileNotFoundError(f"model file {path} does not exist")
@@ -80,7 +82,33 @@ def load(path: str | Path | None = None, timestep: float | None = None,
   key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "init")
   qpos0 = np.array(m.key_qpos[key]) if key >= 0 else np.array(m.qpos0)
   mx = mjx.put_model(m, impl=impl)
+  if x64:
+    mx = cast(mx, jnp.float64)
   return Hindlimb(m, mx, jq, jd, jr, bq, bd, toe, ci, qpos0)
+
+
+def cast(tree, dtype):
+  """Casts every floating jax.Array leaf of ``tree`` (a model, params, a state) to ``dtype``."""
+  return jax.tree.map(lambda a: a.astype(dtype) if isinstance(a, jax.Array)
+                      and jnp.issubdtype(a.dtype, jnp.floating) else a, tree)
+
+
+@functools.lru_cache(maxsize=8)
+def clearance_offset(hl: Hindlimb) -> np.ndarray:
+  """(2,) m: belt top height plus toe sphere radius, so clearance = toe site z - offset.
+
+  Unlike MJX's contact distance (reported only inside the contact margin), the clearance is
+  continuous over the whole swing.
+  """
+  m = hl.mj_model
+  d = mujoco.MjData(m)
+  d.qpos[:] = hl.init_qpos
+  mujoco.mj_forward(m, d)
+  out = []
+  for leg in LEGS:
+    belt, toe = m.geom(f"belt_{leg}").id, m.geom(f"toe_{leg}").id
+    out.append(d.geom_xpos[belt][2] + m.geom_size[belt][2] + m.geom_size[toe][0])
+  return np.array(out)
 
 
 def joint_angles(hl: Hindlimb, qpos: jax.Array) -> jax.Array:

@@ -17,7 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_mouse.core import cerebellum, cpg, muscles, protocol
-from mjx_mouse.core.model import MODELS_DIR
+from mjx_mouse.core.model import cast  # noqa: F401 (re-exported: P.cast)
+from mjx_mouse.paths import MODELS_DIR
 
 M_PER_MIN = 1.0 / 60.0  # m/s per m/min
 
@@ -29,6 +30,7 @@ class Params(NamedTuple):
   protocol: protocol.ProtocolParams
   phase0: jax.Array         # (2,) rad, initial oscillator phases
   reset_enabled: jax.Array  # () bool, hip-reflex phase reset on/off
+  knobs: cpg.LegOffsets     # (2,) rad per-leg pattern offsets (F duration, E1 onset), tunable
 
 
 def _f32(x) -> jax.Array:
@@ -37,7 +39,10 @@ def _f32(x) -> jax.Array:
 
 def load_controller(path: str | Path, muscle_names: tuple[str, ...]
                     ) -> tuple[cpg.CpgParams, cerebellum.CerebellumParams, dict]:
-  """Reads ``controller.toml``; returns CPG and cerebellum params and the ``[sim]`` table."""
+  """Reads ``controller.toml``; returns CPG and cerebellum params and the ``[sim]`` table.
+
+  The optional ``[knobs]`` table (per-leg ``flexion_duration`` / ``e1_onset`` offsets, rad,
+  written by ``mjx-mouse tune``) is read by :func:`load_knobs`."""
   with open(path, "rb") as f:
     raw = tomllib.load(f)
   c = raw["cpg"]
@@ -64,15 +69,28 @@ def load_controller(path: str | Path, muscle_names: tuple[str, ...]
   return params, cparams, raw.get("sim", {})
 
 
+def load_knobs(path: str | Path) -> cpg.LegOffsets:
+  """The controller file's optional ``[knobs]`` table: per-leg offsets (2,) rad, default 0."""
+  with open(path, "rb") as f:
+    k = tomllib.load(f).get("knobs", {})
+  bad = sorted(set(k) - set(cpg.LegOffsets._fields))
+  if bad:
+    raise ValueError(f"{path}: [knobs] has unknown keys {bad}; allowed: {list(cpg.LegOffsets._fields)}")
+  return cpg.LegOffsets(**{n: _f32(np.broadcast_to(k.get(n, 0.0), (2,)))
+                           for n in cpg.LegOffsets._fields})
+
+
 def default_params(muscle_file: str | Path | None = None,
                    controller_file: str | Path | None = None,
                    belt_speed_m_per_min: float = 6.0) -> tuple[Params, dict]:
   """Params from the files under ``models/`` for a tied trial; returns (params, sim table)."""
   mp, names = muscles.load_params(muscle_file or MODELS_DIR / "muscles.toml")
-  cp, cb, sim = load_controller(controller_file or MODELS_DIR / "controller.toml", names)
+  controller_file = controller_file or MODELS_DIR / "controller.toml"
+  cp, cb, sim = load_controller(controller_file, names)
   params = Params(muscle=mp, cpg=cp, cerebellum=cb,
                   protocol=protocol.tied(belt_speed_m_per_min * M_PER_MIN),
-                  phase0=_f32([0.0, math.pi]), reset_enabled=jnp.asarray(True))
+                  phase0=_f32([0.0, math.pi]), reset_enabled=jnp.asarray(True),
+                  knobs=load_knobs(controller_file))
   return params, sim
 
 

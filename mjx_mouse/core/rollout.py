@@ -1,21 +1,46 @@
 """The closed loop: contacts and joints -> CPG -> excitation -> muscles -> torques -> mjx.step.
 
-``step`` is one pure function of (hindlimb, config, params, state); ``rollout`` runs it in
-``lax.scan`` and is jittable and vmappable over a batch of ``Params``. Per-step traces are
-recorded only when ``SimConfig.record_every > 0``, decimated by that many steps.
+``step`` is the one closed-loop step of the package, a pure function of (hindlimb, config,
+params, state); ``rollout`` runs it in ``lax.scan`` and is jittable and vmappable over a batch
+of ``Params``. Per-step traces are recorded only when ``SimConfig.record_every > 0``, decimated
+by that many steps.
+
+Static switches of :class:`SimConfig` select what a sweep runs and what gradient tuning
+differentiates, through the same step:
+
+- ``reset``: ``"hard"`` phase reset, or ``"interpolated"`` (dated inside the physics step, so
+  the loss carries the event-time sensitivity; ``cpg.step``);
+- ``smooth_pulses``: rectangular or smooth (sigmoid-edged) CPG pulses;
+- ``events``: run the online event recorder and the cerebellum (the sweep), or hold the
+  cerebellar output at ``cerebellum.y0`` as a constant knob and skip the event logic (tuning:
+  contact quantities then come from the trace's toe clearance, ``analysis.objectives``);
+- ``checkpoint`` / ``truncate_s``: reverse-mode memory (``jax.checkpoint`` per physics step,
+  ``stop_gradient`` between windows).
+
+Reverse mode through ``mjx.step`` needs ``opt.iterations == 1`` (mujoco issue #2259); forward
+mode works with the file's solver.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from mjx_mouse.core import cerebellum, cpg, muscles, protocol, recorder
-from mjx_mouse.core.model import Hindlimb, drive_belts, initial_data, joint_angles, mjx, toe_contact, toe_position
+from mjx_mouse.core.model import (Hindlimb, cast, clearance_offset, drive_belts, initial_data,
+                                  joint_angles, mjx, toe_contact, toe_position)
 from mjx_mouse.core.params import Params
+
+RESETS = ("hard", "interpolated")
+# The switches of gradient tuning: smooth pulses, the reset dated inside the step, no event
+# logic, a sample every 4 steps, every step checkpointed (reverse-mode memory).
+DIFFERENTIABLE = dict(record_every=4, smooth_pulses=True, reset="interpolated", events=False,
+                      checkpoint=True)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,9 +54,17 @@ class SimConfig:
   debounce_s: float = 0.01         # s a contact change must persist to count as an event
   max_strides: int = 512           # per-leg stride buffer length
   scan_unroll: int = 1             # lax.scan unroll factor (a speed knob; results unchanged)
+  reset: str = "hard"              # "hard" | "interpolated" phase reset (cpg.step)
+  events: bool = True              # event recorder + cerebellum; False: y held at y0
+  checkpoint: bool = False         # jax.checkpoint around every physics step (reverse mode)
+  truncate_s: float = 0.0          # s, stop_gradient between windows of this length (0 = off)
 
   def n_steps(self, dt: float) -> int:
     return int(round(self.duration / dt))
+
+  def differentiable(self, **overrides) -> "SimConfig":
+    """These settings made differentiable (``DIFFERENTIABLE``), then ``overrides``."""
+    return dataclasses.replace(self, **{**DIFFERENTIABLE, **overrides})
 
   @classmethod
   def from_table(cls, table: dict, **overrides) -> "SimConfig":
@@ -46,7 +79,6 @@ class SimConfig:
 
   def validate(self) -> None:
     """Raises ValueError naming the field, its value and what is allowed."""
-    import math
     if not (isinstance(self.duration, (int, float)) and math.isfinite(self.duration)
             and self.duration > 0):
       raise ValueError(f"duration = {self.duration!r}: must be a positive finite number of s")
@@ -62,6 +94,10 @@ class SimConfig:
       raise ValueError(f"max_strides = {self.max_strides!r}: must be an integer >= 1")
     if not (isinstance(self.scan_unroll, int) and self.scan_unroll >= 1):
       raise ValueError(f"scan_unroll = {self.scan_unroll!r}: must be an integer >= 1")
+    if self.reset not in RESETS:
+      raise ValueError(f"reset = {self.reset!r}: must be one of {list(RESETS)}")
+    if not (math.isfinite(self.truncate_s) and self.truncate_s >= 0):
+      raise ValueError(f"truncate_s = {self.truncate_s!r}: must be >= 0 s (0 = off)")
 
   def n_debounce(self, dt: float) -> int:
     return max(1, int(round(self.debounce_s / dt)))
@@ -77,6 +113,7 @@ class State(NamedTuple):
   contact: jax.Array           # (2,) bool, raw toe contact at the last step
   cerebellum: cerebellum.CerebellumState
   recorder: recorder.RecorderState
+  force: jax.Array             # (2, M) N, MTU forces of the last step
 
 
 class Trace(NamedTuple):
@@ -84,6 +121,9 @@ class Trace(NamedTuple):
   time: jax.Array        # s
   contact: jax.Array     # (2,) bool
   toe: jax.Array         # (2, 3) m, world toe positions
+  clearance: jax.Array   # (2,) m, toe sphere above its belt top (negative = penetrating)
+  toe_vx: jax.Array      # (2,) m/s, toe x displacement since the previous record / interval
+  cycles: jax.Array      # (2,) rad, unwrapped CPG phase (continuous advance plus reset jumps)
   angles: jax.Array      # (2, 3) rad
   phase: jax.Array       # (2,) rad
   act: jax.Array         # (2, M)
@@ -95,15 +135,18 @@ class Trace(NamedTuple):
 
 
 def init(hl: Hindlimb, params: Params, cfg: SimConfig | None = None) -> State:
-  d = initial_data(hl)
+  """Initial state at the model's initial pose, in the float dtype of ``params``."""
+  cfg = cfg or SimConfig()
+  dtype = params.cpg.omega.dtype  # float32, or float64 for a cast x64 run
+  d = cast(initial_data(hl), dtype)
   ang = joint_angles(hl, d.qpos)
   ms = muscles.init(params.muscle, muscles.mtu_length(params.muscle, ang))
   cs = cpg.init(params.cpg, params.phase0, ang[:, 0])
-  cfg = cfg or SimConfig()
   return State(data=d, muscle=ms, cpg=cs, step=jnp.int32(0), finite=jnp.asarray(True),
                n_resets=jnp.zeros(2, jnp.int32), contact=jnp.zeros(2, bool),
                cerebellum=cerebellum.init(params.cerebellum),
-               recorder=recorder.init(cfg.max_strides, d.qpos.dtype))
+               recorder=recorder.init(cfg.max_strides if cfg.events else 1, d.qpos.dtype),
+               force=jnp.zeros_like(ms.act))
 
 
 def belt_speed(params: Params, t: jax.Array) -> jax.Array:
@@ -121,44 +164,58 @@ def step(hl: Hindlimb, cfg: SimConfig, params: Params, state: State) -> tuple[St
   """One physics step of the closed loop; returns (state, MTU forces (2, M))."""
   dt = hl.timestep
   d = state.data
-  t = state.step.astype(jnp.float32) * dt
+  t = state.step.astype(d.qpos.dtype) * dt
   ang = joint_angles(hl, d.qpos)
-  contact = toe_contact(hl, d, cfg.contact_threshold)
-  # A diverged world (frozen below) records no further events: its contact is held.
-  seen = jnp.where(state.finite, contact, state.recorder.contact)
-  rec, touchdown, liftoff = recorder.step(state.recorder, seen, t,
-                                          toe_position(hl, d)[:, 0], cfg.n_debounce(dt))
-  slow, fast = protocol.slow_fast(params.protocol)
-  cb, ended = cerebellum.step(params.cerebellum, state.cerebellum, liftoff, touchdown,
-                              rec.last_td, rec.last_lo, slow, fast)
-  rec = recorder.record_learning(rec, ended, cb.ds, cb.e_t, cb.y)
-  cs = cpg.step(params.cpg, state.cpg, ang[:, 0], dt, params.reset_enabled)
-  pulse = cpg.pulses(params.cpg, cs.phase, cb.y, cfg.smooth_pulses)
+  rec, cb, contact = state.recorder, state.cerebellum, state.contact
+  if cfg.events:
+    contact = toe_contact(hl, d, cfg.contact_threshold)
+    # A diverged world (frozen below) records no further events: its contact is held.
+    seen = jnp.where(state.finite, contact, state.recorder.contact)
+    rec, touchdown, liftoff = recorder.step(state.recorder, seen, t,
+                                            toe_position(hl, d)[:, 0], cfg.n_debounce(dt))
+    slow, fast = protocol.slow_fast(params.protocol)
+    cb, ended = cerebellum.step(params.cerebellum, state.cerebellum, liftoff, touchdown,
+                                rec.last_td, rec.last_lo, slow, fast)
+    rec = recorder.record_learning(rec, ended, cb.ds, cb.e_t, cb.y)
+  cs = cpg.step(params.cpg, state.cpg, ang[:, 0], dt, params.reset_enabled,
+                interpolate=cfg.reset == "interpolated")
+  pulse = cpg.pulses(params.cpg, cs.phase, cb.y, cfg.smooth_pulses, params.knobs)
   stim = muscles.stimulation(params.muscle, cpg.motor_command(params.cpg, pulse))
   l_mtu = muscles.mtu_length(params.muscle, ang)
   ms, force = muscles.step(params.muscle, state.muscle, stim, l_mtu, dt, cfg.muscle_substeps)
   tau = muscles.joint_torques(params.muscle, ang, force)
-  qfrc = jnp.zeros_like(d.qfrc_applied).at[hl.joint_dof.reshape(-1)].set(tau.reshape(-1))
-  d = drive_belts(hl, d.replace(qfrc_applied=qfrc), belt_speed(params, t))
+  qfrc = jnp.zeros_like(d.qfrc_applied).at[hl.joint_dof.reshape(-1)].set(
+      tau.reshape(-1).astype(d.qfrc_applied.dtype))
+  d = drive_belts(hl, d.replace(qfrc_applied=qfrc), belt_speed(params, t).astype(d.qvel.dtype))
   d = mjx.step(hl.mjx_model, d)
   ok = _all_finite((d.qpos, d.qvel, ms))
   # A diverged world is frozen at its last finite state and flagged; it never spreads NaN.
   # The recorder is left out of the select: it only ever sees finite (pre-step) data, and
   # selecting its stride buffers every step would copy them every step.
   keep = lambda a, b: jax.tree.map(lambda x, y: jnp.where(ok, x, y), a, b)
-  d, ms, cs, cb = keep((d, ms, cs, cb), (state.data, state.muscle, state.cpg, state.cerebellum))
+  d, ms, cs, cb, force = keep((d, ms, cs, cb, force),
+                              (state.data, state.muscle, state.cpg, state.cerebellum, state.force))
   new = State(data=d, muscle=ms, cpg=cs, step=state.step + 1, finite=state.finite & ok,
               n_resets=state.n_resets + jnp.where(ok, cs.reset, False).astype(jnp.int32),
-              contact=jnp.where(ok, contact, state.contact), cerebellum=cb, recorder=rec)
+              contact=jnp.where(ok, contact, state.contact), cerebellum=cb, recorder=rec,
+              force=force)
   return new, force
 
 
-def _record(hl: Hindlimb, params: Params, state: State, force: jax.Array) -> Trace:
-  t = state.step.astype(jnp.float32) * hl.timestep
-  return Trace(time=t, contact=state.contact, toe=toe_position(hl, state.data),
+def _record(hl: Hindlimb, params: Params, state: State, x_before: jax.Array,
+            interval: float) -> Trace:
+  """Trace sample of ``state``; ``x_before`` (2,) m is the toe x one record ``interval`` (s)
+  earlier."""
+  dtype = state.data.qpos.dtype
+  t = state.step.astype(dtype) * hl.timestep
+  toe = toe_position(hl, state.data)
+  return Trace(time=t, contact=state.contact, toe=toe,
+               clearance=toe[:, 2] - jnp.asarray(clearance_offset(hl), dtype),
+               toe_vx=(toe[:, 0] - x_before) / interval, cycles=state.cpg.cycles,
                angles=joint_angles(hl, state.data.qpos), phase=state.cpg.phase,
-               act=state.muscle.act, force=force, n_resets=state.n_resets,
-               belt_speed=belt_speed(params, t), y=state.cerebellum.y, e_t=state.cerebellum.e_t)
+               act=state.muscle.act, force=state.force, n_resets=state.n_resets,
+               belt_speed=belt_speed(params, t).astype(dtype), y=state.cerebellum.y,
+               e_t=state.cerebellum.e_t)
 
 
 def rollout(hl: Hindlimb, cfg: SimConfig, params: Params,
@@ -166,24 +223,41 @@ def rollout(hl: Hindlimb, cfg: SimConfig, params: Params,
   """Runs ``cfg.duration`` seconds; returns the final state and the decimated trace (or None).
 
   ``hl`` and ``cfg`` are static: wrap as ``jax.jit(partial(rollout, hl, cfg))`` and vmap over
-  ``params``.
+  ``params``. Differentiable in ``params`` with ``cfg.events = False`` (see the module notes).
+  The physics step appears once in the compiled graph (a scan of scans).
   """
   if state is None:
     state = init(hl, params, cfg)
   n = cfg.n_steps(hl.timestep)
   one = lambda s, _: (step(hl, cfg, params, s)[0], None)
+  if cfg.checkpoint:
+    one = jax.checkpoint(one)
+  scan = functools.partial(jax.lax.scan, unroll=cfg.scan_unroll)
   if cfg.record_every <= 0:
-    state, _ = jax.lax.scan(one, state, None, length=n, unroll=cfg.scan_unroll)
+    state, _ = scan(one, state, None, length=n)
     return state, None
   k = cfg.record_every
   n_rec, rest = divmod(n, k)
 
   def block(s, _):
-    s, _ = jax.lax.scan(one, s, None, length=k - 1)
-    s, force = step(hl, cfg, params, s)
-    return s, _record(hl, params, s, force)
+    x0 = toe_position(hl, s.data)[:, 0]
+    s, _ = scan(one, s, None, length=k)
+    return s, _record(hl, params, s, x0, k * hl.timestep)
 
-  state, trace = jax.lax.scan(block, state, None, length=n_rec)
+  if cfg.truncate_s > 0:
+    per = max(1, int(round(cfg.truncate_s / (k * hl.timestep))))
+    n_win, tail = divmod(n_rec, per)
+
+    def window(s, _):
+      return jax.lax.scan(block, jax.lax.stop_gradient(s), None, length=per)
+
+    state, trace = jax.lax.scan(window, state, None, length=n_win)
+    trace = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), trace)
+    if tail:
+      state, last = jax.lax.scan(block, jax.lax.stop_gradient(state), None, length=tail)
+      trace = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), trace, last)
+  else:
+    state, trace = jax.lax.scan(block, state, None, length=n_rec)
   if rest:
-    state, _ = jax.lax.scan(one, state, None, length=rest)
+    state, _ = scan(one, state, None, length=rest)
   return state, trace

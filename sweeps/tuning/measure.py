@@ -1,4 +1,4 @@
-"""Measurements behind the choices of mjx_mouse.tuning (mode, precision, solver iterations).
+"""Measurements behind the choices of the differentiable rollout (``rollout.DIFFERENTIABLE``) (mode, precision, solver iterations).
 
   python sweeps/tuning/measure.py fidelity   # soft terms vs gait.tied_summary; iterations 1 vs 4
   python sweeps/tuning/measure.py gradients  # reverse/forward, float32/float64: time, finiteness
@@ -18,7 +18,7 @@ import numpy as np
 from mjx_mouse.cli import enable_compilation_cache
 
 enable_compilation_cache()
-from mjx_mouse.core import params as P, rollout as R, tuning as T  # noqa: E402
+from mjx_mouse.core import model, params as P, rollout as R  # noqa: E402
 from mjx_mouse.analysis import gait, objectives as O  # noqa: E402
 
 TARGETS = {"stride_frequency_hz": 3.0, "duty_factor": 0.54, "relative_phase_rad": 3.14159,
@@ -34,11 +34,11 @@ def emit(**kw):
 def fidelity():
   params, sim = P.default_params()
   for it in (4, 1):
-    hl = T.load_hindlimb(iterations=it)
+    hl = model.load(iterations=it)
     cfg = R.SimConfig.from_table(sim, duration=4.0, record_every=4, smooth_pulses=True)
     st, tr = jax.jit(functools.partial(R.rollout, hl, cfg))(params)
     hard = gait.summary_from_trace(tr, bool(st.finite), t_start=1.0)
-    _, out = jax.jit(functools.partial(T.rollout, hl, T.Sim(duration=4.0)))(params, T.zero_knobs())
+    _, out = jax.jit(functools.partial(R.rollout, hl, R.SimConfig(duration=4.0).differentiable()))(params)
     terms = {k: np.asarray(v).tolist() for k, v in O.gait_terms(out, 1.0).items()}
     emit(what="fidelity", iterations=it, hard={k: hard[k] for k in (
         "stride_frequency_hz", "duty_factor_left", "duty_factor_right", "relative_phase_rad",
@@ -52,16 +52,15 @@ def gradients(horizon=1.0, settle=0.25):
                         ("forward", 4, False)):
     with jax.enable_x64(x64):
       dtype = jnp.float64 if x64 else jnp.float32
-      params = T.cast(P.default_params()[0], dtype)
-      hl = T.load_hindlimb(iterations=it, x64=x64)
-      sim = T.Sim(duration=horizon)
-      knobs = T.zero_knobs(dtype)
+      params = P.cast(P.default_params()[0], dtype)
+      hl = model.load(iterations=it, x64=x64)
+      sim = R.SimConfig(duration=horizon).differentiable()
 
       def loss(free):
         p = params
         for n in names:
           p = P.replace(p, n, free[n])
-        _, out = T.rollout(hl, sim, p, knobs)
+        _, out = R.rollout(hl, sim, p)
         return O.gait_loss(out, settle, TARGETS, WEIGHTS)[0]
 
       free = {n: P.get(params, n) for n in names}

@@ -1,0 +1,362 @@
+"""The run specification: what one simulation is, in frozen, validated, typed parts, and the one
+resolver from it to what the core runs, ``(Hindlimb, SimConfig, Params)``.
+
+Every command (run, experiment, sweep, tune, render, bench) describes its simulations as a
+:class:`RunSpec` and calls :func:`resolve`; none builds a ``SimConfig`` or default params
+itself. A spec is plain data: ``to_dict`` / ``from_dict`` round-trip it through JSON, and the
+resolved spec is stored with every output (with a SHA-256 of each file it names), so that any
+result can be re-simulated from its own files.
+
+Units: SI, except ``*_m_per_min`` (belt speeds, at the edge where people speak m/min).
+``None`` in a field means "the model file's / controller file's value".
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import math
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from mjx_mouse.config.errors import ConfigError
+from mjx_mouse.paths import MODELS_DIR
+
+FAST_SIDES = ("left", "right")
+BACKENDS = ("jax",)
+SEED_PHASE_SD = 0.3  # rad, SD of the initial-phase jitter of a seed ("an individual")
+
+
+def _fail(key: str, value, allowed: str):
+  raise ConfigError(f"{key} = {value!r}: {allowed}")
+
+
+def _number(key: str, v, lo: float = -math.inf, hi: float = math.inf, *, lo_open=False,
+            integer=False, optional=False):
+  """Checks one number: type, finite, inside [lo, hi] (lo excluded with ``lo_open``)."""
+  if v is None and optional:
+    return
+  kind = "an integer" if integer else "a number"
+  if isinstance(v, bool) or not isinstance(v, (int,) if integer else (int, float)):
+    _fail(key, v, f"must be {kind}")
+  if not math.isfinite(v):
+    _fail(key, v, "must be finite")
+  if (v <= lo if lo_open else v < lo) or v > hi:
+    _fail(key, v, f"must be {'>' if lo_open else '>='} {lo:g}" + (f" and <= {hi:g}" if
+                                                                  hi < math.inf else ""))
+
+
+def _choice(key: str, v, allowed: tuple):
+  if v not in allowed:
+    _fail(key, v, f"one of {list(allowed)}")
+
+
+def _flag(key: str, v, optional=False):
+  if not (isinstance(v, bool) or (optional and v is None)):
+    _fail(key, v, "must be true or false")
+
+
+def _file(key: str, v):
+  if v is not None and not Path(v).is_file():
+    _fail(key, str(v), "no such file")
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelSpec:
+  """The MJCF model and its solver."""
+  file: str | None = None               # None = models/hindlimb.xml
+  timestep_s: float | None = None       # s; None = the file's (0.25 ms)
+  solver_iterations: int | None = None  # None = the file's
+  ls_iterations: int | None = None      # None = the file's
+  x64: bool = False                     # float64 model arrays (inside jax.enable_x64)
+  backend: str = "jax"                  # MJX implementation
+
+  MAX_TIMESTEP_S = 2e-3  # above this the contact and muscle integration are not resolved
+
+  def __post_init__(self):
+    _file("model.file", self.file)
+    _number("model.timestep_s", self.timestep_s, 0.0, self.MAX_TIMESTEP_S, lo_open=True,
+            optional=True)
+    _number("model.solver_iterations", self.solver_iterations, 1, integer=True, optional=True)
+    _number("model.ls_iterations", self.ls_iterations, 1, integer=True, optional=True)
+    _flag("model.x64", self.x64)
+    _choice("model.backend", self.backend, BACKENDS)
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerSpec:
+  """Parameter files of the muscles and the controller (CPG, weights, cerebellum, [sim])."""
+  file: str | None = None     # controller TOML; None = models/controller.toml
+  muscles: str | None = None  # muscle TOML; None = models/muscles.toml
+  reset_enabled: bool = True  # hip-reflex phase reset
+
+  def __post_init__(self):
+    _file("controller.file", self.file)
+    _file("controller.muscles", self.muscles)
+    _flag("controller.reset_enabled", self.reset_enabled)
+
+
+@dataclasses.dataclass(frozen=True)
+class ProtocolSpec:
+  """Belts over time: tied at ``base_speed`` until ``t_split_s``, the ``fast_side`` belt at
+  ``ratio x base_speed`` until ``t_post_s``, tied again to ``duration_s`` (tied: ratio 1)."""
+  base_speed_m_per_min: float = 6.0
+  duration_s: float = 10.0
+  ratio: float = 1.0
+  t_split_s: float = 0.0
+  t_post_s: float = 0.0
+  fast_side: str = "right"
+
+  MAX_SPEED_M_PER_MIN = 120.0
+  MAX_RATIO = 10.0
+
+  def __post_init__(self):
+    _number("protocol.base_speed_m_per_min", self.base_speed_m_per_min, 0.0,
+            self.MAX_SPEED_M_PER_MIN)
+    _number("protocol.duration_s", self.duration_s, 0.0, lo_open=True)
+    _number("protocol.ratio", self.ratio, 1.0, self.MAX_RATIO)
+    _number("protocol.t_split_s", self.t_split_s, 0.0)
+    _number("protocol.t_post_s", self.t_post_s, 0.0)
+    if self.ratio != 1.0 and not (self.t_split_s < self.t_post_s <= self.duration_s):
+      _fail("protocol.t_split_s / t_post_s", (self.t_split_s, self.t_post_s),
+            f"a split needs t_split_s < t_post_s <= duration_s = {self.duration_s}")
+    _choice("protocol.fast_side", self.fast_side, FAST_SIDES)
+
+  @classmethod
+  def tied(cls, speed_m_per_min: float, duration_s: float) -> "ProtocolSpec":
+    return cls(base_speed_m_per_min=speed_m_per_min, duration_s=duration_s)
+
+  @property
+  def fast_index(self) -> int:
+    """0 = left belt fast, 1 = right."""
+    return FAST_SIDES.index(self.fast_side)
+
+
+@dataclasses.dataclass(frozen=True)
+class LearningSpec:
+  """The cerebellar learning rule (None = the controller file's value)."""
+  enabled: bool | None = None
+  alpha: float | None = None      # rad/s, learning rate alpha*
+  y_max: float | None = None      # rad, bound on |y|
+  signed_ds: bool | None = None   # signed DS (Appendix A)
+  e_max: float | None = None      # s, saturation of the teaching signal; inf = linear rule
+
+  def __post_init__(self):
+    _flag("learning.enabled", self.enabled, optional=True)
+    _number("learning.alpha", self.alpha, 0.0, 100.0, optional=True)
+    _number("learning.y_max", self.y_max, 0.0, 10.0, lo_open=True, optional=True)
+    _flag("learning.signed_ds", self.signed_ds, optional=True)
+    if self.e_max is not None and not (isinstance(self.e_max, (int, float))
+                                       and not isinstance(self.e_max, bool) and self.e_max > 0):
+      _fail("learning.e_max", self.e_max, "must be a number > 0 s (inf = the linear rule)")
+
+
+@dataclasses.dataclass(frozen=True)
+class SimSpec:
+  """Static simulation settings over the controller file's ``[sim]`` table (None = its value;
+  see ``rollout.SimConfig`` for their meaning)."""
+  record_every_s: float = 0.0          # s between trace records; 0 = no traces
+  record_every: int | None = None      # physics steps between records (instead of the above)
+  muscle_substeps: int | None = None
+  scan_unroll: int | None = None
+  smooth_pulses: bool | None = None
+  contact_threshold_m: float | None = None
+  debounce_s: float | None = None
+  max_strides: int | None = None
+  reset: str | None = None             # "hard" | "interpolated"
+  events: bool | None = None
+  checkpoint: bool | None = None
+  truncate_s: float | None = None
+
+  def __post_init__(self):
+    _number("sim.record_every_s", self.record_every_s, 0.0)
+    _number("sim.record_every", self.record_every, 0, integer=True, optional=True)
+    _number("sim.muscle_substeps", self.muscle_substeps, 1, 64, integer=True, optional=True)
+    _number("sim.scan_unroll", self.scan_unroll, 1, 64, integer=True, optional=True)
+    _flag("sim.smooth_pulses", self.smooth_pulses, optional=True)
+    _number("sim.contact_threshold_m", self.contact_threshold_m, 0.0, 1e-2, optional=True)
+    _number("sim.debounce_s", self.debounce_s, 0.0, 0.1, optional=True)
+    _number("sim.max_strides", self.max_strides, 1, 100_000, integer=True, optional=True)
+    if self.reset is not None:
+      _choice("sim.reset", self.reset, ("hard", "interpolated"))
+    _flag("sim.events", self.events, optional=True)
+    _flag("sim.checkpoint", self.checkpoint, optional=True)
+    _number("sim.truncate_s", self.truncate_s, 0.0, optional=True)
+
+  @classmethod
+  def differentiable(cls, **overrides) -> "SimSpec":
+    """The switches of gradient tuning (``rollout.DIFFERENTIABLE``), then ``overrides``."""
+    from mjx_mouse.core.rollout import DIFFERENTIABLE
+    return cls(**{**DIFFERENTIABLE, **overrides})
+
+  def overrides(self) -> dict:
+    """The set fields as ``SimConfig`` keyword overrides (record interval excluded)."""
+    names = {"contact_threshold_m": "contact_threshold"}
+    return {names.get(f.name, f.name): getattr(self, f.name) for f in dataclasses.fields(self)
+            if f.name not in ("record_every_s", "record_every")
+            and getattr(self, f.name) is not None}
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+  """One simulation. ``fixed`` are dotted-parameter overrides applied last (``P.leaf_names``);
+  ``seed`` > 0 jitters the initial CPG phases (an individual), 0 keeps [0, pi]."""
+  protocol: ProtocolSpec = ProtocolSpec()
+  model: ModelSpec = ModelSpec()
+  controller: ControllerSpec = ControllerSpec()
+  learning: LearningSpec = LearningSpec()
+  sim: SimSpec = SimSpec()
+  fixed: tuple[tuple[str, Any], ...] = ()
+  seed: int = 0
+
+  def __post_init__(self):
+    for name, typ in (("protocol", ProtocolSpec), ("model", ModelSpec),
+                      ("controller", ControllerSpec), ("learning", LearningSpec),
+                      ("sim", SimSpec)):
+      if not isinstance(getattr(self, name), typ):
+        _fail(name, getattr(self, name), f"must be a {typ.__name__}")
+    _number("seed", self.seed, 0, integer=True)
+    object.__setattr__(self, "fixed", tuple((str(k), _frozen(v)) for k, v in dict(self.fixed).items()))
+
+  def replace(self, **parts) -> "RunSpec":
+    """A copy with whole parts replaced, or fields by ``part__field`` (e.g. ``protocol__ratio``)."""
+    direct = {k: v for k, v in parts.items() if "__" not in k}
+    for k, v in parts.items():
+      if "__" in k:
+        part, field = k.split("__", 1)
+        base = direct.get(part, getattr(self, part))
+        direct[part] = dataclasses.replace(base, **{field: v})
+    return dataclasses.replace(self, **direct)
+
+  def with_fixed(self, **values) -> "RunSpec":
+    """Adds dotted-name overrides (``with_fixed(**{"cpg.omega": 18.0})``)."""
+    return dataclasses.replace(self, fixed=tuple({**dict(self.fixed), **values}.items()))
+
+  def to_dict(self) -> dict:
+    """Plain data (JSON-ready), with the SHA-256 of every file the spec reads."""
+    d = {f.name: (dataclasses.asdict(getattr(self, f.name))
+                  if dataclasses.is_dataclass(getattr(self, f.name)) else getattr(self, f.name))
+         for f in dataclasses.fields(self)}
+    d["fixed"] = {k: _plain(v) for k, v in self.fixed}
+    d["files_sha256"] = {str(p): sha256(p) for p in self.files()}
+    return d
+
+  @classmethod
+  def from_dict(cls, d: dict) -> "RunSpec":
+    """Inverse of :meth:`to_dict` (file hashes are checked by :func:`check_files`)."""
+    parts = {"protocol": ProtocolSpec, "model": ModelSpec, "controller": ControllerSpec,
+             "learning": LearningSpec, "sim": SimSpec}
+    kw = {}
+    for name, typ in parts.items():
+      got = dict(d.get(name, {}))
+      known = {f.name for f in dataclasses.fields(typ)}
+      bad = sorted(set(got) - known)
+      if bad:
+        _fail(f"{name}.{bad[0]}", got[bad[0]], f"unknown key; allowed: {sorted(known)}")
+      kw[name] = typ(**got)
+    return cls(**kw, fixed=tuple(d.get("fixed", {}).items()), seed=d.get("seed", 0))
+
+  def files(self) -> list[Path]:
+    """The files this spec reads (model, controller, muscles), resolved."""
+    return [Path(self.model.file or MODELS_DIR / "hindlimb.xml").resolve(),
+            Path(self.controller.file or MODELS_DIR / "controller.toml").resolve(),
+            Path(self.controller.muscles or MODELS_DIR / "muscles.toml").resolve()]
+
+
+def _frozen(v):
+  """Lists (and arrays) as nested tuples, so that a spec stays hashable."""
+  if isinstance(v, (list, tuple, np.ndarray)):
+    return tuple(_frozen(x) for x in (v.tolist() if isinstance(v, np.ndarray) else v))
+  return v
+
+
+def _plain(v):
+  return [_plain(x) for x in v] if isinstance(v, tuple) else v
+
+
+def sha256(path: str | Path) -> str:
+  return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def check_files(d: dict) -> list[str]:
+  """Files of a stored spec dict whose content changed since (empty list: all the same)."""
+  return [p for p, h in d.get("files_sha256", {}).items()
+          if not Path(p).is_file() or sha256(p) != h]
+
+
+def seed_phase0(seed: int) -> np.ndarray:
+  """(2,) rad initial CPG phases of individual ``seed``: [0, pi] plus N(0, SEED_PHASE_SD)
+  jitter (seed 0: none)."""
+  jitter = (np.random.default_rng(int(seed)).normal(0.0, SEED_PHASE_SD, 2) if seed
+            else np.zeros(2))
+  return np.array([0.0, math.pi]) + jitter
+
+
+class Resolved(NamedTuple):
+  """What the core runs: ``jax.jit(partial(rollout.rollout, hindlimb, sim))(params)``."""
+  hindlimb: Any   # core.model.Hindlimb
+  sim: Any        # core.rollout.SimConfig
+  params: Any     # core.params.Params
+  spec: RunSpec
+
+
+@functools.lru_cache(maxsize=16)
+def load_model(m: ModelSpec):
+  """The Hindlimb of a model spec (cached: one per spec, so jitted functions are reused)."""
+  from mjx_mouse.core import model
+  return model.load(m.file, timestep=m.timestep_s, iterations=m.solver_iterations,
+                    ls_iterations=m.ls_iterations, x64=m.x64)
+
+
+def resolve(spec: RunSpec) -> Resolved:
+  """The one resolver: RunSpec -> (Hindlimb, SimConfig, Params).
+
+  Order: the controller and muscle files, the controller's ``[sim]`` table with the spec's
+  ``sim`` overrides, the protocol, the learning rule, the reset switch, the seed's initial
+  phases, then ``fixed`` (dotted names); float64 with ``model.x64``. Raises ConfigError naming
+  the field for anything the files or the overrides refuse.
+  """
+  import jax.numpy as jnp
+
+  from mjx_mouse.core import params as P, protocol, rollout as R
+  hl = load_model(spec.model)
+  try:
+    params, table = P.default_params(muscle_file=spec.controller.muscles,
+                                     controller_file=spec.controller.file)
+  except (ValueError, KeyError, TypeError) as e:
+    raise ConfigError(f"controller.file = {spec.controller.file!r}: not a valid controller "
+                      f"file ({e})") from None
+  every = spec.sim.record_every or 0
+  if spec.sim.record_every is None and spec.sim.record_every_s > 0:
+    every = max(1, int(round(spec.sim.record_every_s / hl.timestep)))
+  try:
+    sim = R.SimConfig.from_table(table, duration=spec.protocol.duration_s, record_every=every,
+                                 **spec.sim.overrides())
+  except ValueError as e:
+    raise ConfigError(f"sim: {e}") from None
+  pr = spec.protocol
+  v = pr.base_speed_m_per_min * P.M_PER_MIN
+  prot = (protocol.tied(v) if pr.ratio == 1.0 and pr.t_split_s == pr.t_post_s == 0.0 else
+          protocol.split_belt(v, pr.ratio, pr.t_split_s, pr.t_post_s, pr.fast_index))
+  cb = params.cerebellum
+  lr = spec.learning
+  for field, leaf, conv in (("enabled", "enabled", jnp.asarray), ("alpha", "alpha", jnp.float32),
+                            ("y_max", "y_max", jnp.float32), ("signed_ds", "signed", jnp.asarray),
+                            ("e_max", "e_max", jnp.float32)):
+    if getattr(lr, field) is not None:
+      cb = cb._replace(**{leaf: conv(getattr(lr, field))})
+  params = params._replace(protocol=prot, cerebellum=cb,
+                           reset_enabled=jnp.asarray(spec.controller.reset_enabled))
+  if spec.seed:
+    params = P.replace(params, "phase0", seed_phase0(spec.seed))
+  for name, value in spec.fixed:
+    try:
+      params = P.replace(params, name, _plain(value))
+    except (KeyError, ValueError) as e:
+      raise ConfigError(f"fixed.{name} = {_plain(value)!r}: {e.args[0]}") from None
+  if spec.model.x64:
+    params = P.cast(params, jnp.float64)
+  return Resolved(hl, sim, params, spec)
