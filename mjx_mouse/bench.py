@@ -32,7 +32,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_mouse.core import model, params as P, protocol, rollout as R
+from mjx_mouse.config import spec as SP
+from mjx_mouse.core import model, params as P, rollout as R
 
 # Open-loop torques (N m) for the bare-physics and C baselines: a 3 Hz stepping-like pattern of
 # the size of the closed loop's joint torques (hip, knee, ankle), left and right in anti-phase.
@@ -65,8 +66,20 @@ class Variant:
     return cls(name=name, **kw)
 
 
+def run_spec(duration: float, v: Variant = Variant()) -> SP.RunSpec:
+  """The benchmark's closed loop: 6 m/min, a 1.5x split from 10 % of ``duration`` on, the
+  cerebellum learning, with the variant's model and simulation settings."""
+  return SP.RunSpec(
+      protocol=SP.ProtocolSpec(base_speed_m_per_min=6.0, duration_s=duration, ratio=1.5,
+                               t_split_s=0.1 * duration, t_post_s=duration),
+      model=SP.ModelSpec(timestep_s=v.timestep, solver_iterations=v.iterations,
+                         ls_iterations=v.ls_iterations),
+      learning=SP.LearningSpec(enabled=True),
+      sim=SP.SimSpec(scan_unroll=v.unroll, muscle_substeps=v.muscle_substeps))
+
+
 def load_hindlimb(v: Variant) -> model.Hindlimb:
-  return model.load(timestep=v.timestep, iterations=v.iterations, ls_iterations=v.ls_iterations)
+  return SP.load_model(run_spec(1.0, v).model)
 
 
 def _batch(base: P.Params, b: int) -> P.Params:
@@ -112,14 +125,7 @@ def _measure(kind: str, v: "Variant", b: int, n: int, fn, args, repeats: int):
 
 def _closed_setup(b: int, duration: float, v: Variant):
   """Model, static config, step count and a batch of ``b`` parameter sets (1.5x split)."""
-  hl = load_hindlimb(v)
-  base, sim = P.default_params()
-  base = base._replace(protocol=protocol.split_belt(0.1, 1.5, 0.1 * duration, 1e6),
-                       cerebellum=base.cerebellum._replace(enabled=jnp.asarray(True)))
-  over = {"duration": duration, "record_every": 0, "scan_unroll": v.unroll}
-  if v.muscle_substeps is not None:
-    over["muscle_substeps"] = v.muscle_substeps
-  cfg = R.SimConfig.from_table(sim, **over)
+  hl, cfg, base, _ = SP.resolve(run_spec(duration, v))
   return hl, cfg, cfg.n_steps(hl.timestep), _batch(base, b)
 
 

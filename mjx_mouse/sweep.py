@@ -100,9 +100,10 @@ def _check_value(name: str, value, base: P.Params):
     _check(bool(np.all((arr >= lo) & (arr <= hi))), name, value, f"allowed range [{lo}, {hi}]")
 
 
-def _defaults(raw: dict):
-  """(Params, [sim] table) of the config's controller file (default models/controller.toml)."""
-  return P.default_params(controller_file=raw.get("controller", {}).get("file"))
+def _defaults(raw: dict) -> P.Params:
+  """Params of the config's controller file (default models/controller.toml)."""
+  ctl = SP.ControllerSpec(file=raw.get("controller", {}).get("file"))
+  return SP.resolve(SP.RunSpec(controller=ctl)).params
 
 
 def load_config(path: str | Path) -> dict:
@@ -118,7 +119,7 @@ def load_config(path: str | Path) -> dict:
   cfg["spec"] = base_spec(cfg)  # validates [protocol], [sim] and [controller]
   mb = raw["sweep"].get("chunk_memory_mb", 1024.0)
   _check(mb > 0, "sweep.chunk_memory_mb", mb, "must be > 0")
-  base, _ = _defaults(raw)
+  base = _defaults(raw)
   for k, v in raw.get("fixed", {}).items():
     _check_value(k, v, base)
   axes = {}

@@ -79,8 +79,9 @@ def _fit(key: str, a: np.ndarray, shape: tuple) -> np.ndarray:
 def param_shapes() -> dict:
   """Dotted name -> (shape, default value) of every tunable (floating) leaf and knob."""
   import jax.numpy as jnp
+  from mjx_mouse.config import spec as SP
   from mjx_mouse.core import params as P
-  base, _ = P.default_params()
+  base = SP.resolve(SP.RunSpec()).params
   out = {}
   for n in P.leaf_names(base):
     v = jnp.asarray(P.get(base, n))

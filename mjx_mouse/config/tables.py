@@ -77,15 +77,15 @@ def resolve_controller(raw: dict, path: str | Path) -> None:
   the config's directory, made absolute in place; ConfigError if it does not load."""
   if "controller" not in raw:
     return
-  from mjx_mouse.core import params as P
+  from mjx_mouse.config import spec as SP
   given = raw["controller"].get("file", "")
   f = Path(given)
   f = f if f.is_absolute() or f.is_file() else Path(path).parent / f
   check(f.is_file(), "controller.file", given, "no such file")
   try:
-    P.default_params(controller_file=f)
-  except (ValueError, KeyError, TypeError) as e:
-    raise ConfigError(f"controller.file = {given!r}: not a valid controller file ({e})") from None
+    SP.resolve(SP.RunSpec(controller=SP.ControllerSpec(file=str(f))))
+  except ConfigError as e:
+    raise ConfigError(f"controller.file = {given!r}: {e}") from None
   raw["controller"]["file"] = str(f)
 
 
