@@ -1,7 +1,10 @@
-"""Command line: ``mjx-mouse run``.
+"""Command line: ``mjx-mouse run | experiment | sweep | tune | summarize | bench | render``.
 
-Every input is validated before anything is compiled; errors name the option, the value and
-what is allowed, and exit with status 2.
+Every input is checked before anything is compiled: numbers against the one table of bounds
+(:mod:`mjx_mouse.config.bounds`), files, and that the output location can be written. Bad input
+is one line on stderr naming the option or key, the value and what is allowed, exit status 2
+(:data:`EXIT_USAGE`). A result that failed (the simulation diverged, or no gait) is one line
+too, after the results are written, exit status 3 (:data:`EXIT_FAILED`).
 """
 
 from __future__ import annotations
@@ -14,7 +17,17 @@ import sys
 import time
 from pathlib import Path
 
-from mjx_mouse.paths import SWEEPS_DIR
+from mjx_mouse.config import bounds as B
+from mjx_mouse.config.errors import ConfigError, UsageError  # noqa: F401 (cli.UsageError)
+from mjx_mouse.config.output import check_dir, check_stem
+from mjx_mouse.paths import MODELS_DIR, SWEEPS_DIR
+
+EXIT_USAGE = 2   # bad input, refused before any work
+EXIT_FAILED = 3  # the result failed: non-finite (diverged) or no gait
+
+
+class ResultError(Exception):
+  """A run that went through but failed (diverged, no gait): exit status 3, one line."""
 
 
 def enable_compilation_cache() -> None:
@@ -26,34 +39,36 @@ def enable_compilation_cache() -> None:
   jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
 
 
-class UsageError(ValueError):
-  pass
-
-
-def _positive(name: str, value: float, allow_zero: bool = False) -> float:
-  ok = math.isfinite(value) and (value >= 0 if allow_zero else value > 0)
-  if not ok:
-    allowed = "a finite number >= 0" if allow_zero else "a finite number > 0"
-    raise UsageError(f"{name} = {value!r}: must be {allowed}")
-  return value
-
-
 def _existing(name: str, value: str | None) -> str | None:
   if value is not None and not Path(value).is_file():
     raise UsageError(f"{name} = {value!r}: no such file")
   return value
 
 
+def _parameter_files(controller: str | None, muscles: str | None) -> None:
+  """--controller / --muscles exist and load (valid TOML, known keys), before any compile."""
+  _existing("--controller", controller)
+  _existing("--muscles", muscles)
+  from mjx_mouse.core import muscles as M, params as P
+  for opt, f, load in (("--muscles", muscles, M.load_params),
+                       ("--controller", controller, lambda f: P.default_params(controller_file=f))):
+    if f is not None:
+      try:
+        load(f)
+      except (ValueError, KeyError, TypeError) as e:  # tomllib.TOMLDecodeError is a ValueError
+        raise UsageError(f"{opt} = {f!r}: not a valid parameter file ({e})") from None
+
+
 def cmd_run(args) -> int:
-  duration = _positive("--duration", args.duration)
-  speed = _positive("--belt-speed", args.belt_speed, allow_zero=True)
-  settle = _positive("--settle", args.settle, allow_zero=True)
+  duration = B.check("duration_s", args.duration, "--duration")
+  speed = B.check("belt_speed_m_per_min", args.belt_speed, "--belt-speed")
+  settle = B.check("time_s", args.settle, "--settle")
   if settle >= duration:
     raise UsageError(f"--settle = {settle!r}: must be below --duration = {duration!r}")
   if args.timestep is not None:
-    _positive("--timestep", args.timestep)
-  _existing("--controller", args.controller)
-  _existing("--muscles", args.muscles)
+    B.check("timestep_s", args.timestep, "--timestep")
+  _parameter_files(args.controller, args.muscles)
+  out = check_dir("--out", args.out)
 
   enable_compilation_cache()
   import functools
@@ -61,9 +76,9 @@ def cmd_run(args) -> int:
   import jax
   import numpy as np
 
-  from mjx_mouse.core import model, muscles, params as P, rollout as R
-
+  from mjx_mouse import sweep as S
   from mjx_mouse.analysis import gait, plots
+  from mjx_mouse.core import model, muscles, params as P, rollout as R
 
   hl = model.load(timestep=args.timestep)
   params, sim = P.default_params(muscle_file=args.muscles, controller_file=args.controller,
@@ -76,21 +91,20 @@ def cmd_run(args) -> int:
   state, trace = jax.jit(functools.partial(R.rollout, hl, cfg))(params)
   jax.block_until_ready(state)
   wall = time.time() - t0
+  status = S.run_status(bool(state.finite), jax.tree.map(np.asarray, state.recorder), duration)
   summary = gait.summary_from_trace(trace, bool(state.finite), t_start=settle)
-  summary.update({"belt_speed_m_per_min": speed, "duration_s": duration,
+  summary.update({"status": status, "belt_speed_m_per_min": speed, "duration_s": duration,
                   "timestep_s": hl.timestep, "wall_time_s": round(wall, 2)})
-  out = Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
   np.savez_compressed(out / "trace.npz", **{k: np.asarray(v) for k, v in trace._asdict().items()})
-  _, names = muscles.load_params(args.muscles or model.MODELS_DIR / "muscles.toml")
+  _, names = muscles.load_params(args.muscles or MODELS_DIR / "muscles.toml")
   png = plots.plot_trial(trace, names, out / "trial")
   (out / "summary.json").write_text(json.dumps(summary, indent=1))
   if args.json:
     print(json.dumps(summary))
   else:
     f = summary
-    print(f"tied belts {speed:g} m/min, {duration:g} s (measured after {settle:g} s), "
-          f"{'finite' if f['finite'] else 'NON-FINITE'}")
+    print(f"tied belts {speed:g} m/min, {duration:g} s (measured after {settle:g} s), {status}")
     print(f"  stride frequency  {f['stride_frequency_hz']:.2f} Hz over {f['n_strides']} strides")
     print(f"  duty factor       left {f['duty_factor_left']:.2f}, right {f['duty_factor_right']:.2f}")
     print(f"  left-right phase  {f['relative_phase_rad']:.2f} rad (pi = alternation)")
@@ -99,17 +113,20 @@ def cmd_run(args) -> int:
           f"right {f['stance_toe_speed_ratio_right']:.2f}")
     print(f"  phase resets      {f.get('resets_per_stride', float('nan')):.2f} per stride")
     print(f"wrote {out / 'trace.npz'}, {png}, {out / 'summary.json'} ({wall:.1f} s)")
+  if status in S.FAILED:
+    raise ResultError(f"status = {status!r}: {S.STATUS_MEANING[status]}; the outputs in "
+                      f"{out} show what happened")
   return 0
 
 
 def cmd_experiment(args) -> int:
   from mjx_mouse import experiment as X
   cfg = X.load_config(args.config)  # ConfigError is a UsageError
+  out = check_dir("--out", args.out)
   enable_compilation_cache()
   from mjx_mouse.analysis import plots
   log = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
   result = X.run_experiment(cfg, progress=log)
-  out = Path(args.out)
   paths = X.write_results(result, out)
   figs = [plots.plot_learning(result, out), plots.plot_gait_parameters(result, out, 1.5),
           plots.plot_double_support(result, out)]
@@ -117,7 +134,13 @@ def cmd_experiment(args) -> int:
     print(json.dumps(result["summary"]))
   else:
     print(X.format_summary(result["summary"]))
-    print(f"wrote {paths['summary']}, {paths['strides']}, " + ", ".join(str(f) for f in figs))
+    print(f"wrote {paths['summary']}, {paths['strides']}, {paths['run']}, "
+          + ", ".join(str(f) for f in figs))
+  bad = [r for r in result["summary"] if r["status"] != "ok"]
+  if bad:
+    raise ResultError(f"{len(bad)} of {len(result['summary'])} runs failed: " + "; ".join(
+        f"ratio {r['ratio']:g} cerebellum {'on' if r['cerebellum'] else 'off'}: {r['status']}"
+        for r in bad))
   return 0
 
 
@@ -139,64 +162,109 @@ def cmd_sweep(args) -> int:
     jax.distributed.initialize()  # cluster auto-detection (SLURM, Open MPI, ...) or JAX_* env
   from mjx_mouse import sweep as S
   cfg = S.load_config(args.config)  # ConfigError is a UsageError
+  out = check_dir("sweep.output", cfg["raw"]["sweep"]["output"], ConfigError)
   enable_compilation_cache()
   pl = S.plan(cfg)
   import jax
+  msg = sys.stderr if args.json else sys.stdout
   print(f"{cfg['raw']['sweep']['name']}: {pl['n_cells']} cells ("
         + " x ".join(f"{len(v)} {k}" for k, v in cfg["axes"].items()) + f"), chunks of "
         f"{pl['chunk']} on {pl['devices']} device(s): {pl['n_chunks']} chunks; about "
         f"{pl['bytes_per_cell'] / 2**20:.2f} MiB per cell, {pl['chunk'] * pl['bytes_per_cell'] / 2**30:.2f} "
-        f"GiB per chunk; {pl['steps']} steps per cell", file=sys.stderr if args.json else sys.stdout)
+        f"GiB per chunk; {pl['steps']} steps per cell", file=msg)
   if args.dry_run:
+    done = sum(S._chunk_path(out, k).exists() for k in range(pl["n_chunks"]))
+    print(f"output {out}: writable; " + (f"{done} of {pl['n_chunks']} chunks there (--resume "
+          "computes the rest)" if done else "no chunks yet"), file=msg)
     if jax.default_backend() == "cpu":
       eta = pl["n_cells"] * pl["steps"] / CPU_STEPS_PER_S
       print(f"estimated time on this CPU: {eta / 60:.1f} min (+ ~30 s compile), from "
-            f"{CPU_STEPS_PER_S:.3g} steps/s")
+            f"{CPU_STEPS_PER_S:.3g} steps/s (2 shared CPU cores)", file=msg)
     else:
-      print("estimated time: no calibration for this backend yet")
+      print("estimated time: no calibration for this backend yet", file=msg)
     return 0
   path = S.run(cfg, resume=args.resume, progress=not args.no_progress, process=process, pl=pl)
-  print(f"wrote {path}" if path.name == "dataset.nc" else
-        f"this process's chunks are in {path / 'chunks'}; the dataset is assembled by the "
-        "process that finishes last (or by a later --resume)")
+  if path.name != "dataset.nc":
+    print(f"this process's chunks are in {path / 'chunks'}; the dataset is assembled by the "
+          "process that finishes last (or by a later --resume)")
+    return 0
+  print(f"wrote {path}")
+  counts = S.status_counts(S.load(path))
+  n = sum(counts.values())
+  failed = {k: v for k, v in counts.items() if k != "ok" and v}
+  if failed:
+    what = ", ".join(f"{v} {k}" for k, v in failed.items())
+    if counts.get("ok", 0) == 0:
+      raise ResultError(f"status: all {n} cells failed ({what}); see {path}")
+    print(f"note: {sum(failed.values())} of {n} cells not ok ({what}); their metrics are NaN",
+          file=sys.stderr)
   return 0
 
 
 def cmd_tune(args) -> int:
   from mjx_mouse import tune as TU
   cfg = TU.load_config(args.config)  # ConfigError is a UsageError
-  if args.steps is not None and args.steps < 1:
-    raise UsageError(f"--steps = {args.steps!r}: must be an integer >= 1")
+  if args.steps is not None:
+    B.check("steps", args.steps, "--steps")
+  if args.out is not None:
+    check_dir("--out", args.out)
+  else:
+    check_dir("tune.output", cfg["raw"]["tune"]["output"], ConfigError)
   enable_compilation_cache()
   summary = TU.run(cfg, out_dir=args.out, steps=args.steps, validate=not args.no_check)
-  return 0 if math.isfinite(summary["best"]["loss"]) else 1
+  if not math.isfinite(summary["best"]["loss"]):
+    raise ResultError(f"best loss = {summary['best']['loss']!r}: every start turned non-finite")
+  return 0
 
 
 def cmd_summarize(args) -> int:
   from mjx_mouse import sweep as S
   p = Path(args.results)
+  d = p.parent if p.is_file() else p
   if not (p.is_file() or (p / "dataset.nc").is_file()):
-    raise UsageError(f"RESULTS = {args.results!r}: no dataset.nc there")
-  print(S.summary_table(S.load(p)))
+    hint = "; its chunks are there: assemble it with `mjx-mouse sweep CONFIG --resume`" if any(
+        (d / "chunks").glob("chunk_*.npz")) else ""
+    raise UsageError(f"RESULTS = {args.results!r}: no dataset.nc there{hint}")
+  newer = S.stale_chunks(d)
+  if newer:
+    raise UsageError(f"RESULTS = {args.results!r}: dataset.nc is older than {len(newer)} of its "
+                     f"chunks (e.g. {newer[0].name}); reassemble it with `mjx-mouse sweep "
+                     "CONFIG --resume`")
+  try:
+    ds = S.load(p)
+  except (OSError, ValueError, TypeError) as e:  # not netCDF, or not a sweep's
+    raise UsageError(f"RESULTS = {args.results!r}: not a sweep dataset "
+                     f"({str(e).strip().splitlines()[0]})") from None
+  if "status" not in ds:
+    raise UsageError(f"RESULTS = {args.results!r}: not a sweep dataset (no status variable)")
+  print(S.summary_table(ds))
   return 0
 
 
 def cmd_bench(args) -> int:
-  batches = args.batches
-  for b in batches + [args.cpu_batch]:
-    if b < 1:
-      raise UsageError(f"batch size {b!r}: must be an integer >= 1")
-  _positive("--duration", args.duration)
-  if args.repeats < 1:
-    raise UsageError(f"--repeats = {args.repeats!r}: must be an integer >= 1")
+  for opt, values in (("--batches", args.batches), ("--cpu-batch", [args.cpu_batch]),
+                      ("--variant-batch", [args.variant_batch])):
+    for b in values:
+      B.check("batch", b, opt)
+  B.check("duration_s", args.duration, "--duration")
+  B.check("repeats", args.repeats, "--repeats")
   kinds = args.kinds
-  from mjx_mouse import bench as B
-  try:
-    variants = [B.Variant()] + [B.Variant.parse(v) for v in args.variant]
-  except ValueError as e:
-    raise UsageError(f"--variant: {e}") from None
+  from mjx_mouse import bench as B2
+  variants = [B2.Variant()]
+  for text in args.variant:
+    try:
+      v = B2.Variant.parse(text)
+    except ValueError as e:
+      raise UsageError(f"--variant = {text!r}: {e}") from None
+    for field, name in (("iterations", "solver_iterations"), ("ls_iterations", "solver_iterations"),
+                        ("muscle_substeps", "muscle_substeps"), ("timestep", "timestep_s"),
+                        ("unroll", "scan_unroll")):
+      if getattr(v, field) is not None:
+        B.check(name, getattr(v, field), f"--variant {v.name}:{field}")
+    variants.append(v)
+  out = check_dir("--out", args.out)
   enable_compilation_cache()
-  env = B.environment()
+  env = B2.environment()
   env.update({"duration_s": args.duration, "repeats": args.repeats})
   print(f"{env['device']} ({env['backend']}, {env['n_devices']} device(s)), jax {env['jax']}, "
         f"mujoco {env['mujoco']}, {env['host_cpus']} host CPUs; {args.duration:g} s simulated "
@@ -205,28 +273,28 @@ def cmd_bench(args) -> int:
 
   def add(r):
     rows.append(r)
-    print(B.format_table([r]).splitlines()[1], flush=True)
-    B.write(rows, env, Path(args.out))  # keep what is done if the run is cut short
+    print(B2.format_table([r]).splitlines()[1], flush=True)
+    B2.write(rows, env, out)  # keep what is done if the run is cut short
 
-  print(B.format_table([]), flush=True)
+  print(B2.format_table([]), flush=True)
   if "mujoco_c" in kinds:
-    add(B.mujoco_c(args.cpu_batch, args.duration, repeats=args.repeats))
+    add(B2.mujoco_c(args.cpu_batch, args.duration, repeats=args.repeats))
   for v in variants:
-    for b in (batches if v.name == "default" else [args.variant_batch]):
+    for b in (args.batches if v.name == "default" else [args.variant_batch]):
       if "bare" in kinds:
-        add(B.bare_mjx(b, args.duration, v, args.repeats))
+        add(B2.bare_mjx(b, args.duration, v, args.repeats))
       if "replay" in kinds:
-        add(B.replay_mjx(b, args.duration, v, args.repeats))
+        add(B2.replay_mjx(b, args.duration, v, args.repeats))
       if "closed" in kinds:
-        add(B.closed_loop(b, args.duration, v, args.repeats))
+        add(B2.closed_loop(b, args.duration, v, args.repeats))
   if args.memory_check and "closed" in kinds:
     for d in (args.duration, 4 * args.duration):
-      r = B.closed_loop(args.variant_batch, d, B.Variant(name=f"mem {d:g}s"), 1)
+      r = B2.closed_loop(args.variant_batch, d, B2.Variant(name=f"mem {d:g}s"), 1)
       add(r)
-  print("\n" + B.format_table(rows))
-  B.write(rows, env, Path(args.out))
-  png = B.plot(rows, env, Path(args.out) / "throughput")
-  print(f"wrote {Path(args.out) / 'bench.csv'}, {Path(args.out) / 'bench.json'}, {png}")
+  print("\n" + B2.format_table(rows))
+  B2.write(rows, env, out)
+  png = B2.plot(rows, env, out / "throughput")
+  print(f"wrote {out / 'bench.csv'}, {out / 'bench.json'}, {png}")
   return 0
 
 
@@ -237,11 +305,11 @@ RENDER_PROTOCOL_OPTIONS = ("protocol", "belt_speed", "ratio", "t_split", "t_post
 def _render_window(args, t_split: float | None, duration: float | None) -> tuple[float, float]:
   """--start / --end (s): defaults 0.5 s before the split onset to 2.5 s after (tied: 1 to 3 s)."""
   t0 = 1.0 if t_split is None else max(0.0, t_split - 0.5)
-  start = _positive("--start", args.start if args.start is not None else t0, allow_zero=True)
+  start = B.check("time_s", args.start if args.start is not None else t0, "--start")
   end = args.end if args.end is not None else start + (2.0 if t_split is None else 3.0)
   if duration is not None and args.end is None:
     end = min(end, duration)
-  _positive("--end", end)
+  B.check("time_s", end, "--end")
   if end <= start:
     raise UsageError(f"--end = {end!r}: must be above --start = {start!r}")
   if duration is not None and end > duration:
@@ -250,15 +318,10 @@ def _render_window(args, t_split: float | None, duration: float | None) -> tuple
 
 
 def cmd_render(args) -> int:
-  fps = _positive("--fps", args.fps)
-  if fps > 120:
-    raise UsageError(f"--fps = {fps!r}: must be at most 120")
-  playback = _positive("--playback", args.playback)
-  if playback > 10:
-    raise UsageError(f"--playback = {playback!r}: must be at most 10 (simulated s per video s)")
-  for name, v in (("--width", args.width), ("--height", args.height)):
-    if not (32 <= v <= 3840 and v % 2 == 0):
-      raise UsageError(f"{name} = {v!r}: must be an even number of pixels in [32, 3840]")
+  fps = B.check("fps", args.fps, "--fps")
+  playback = B.check("playback", args.playback, "--playback")
+  B.check("pixels", args.width, "--width")
+  B.check("pixels", args.height, "--height")
   formats = tuple(f.strip().lower() for f in args.format.split(",") if f.strip())
   if not formats or any(f not in ("mp4", "gif") for f in formats):
     raise UsageError(f"--format = {args.format!r}: a comma-separated choice of mp4, gif")
@@ -289,24 +352,25 @@ def cmd_render(args) -> int:
     if args.cell is not None:
       raise UsageError(f"--cell = {args.cell!r}: only with --sweep RESULTS")
     kind = args.protocol or "split"
-    speed = _positive("--belt-speed", 6.0 if args.belt_speed is None else args.belt_speed)
-    ratio = 1.5 if args.ratio is None else args.ratio
-    if not (math.isfinite(ratio) and 1.0 <= ratio <= 10.0):
-      raise UsageError(f"--ratio = {ratio!r}: must be a number in [1, 10] (fast / slow speed)")
+    speed = B.check("belt_speed_m_per_min", 6.0 if args.belt_speed is None else args.belt_speed,
+                    "--belt-speed")
     for opt in ("ratio", "t_split", "t_post", "fast_side"):
       if kind == "tied" and getattr(args, opt) is not None:
         raise UsageError(f"--{opt.replace('_', '-')} = {getattr(args, opt)!r}: only with "
                          "--protocol split")
-    t_split = _positive("--t-split", 2.0 if args.t_split is None else args.t_split,
-                        allow_zero=True)
+    ratio = B.check("speed_ratio", 1.5 if args.ratio is None else args.ratio, "--ratio")
+    t_split = B.check("time_s", 2.0 if args.t_split is None else args.t_split, "--t-split")
     start, end = _render_window(args, t_split if kind == "split" else None, None)
-    t_post = end + 1.0 if args.t_post is None else _positive("--t-post", args.t_post)
-    if t_post <= t_split:
-      raise UsageError(f"--t-post = {t_post!r}: must be above --t-split = {t_split!r}")
+    if kind == "split":
+      t_post = end + 1.0 if args.t_post is None else B.check("time_s", args.t_post, "--t-post")
+      if t_post <= t_split:
+        raise UsageError(f"--t-post = {t_post!r}: must be above --t-split = {t_split!r}")
+    else:  # tied belts: no split onset, no return (the protocol ignores both)
+      t_split, t_post = 0.0, 0.0
     on = (args.cerebellum or "on") == "on"
     alpha = args.alpha  # None: the controller file's
-    if alpha is not None and not (math.isfinite(alpha) and 0.0 <= alpha <= 100.0):
-      raise UsageError(f"--alpha = {alpha!r}: must be in [0, 100] rad/s")
+    if alpha is not None:
+      B.check("alpha_rad_per_s", alpha, "--alpha")
     side = 0 if (args.fast_side or "right") == "left" else 1
     params = RD.protocol_params(kind, speed, ratio, t_split, t_post, on, alpha, side)
     what = (f"tied belts at {speed:g} m/min" if kind == "tied" else
@@ -314,11 +378,13 @@ def cmd_render(args) -> int:
             f"{args.fast_side or 'right'} fast") + f", cerebellum {'on' if on else 'off'}"
   n_frames = int(round((end - start) * fps / playback))
   if n_frames > RD.MAX_FRAMES:
-    raise UsageError(f"--start/--end/--fps/--playback: {n_frames} frames; at most "
-                     f"{RD.MAX_FRAMES} (shorten the window or raise --playback)")
+    raise UsageError(f"--start/--end/--fps/--playback = {start:g}/{end:g}/{fps:g}/{playback:g}: "
+                     f"{n_frames} frames; at most {RD.MAX_FRAMES} (shorten the window or raise "
+                     "--playback)")
+  check_stem("--out", args.out, formats)
   try:
-    backend = RD.configure_gl()
-  except ValueError as e:
+    backend = RD.configure_gl(check=True)
+  except (ValueError, RuntimeError) as e:
     raise UsageError(str(e)) from None
   enable_compilation_cache()
   print(f"{what}: simulating 0-{end:g} s, rendering {start:g}-{end:g} s ({n_frames} frames at "
@@ -328,111 +394,165 @@ def cmd_render(args) -> int:
   res = RD.render_video(params, args.out, start, end, fps=fps, playback=playback,
                         width=args.width, height=args.height, overlay=not args.no_overlay,
                         formats=formats)
-  if not res["replay"].finite:
-    print("warning: the simulation diverged; frames after that are frozen", file=sys.stderr)
   print(f"wrote {', '.join(str(x) for x in res['paths'])} ({res['n_frames']} frames, "
         f"{time.time() - t0:.1f} s)")
+  if not res["replay"].finite:
+    raise ResultError("the simulation diverged; the frames after that are frozen")
   return 0
 
 
+class _Parser(argparse.ArgumentParser):
+  """argparse with one-line errors (``PROG: error: MESSAGE``, exit 2) instead of usage + error."""
+
+  def error(self, message):
+    self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+class _Help(argparse.ArgumentDefaultsHelpFormatter):
+  """Shows every default: argparse's "(default: X)", unless the help text says it already (the
+  options whose default depends on something else) or the option is a flag (default off)."""
+
+  def _get_help_string(self, action):
+    h = action.help or ""
+    if "default" in h or action.default is None or action.nargs == 0:
+      return h
+    return super()._get_help_string(action)
+
+
+def _model_timestep_ms() -> str:
+  """The physics timestep of models/hindlimb.xml in ms, read from the XML (no MuJoCo import)."""
+  import xml.etree.ElementTree as ET
+  opt = ET.parse(MODELS_DIR / "hindlimb.xml").getroot().find("option")
+  dt = opt.get("timestep") if opt is not None else None
+  return f"{1e3 * float(dt):g} ms" if dt else "MuJoCo's 2 ms"
+
+
 def build_parser() -> argparse.ArgumentParser:
-  ap = argparse.ArgumentParser(prog="mjx-mouse", description="Batched neuromechanical mouse "
-                               "hindlimb simulations on a split-belt treadmill (MuJoCo MJX).")
-  sub = ap.add_subparsers(dest="command", required=True)
-  r = sub.add_parser("run", help="one tied-belt trial: gait summary, traces and a plot")
-  r.add_argument("--duration", type=float, default=10.0, help="trial length in s (default 10)")
-  r.add_argument("--belt-speed", type=float, default=6.0, help="belt speed in m/min (default 6)")
-  r.add_argument("--settle", type=float, default=2.0, help="s ignored before measuring (default 2)")
-  r.add_argument("--timestep", type=float, default=None, help="physics timestep in s")
-  r.add_argument("--controller", default=None, help="controller parameter file (TOML)")
-  r.add_argument("--muscles", default=None, help="muscle parameter file (TOML)")
+  ap = _Parser(prog="mjx-mouse", description="Batched neuromechanical mouse hindlimb "
+               "simulations on a split-belt treadmill (MuJoCo MJX). Exit status: 0 done, 2 bad "
+               "input (refused before any work), 3 the result failed (diverged or no gait).")
+  sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+  add = lambda name, **kw: sub.add_parser(name, formatter_class=_Help, **kw)
+  r = add("run", help="one tied-belt trial: gait summary, traces and a plot")
+  r.add_argument("--duration", type=float, default=10.0, help="trial length, s")
+  r.add_argument("--belt-speed", type=float, default=6.0, help="belt speed, m/min")
+  r.add_argument("--settle", type=float, default=2.0, help="time ignored before measuring, s")
+  r.add_argument("--timestep", type=float, default=None, help="physics timestep, s (default: "
+                 f"models/hindlimb.xml's, {_model_timestep_ms()})")
+  r.add_argument("--controller", default=None, help="controller parameter file, TOML "
+                 "(default: models/controller.toml)")
+  r.add_argument("--muscles", default=None, help="muscle parameter file, TOML (default: "
+                 "models/muscles.toml)")
   r.add_argument("--no-reset", action="store_true", help="disable the hip-reflex phase reset")
-  r.add_argument("--out", default="runs/run", help="output directory (default runs/run)")
+  r.add_argument("--out", default="runs/run", help="output directory")
   r.add_argument("--json", action="store_true", help="print the summary as one JSON object")
   r.set_defaults(func=cmd_run)
-  e = sub.add_parser("experiment", help="the paper's split-belt runs as one batch: per-stride "
-                     "results, summary.csv and figures")
-  e.add_argument("--config", default=str(SWEEPS_DIR / "paper.toml"), help="experiment TOML (default sweeps/paper.toml)")
+  e = add("experiment", help="the paper's split-belt runs as one batch: per-stride results, "
+          "summary.csv and figures")
+  e.add_argument("--config", default=str(SWEEPS_DIR / "paper.toml"), help="experiment TOML")
   e.add_argument("--out", default="runs/experiment", help="output directory")
   e.add_argument("--json", action="store_true", help="print the summary rows as JSON")
   e.set_defaults(func=cmd_experiment)
-  w = sub.add_parser("sweep", help="a batched parameter sweep from a TOML config")
-  w.add_argument("config")
-  w.add_argument("--resume", action="store_true", help="continue: compute only missing chunks")
-  w.add_argument("--dry-run", action="store_true", help="print cells, chunks, memory and time")
+  w = add("sweep", help="a batched parameter sweep from a TOML config")
+  w.add_argument("config", help="sweep TOML ([sweep], [protocol], [fixed], [axes]; e.g. "
+                 "sweeps/ratio_x_learning_rate_short.toml)")
+  w.add_argument("--resume", action="store_true", help="continue: compute only missing (or "
+                 "unreadable) chunks")
+  w.add_argument("--dry-run", action="store_true", help="check the config and the output, "
+                 "print cells, chunks, memory and time; compute nothing")
   w.add_argument("--no-progress", action="store_true", help="no progress bar")
   w.add_argument("--distributed", action="store_true", help="call jax.distributed.initialize() "
                  "and take this process's share of the chunks (multi-host)")
   w.add_argument("--process", metavar="INDEX/COUNT", default=None, help="take the share of "
                  "process INDEX of COUNT independent processes (e.g. a job array), no JAX "
-                 "communication")
+                 "communication (default: all chunks)")
   w.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
   w.set_defaults(func=cmd_sweep)
-  u = sub.add_parser("tune", help="gradient-based tuning of controller parameters (optax) from "
-                     "a TOML config: tuned controller file and loss curves")
-  u.add_argument("config")
-  u.add_argument("--out", default=None, help="output directory (default: tune.output)")
-  u.add_argument("--steps", type=int, default=None, help="optimiser steps (default: tune.steps)")
+  u = add("tune", help="gradient-based tuning of controller parameters (optax) from a TOML "
+          "config: tuned controller file and loss curves")
+  u.add_argument("config", help="tuning TOML ([tune], [sim], [free], ...; e.g. "
+                 "sweeps/tune_gait.toml)")
+  u.add_argument("--out", default=None, help="output directory (default: the config's "
+                 "tune.output)")
+  u.add_argument("--steps", type=int, default=None, help="optimiser steps (default: the "
+                 "config's tune.steps)")
   u.add_argument("--no-check", action="store_true",
                  help="skip the final check of start and best in the ordinary rollout")
   u.set_defaults(func=cmd_tune)
-  m = sub.add_parser("summarize", help="print the per-cell summary table of a sweep result")
+  m = add("summarize", help="print the per-cell summary table of a sweep result")
   m.add_argument("results", help="sweep output directory or its dataset.nc")
   m.set_defaults(func=cmd_summarize)
-  b = sub.add_parser("bench", help="throughput: closed loop vs bare MJX vs MuJoCo C")
+  b = add("bench", help="throughput: closed loop vs bare MJX vs MuJoCo C")
   b.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16],
-                 help="batch sizes for the default variant (default 1 4 16)")
-  b.add_argument("--duration", type=float, default=0.25, help="simulated s per world (0.25)")
+                 help="batch sizes for the default variant")
+  b.add_argument("--duration", type=float, default=0.25, help="simulated s per world")
   b.add_argument("--kinds", nargs="+", default=["closed", "replay", "bare", "mujoco_c"],
-                 choices=["closed", "replay", "bare", "mujoco_c"])
+                 choices=["closed", "replay", "bare", "mujoco_c"], help="what to time")
   b.add_argument("--cpu-batch", type=int, default=64, help="worlds for the MuJoCo C baseline")
   b.add_argument("--variant", action="append", default=[], metavar="NAME:K=V,...",
                  help="extra settings to time at --variant-batch, e.g. "
                  "it2:iterations=2,ls_iterations=4 (keys: iterations, ls_iterations, "
-                 "muscle_substeps, timestep, unroll)")
-  b.add_argument("--variant-batch", type=int, default=16)
+                 "muscle_substeps, timestep, unroll; default: none)")
+  b.add_argument("--variant-batch", type=int, default=16, help="batch size of the variants")
   b.add_argument("--memory-check", action="store_true",
                  help="also compile at 1x and 4x --duration and report memory per simulation")
   b.add_argument("--repeats", type=int, default=1, help="timed runs after warm-up; best kept")
   b.add_argument("--out", default="runs/bench", help="output directory for CSV/JSON/plot")
   b.set_defaults(func=cmd_bench)
-  v = sub.add_parser("render", help="MP4 / GIF of the mouse on the (split) belt, offscreen "
-                     "(MUJOCO_GL=egl on a GPU, osmesa on the CPU)")
-  v.add_argument("--protocol", choices=["tied", "split"], default=None, help="default split")
-  v.add_argument("--belt-speed", type=float, default=None, help="(slow) belt speed, m/min (6)")
-  v.add_argument("--ratio", type=float, default=None, help="fast / slow belt speed (1.5)")
-  v.add_argument("--t-split", type=float, default=None, help="split onset, s (2)")
-  v.add_argument("--t-post", type=float, default=None, help="back to tied belts, s (after --end)")
-  v.add_argument("--cerebellum", choices=["on", "off"], default=None, help="learning (on)")
-  v.add_argument("--alpha", type=float, default=None, help="learning rate alpha*, rad/s (default: models/controller.toml's)")
-  v.add_argument("--fast-side", choices=["left", "right"], default=None, help="fast belt (right)")
+  v = add("render", help="MP4 / GIF of the mouse on the (split) belt, offscreen (MUJOCO_GL: "
+          "egl or osmesa, found by itself when unset)")
+  v.add_argument("--protocol", choices=["tied", "split"], default=None,
+                 help="belt protocol (default: split)")
+  v.add_argument("--belt-speed", type=float, default=None,
+                 help="(slow) belt speed, m/min (default: 6)")
+  v.add_argument("--ratio", type=float, default=None,
+                 help="fast / slow belt speed (default: 1.5)")
+  v.add_argument("--t-split", type=float, default=None, help="split onset, s (default: 2)")
+  v.add_argument("--t-post", type=float, default=None,
+                 help="back to tied belts, s (default: 1 s after --end)")
+  v.add_argument("--cerebellum", choices=["on", "off"], default=None,
+                 help="learning (default: on)")
+  v.add_argument("--alpha", type=float, default=None,
+                 help="learning rate alpha*, rad/s (default: models/controller.toml's)")
+  v.add_argument("--fast-side", choices=["left", "right"], default=None,
+                 help="fast belt (default: right)")
   v.add_argument("--sweep", default=None, metavar="RESULTS",
-                 help="re-simulate one cell of this sweep result (directory or dataset.nc)")
+                 help="re-simulate one cell of this sweep result, directory or dataset.nc "
+                 "(default: the protocol options)")
   v.add_argument("--cell", default=None, metavar="NAME=V,...",
-                 help="the cell, e.g. 'ratio=1.5,alpha=0.2895,seed=0' (axis names or their last part)")
+                 help="the cell, e.g. 'ratio=1.5,alpha=0.2895,seed=0' (axis names or their "
+                 "last part; default: none, required with --sweep)")
   v.add_argument("--start", type=float, default=None,
-                 help="first rendered time, s (0.5 s before the split; tied: 1)")
+                 help="first rendered time, s (default: 0.5 s before the split; tied: 1)")
   v.add_argument("--end", type=float, default=None,
-                 help="last rendered time, s (start + 3; tied: start + 2)")
-  v.add_argument("--fps", type=float, default=30.0, help="video frames per s (30)")
+                 help="last rendered time, s (default: start + 3; tied: start + 2)")
+  v.add_argument("--fps", type=float, default=30.0, help="video frames per s")
   v.add_argument("--playback", type=float, default=0.25,
                  help="simulated s per video s (0.25 = 4x slow motion)")
-  v.add_argument("--width", type=int, default=640, help="pixels (640)")
-  v.add_argument("--height", type=int, default=480, help="pixels (480)")
+  v.add_argument("--width", type=int, default=640, help="pixels, even")
+  v.add_argument("--height", type=int, default=480, help="pixels, even")
   v.add_argument("--no-overlay", action="store_true", help="no time / speed / e_t text")
-  v.add_argument("--format", default="mp4,gif", help="mp4, gif or both (default mp4,gif)")
-  v.add_argument("--out", default="runs/render/gait", help="output path without suffix")
+  v.add_argument("--format", default="mp4,gif", help="mp4, gif or both")
+  v.add_argument("--out", default="runs/render/gait",
+                 help="output path without suffix (STEM.mp4, STEM.gif)")
   v.set_defaults(func=cmd_render)
   return ap
 
 
 def main(argv=None) -> int:
-  args = build_parser().parse_args(argv)
+  args, extra = build_parser().parse_known_args(argv)
+  if extra:  # named with the subcommand (argparse would say only "mjx-mouse: error: ...")
+    print(f"mjx-mouse {args.command}: error: unrecognized arguments: {' '.join(extra)}",
+          file=sys.stderr)
+    return EXIT_USAGE
   try:
     return args.func(args)
   except UsageError as e:
-    print(f"mjx-mouse {args.command}: error: {e}", file=sys.stderr)
-    return 2
+    print(f"mjx-mouse {args.command}: error: " + " ".join(str(e).splitlines()), file=sys.stderr)
+    return EXIT_USAGE
+  except ResultError as e:
+    print(f"mjx-mouse {args.command}: failed: " + " ".join(str(e).splitlines()), file=sys.stderr)
+    return EXIT_FAILED
 
 
 if __name__ == "__main__":

@@ -21,7 +21,8 @@ import numpy as np
 from mjx_mouse.core import model, params as P, protocol, rollout as R
 
 from mjx_mouse.analysis import gait
-from mjx_mouse.cli import UsageError
+from mjx_mouse.config import bounds as B
+from mjx_mouse.config.errors import ConfigError, UsageError  # noqa: F401 (experiment.ConfigError)
 from mjx_mouse.paths import SWEEPS_DIR
 
 LIMBS = ("slow", "fast")
@@ -37,10 +38,6 @@ _SCHEMA = {
     "cerebellum": {"alpha": float, "y_max": float, "signed_ds": bool, "e_max": float},
     "controller": {"file": str},  # optional: a controller TOML instead of models/controller.toml
 }
-
-
-class ConfigError(UsageError):
-  """An invalid config value; the CLI reports it like any bad input (exit status 2)."""
 
 
 def _check(cond: bool, key: str, value, allowed: str):
@@ -82,9 +79,12 @@ def check_tables(raw: dict, schema: dict, optional: set = frozenset()) -> None:
 
 
 def check_protocol(p: dict) -> None:
-  """Ranges of a ``[protocol]`` table."""
-  _check(p["base_speed_m_per_min"] > 0, "protocol.base_speed_m_per_min", p["base_speed_m_per_min"], "must be > 0")
-  _check(p["duration_s"] > 0, "protocol.duration_s", p["duration_s"], "must be > 0")
+  """Bounds (:mod:`mjx_mouse.config.bounds`) and order of a ``[protocol]`` table."""
+  B.check("belt_speed_m_per_min", p["base_speed_m_per_min"], "protocol.base_speed_m_per_min",
+          ConfigError)
+  B.check("duration_s", p["duration_s"], "protocol.duration_s", ConfigError)
+  for k in ("t_split_s", "t_post_s"):
+    B.check("time_s", p[k], f"protocol.{k}", ConfigError)
   _check(0 <= p["t_split_s"] < p["t_post_s"] <= p["duration_s"], "protocol.t_split_s / t_post_s",
          (p["t_split_s"], p["t_post_s"]), "need 0 <= t_split_s < t_post_s <= duration_s")
   _check(p["fast_side"] in ("left", "right"), "protocol.fast_side", p["fast_side"], "'left' or 'right'")
@@ -113,14 +113,13 @@ def load_config(path: str | Path) -> dict:
   resolve_controller(raw, path)
   p, c, r = raw["protocol"], raw["cerebellum"], raw["runs"]
   check_protocol(p)
-  _check(c["alpha"] >= 0, "cerebellum.alpha", c["alpha"], "must be >= 0")
-  _check(c["y_max"] > 0, "cerebellum.y_max", c["y_max"], "must be > 0")
-  e_max = c.get("e_max", math.inf)
-  _check(e_max > 0, "cerebellum.e_max", e_max, "must be > 0 s (omit it for the paper's linear rule)")
+  B.check("alpha_rad_per_s", c["alpha"], "cerebellum.alpha", ConfigError)
+  B.check("y_max_rad", c["y_max"], "cerebellum.y_max", ConfigError)
+  if "e_max" in c:  # omitted: the paper's linear rule
+    B.check("e_max_s", c["e_max"], "cerebellum.e_max", ConfigError)
   _check(len(r["ratio"]) > 0, "runs.ratio", r["ratio"], "must be a non-empty list")
   for q in r["ratio"]:
-    _check(isinstance(q, (int, float)) and math.isfinite(q) and q >= 1, "runs.ratio", q,
-           "each ratio must be a finite number >= 1 (fast / slow belt speed)")
+    B.check("speed_ratio", q, "runs.ratio", ConfigError)
   for b in r["cerebellum"]:
     _check(isinstance(b, bool), "runs.cerebellum", b, "each entry must be true or false")
   return raw
@@ -188,8 +187,8 @@ def run_experiment(cfg: dict, progress=print) -> dict:
                                           pr["t_split_s"], pr["t_post_s"]) for j in range(2)])
     strides.append(s)
     m = gait.split_metrics(s, 1, pr["t_split_s"], pr["t_post_s"])
-    status = "ok" if finite[i] and not bool(one.overflow) else (
-        "diverged" if not finite[i] else "buffer_overflow")
+    from mjx_mouse import sweep as S  # (sweep imports this module)
+    status = S.run_status(bool(finite[i]), one, pr["duration_s"])
     rows.append({**{k: lab[k] for k in ("ratio", "cerebellum")}, **m, "status": status})
   progress(f"done in {wall:.1f} s")
   return {"labels": labels, "strides": strides, "summary": rows, "wall_s": wall,

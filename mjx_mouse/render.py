@@ -7,8 +7,9 @@ no motion) and renders with ``mujoco.Renderer`` from the model's ``side`` camera
 checker texture tinted in the slow / fast limb colours of :data:`plots.COLORS`; an optional
 overlay shows time, belt speeds, e_t and y_fast. Output: MP4 (imageio-ffmpeg) and GIF (Pillow).
 
-Backends: ``MUJOCO_GL=egl`` on a GPU, ``MUJOCO_GL=osmesa`` (Debian's ``libosmesa6``) on the CPU;
-:func:`configure_gl` picks one, also when ``mujoco`` was imported before.
+Backends: ``MUJOCO_GL=egl`` (NVIDIA's EGL on a GPU; Mesa's EGL renders on the CPU too) or
+``MUJOCO_GL=osmesa`` (Debian's ``libosmesa6``); unset, :func:`configure_gl` takes the first that
+renders a frame here, also when ``mujoco`` was imported before.
 """
 
 from __future__ import annotations
@@ -31,18 +32,81 @@ GIF_MAX_FPS = 25.0     # GIF frame delays are whole centiseconds; fewer frames k
 GIF_MAX_WIDTH = 480    # px
 
 
-def configure_gl(backend: str | None = None) -> str:
-  """Selects the offscreen OpenGL backend and returns its name.
+# Renders one frame of a tiny model offscreen with the backend in $MUJOCO_GL (run in a fresh
+# interpreter: PyOpenGL fixes its platform at first import, so a failed try would stick).
+_PROBE = """
+import mujoco
+m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><light pos="0 0 1"/>'
+                                   '<geom type="sphere" size="0.1"/></worldbody></mujoco>')
+d = mujoco.MjData(m)
+mujoco.mj_forward(m, d)
+r = mujoco.Renderer(m, 16, 16)
+r.update_scene(d)
+assert r.render().std() > 0, "blank frame"
+r.close()
+"""
+_SELECTED: str | None = None  # the backend this process uses, once chosen
 
-  ``backend``, else ``$MUJOCO_GL``, else ``egl`` when JAX sees a GPU and ``osmesa`` otherwise.
-  MuJoCo reads ``MUJOCO_GL`` when it is first imported; if it was imported with another
-  backend, the renderer's context class is switched to the chosen one.
-  """
+
+def probe_backend(backend: str, timeout: float = 60.0) -> str | None:
+  """None if ``backend`` renders a frame here (in a subprocess), else why not (one line)."""
+  import ctypes.util
+  import subprocess
   import sys
-  want = (backend or os.environ.get("MUJOCO_GL") or "").lower().strip()
+  if backend == "osmesa" and ctypes.util.find_library("OSMesa") is None:
+    return "libOSMesa not found"
+  env = {**os.environ, "MUJOCO_GL": backend}
+  env.pop("PYOPENGL_PLATFORM", None)
+  if backend in ("egl", "osmesa"):
+    env["PYOPENGL_PLATFORM"] = backend
+  try:
+    r = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True,
+                       timeout=timeout)
+  except subprocess.TimeoutExpired:
+    return f"no frame within {timeout:g} s"
+  if r.returncode == 0:
+    return None
+  lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
+  return lines[-1].strip() if lines else f"exit status {r.returncode}"
+
+
+def find_backend() -> tuple[str | None, dict[str, str]]:
+  """The first offscreen backend that renders here (``egl`` first when JAX sees a GPU, else
+  ``osmesa`` first), or None; and why each failed one failed."""
+  import jax
+  order = ("osmesa", "egl") if jax.default_backend() == "cpu" else ("egl", "osmesa")
+  failed = {}
+  for b in order:
+    why = probe_backend(b)
+    if why is None:
+      return b, failed
+    failed[b] = why
+  return None, failed
+
+
+NO_BACKEND_FIX = ("install Debian's libosmesa6 (apt-get install -y libosmesa6) for the CPU, or on "
+                  "a GPU machine the NVIDIA EGL library (libEGL_nvidia)")
+
+
+def configure_gl(backend: str | None = None, check: bool = False) -> str:
+  """Selects the offscreen OpenGL backend for this process and returns its name.
+
+  ``backend``, else ``$MUJOCO_GL``, else the first of :func:`find_backend` (egl / osmesa) that
+  renders a frame here. MuJoCo reads ``MUJOCO_GL`` when it is first imported; if it was
+  imported with another backend, the renderer's context class is switched to the chosen one.
+  ``check``: also make (and free) a GL context in this process. ValueError for an unknown
+  name, RuntimeError (one line, with the fix) when no backend works or the context fails.
+  """
+  global _SELECTED
+  import sys
+  want = (backend or os.environ.get("MUJOCO_GL") or _SELECTED or "").lower().strip()
   if not want:
-    import jax
-    want = "osmesa" if jax.default_backend() == "cpu" else "egl"
+    found, failed = find_backend()
+    if found is None:
+      why = "; ".join(f"{b}: {w}" for b, w in failed.items())
+      raise RuntimeError(f"MUJOCO_GL (unset): no offscreen OpenGL backend renders here ({why}); "
+                         + NO_BACKEND_FIX)
+    want = found
   if want not in BACKENDS:
     raise ValueError(f"MUJOCO_GL = {want!r}: allowed {', '.join(BACKENDS)} (egl on a GPU, "
                      "osmesa on the CPU)")
@@ -57,6 +121,14 @@ def configure_gl(backend: str | None = None) -> str:
       gl_context.GLContext = importlib.import_module(f"mujoco.{want}").GLContext
     except Exception as e:  # noqa: BLE001 - report with the fix
       raise RuntimeError(_gl_hint(want, e)) from e
+  if check:
+    try:
+      ctx = gl_context.GLContext(16, 16)
+      ctx.make_current()
+      ctx.free()
+    except Exception as e:  # noqa: BLE001 - report with the fix
+      raise RuntimeError(_gl_hint(want, e)) from e
+  _SELECTED = want
   return want
 
 
@@ -64,8 +136,10 @@ def _gl_hint(backend: str, err: Exception) -> str:
   fix = {"osmesa": "on the CPU install Debian's libosmesa6 (apt-get install -y libosmesa6)",
          "egl": "on a GPU machine the NVIDIA EGL library (libEGL_nvidia) must be present; on the "
                 "CPU use MUJOCO_GL=osmesa",
-         "glfw": "glfw needs a display; use MUJOCO_GL=osmesa (CPU) or egl (GPU)"}[backend]
-  return f"offscreen rendering with MUJOCO_GL={backend} failed ({type(err).__name__}: {err}); {fix}"
+         "glfw": "glfw needs a display; use MUJOCO_GL=osmesa (CPU) or egl (GPU)"}.get(
+             backend, "use MUJOCO_GL=osmesa (CPU) or egl (GPU); " + NO_BACKEND_FIX)
+  msg = " ".join(f"{type(err).__name__}: {err}".split())
+  return f"MUJOCO_GL = {backend!r}: offscreen rendering failed ({msg}); {fix}"
 
 
 # --- Belt motion -----------------------------------------------------------------------------
@@ -210,7 +284,7 @@ class GaitRenderer:
     import mujoco
 
     from mjx_mouse.core import model
-    configure_gl()
+    self.backend = configure_gl()
     self.period = period
     self.model = render_model(width, height, fast_side, period)
     self.data = mujoco.MjData(self.model)
@@ -223,7 +297,7 @@ class GaitRenderer:
     try:
       self._renderer = mujoco.Renderer(m, height, width)
     except Exception as e:  # noqa: BLE001 - report with the fix
-      raise RuntimeError(_gl_hint(os.environ.get("MUJOCO_GL", "?"), e)) from e
+      raise RuntimeError(_gl_hint(self.backend, e)) from e
 
   def frame(self, angles, belt_shift) -> np.ndarray:
     """(H, W, 3) uint8 image: joint angles (2, 3) rad, belt displacement (2,) m backwards."""

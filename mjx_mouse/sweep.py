@@ -15,7 +15,9 @@ import itertools
 import math
 import os
 import subprocess
+import sys
 import time
+import warnings
 from pathlib import Path
 
 import jax
@@ -24,33 +26,29 @@ import numpy as np
 from mjx_mouse.core import model, params as P, protocol, rollout as R
 
 from mjx_mouse.analysis import gait
+from mjx_mouse.config import bounds as B
+from mjx_mouse.config.errors import ConfigError
 from mjx_mouse.paths import REPO
-from mjx_mouse.experiment import (PROTOCOL_SCHEMA, ConfigError, _check, check_protocol,
-                                  check_tables, read_toml, resolve_controller)
+from mjx_mouse.experiment import (PROTOCOL_SCHEMA, _check, check_protocol, check_tables,
+                                  read_toml, resolve_controller)
 
 STATUS = ("ok", "diverged", "no_gait", "buffer_overflow")
+STATUS_MEANING = {"ok": "a gait to the end", "diverged": "the state became non-finite (the "
+                  "simulation diverged)", "no_gait": "a leg without touchdown for 1 s",
+                  "buffer_overflow": "more strides than the recorder holds"}
+FAILED = ("diverged", "no_gait")  # results that make `mjx-mouse run` / `experiment` exit 3
 NO_GAIT_S = 1.0  # a leg without touchdown for this long (s) means the gait broke down
 METRICS = ("early_split_asym_s", "late_split_asym_s", "strides_to_adapt", "tau_adapt_strides",
            "aftereffect_s", "strides_to_deadapt", "baseline_asym_s", "late_post_asym_s")
 STRIDE_VARS = ("t_touchdown", "t_liftoff", "stance_time", "stance_length", "step_time",
                "step_length", "double_support", "e_t", "y")
 
-# Allowed ranges of sweepable leaves (inclusive lower, upper); others need only be finite.
-RANGES = {
-    "protocol.ratio": (1.0, 10.0), "protocol.base_speed": (1e-6, 2.0),
-    "protocol.t_split": (0.0, math.inf), "protocol.t_post": (0.0, math.inf),
-    "protocol.fast_side": (0, 1), "cerebellum.alpha": (0.0, 100.0),
-    "cerebellum.y_max": (1e-6, 10.0), "cpg.omega": (1e-3, 200.0), "cpg.k_phi": (0.0, 200.0),
-    "cpg.hip_threshold": (-1.0, 1.0), "muscle.f_max": (0.0, 100.0),
-    "cerebellum.e_max": (1e-6, math.inf), "cerebellum.y0": (-10.0, 10.0),
-}
-ALLOW_INF = {"cerebellum.e_max"}  # inf = the paper's linear learning rule
 _TABLES = {"sweep": {"name": str, "output": str, "chunk_memory_mb": float},
            "protocol": PROTOCOL_SCHEMA, "fixed": None, "axes": None,
            "sim": {"timestep_s": float, "muscle_substeps": int, "scan_unroll": int},
            "controller": {"file": str}}
 _SIM_OPTIONAL = {f"sim.{k}" for k in _TABLES["sim"]}
-MAX_TIMESTEP_S = 2e-3  # above this the contact and muscle integration are not resolved
+MAX_TIMESTEP_S = B.BOUNDS["timestep_s"].hi  # s; above it contacts and muscles are not resolved
 
 
 def _axis_values(name: str, spec) -> list:
@@ -73,8 +71,7 @@ def _axis_values(name: str, spec) -> list:
 
 def _check_value(name: str, value, base: P.Params):
   if name == "seed":
-    _check(isinstance(value, int) and not isinstance(value, bool) and value >= 0, "seed", value,
-           "seeds must be integers >= 0")
+    B.check("seed", value, error=ConfigError)
     return
   try:
     leaf = P.get(base, name)
@@ -82,19 +79,15 @@ def _check_value(name: str, value, base: P.Params):
     raise ConfigError(f"{name} = {value!r}: {e.args[0]}") from None
   arr = np.asarray(value, dtype=float) if not isinstance(value, bool) else np.asarray(value)
   _check(arr.dtype != object, name, value, "must be a number, a bool or a list of numbers")
-  if arr.dtype.kind == "f":
-    if name in ALLOW_INF:
-      _check(not np.any(np.isnan(arr)), name, value, "must not be NaN")
-    else:
-      _check(bool(np.all(np.isfinite(arr))), name, value, "must be finite (no NaN or inf)")
+  if arr.dtype.kind == "f" and name not in B.PARAMS:  # bounded leaves: checked below
+    _check(bool(np.all(np.isfinite(arr))), name, value, "must be finite (no NaN or inf)")
   try:
     np.broadcast_to(arr, np.shape(leaf))
   except ValueError:
     raise ConfigError(f"{name} = {value!r}: shape {arr.shape} does not fit the parameter's "
                       f"shape {np.shape(leaf)}") from None
-  if name in RANGES:
-    lo, hi = RANGES[name]
-    _check(bool(np.all((arr >= lo) & (arr <= hi))), name, value, f"allowed range [{lo}, {hi}]")
+  if name in B.PARAMS:
+    B.check(name, value, error=ConfigError)
 
 
 def _defaults(raw: dict):
@@ -111,14 +104,11 @@ def load_config(path: str | Path) -> dict:
   resolve_controller(raw, path)
   check_protocol(raw["protocol"])
   sim = raw.get("sim", {})
-  if "timestep_s" in sim:
-    dt = sim["timestep_s"]
-    _check(0 < dt <= MAX_TIMESTEP_S, "sim.timestep_s", dt, f"must be > 0 and <= {MAX_TIMESTEP_S} s")
-  for k in ("muscle_substeps", "scan_unroll"):
+  for k in ("timestep_s", "muscle_substeps", "scan_unroll"):
     if k in sim:
-      _check(sim[k] >= 1, f"sim.{k}", sim[k], "must be an integer >= 1")
-  mb = raw["sweep"].get("chunk_memory_mb", 1024.0)
-  _check(mb > 0, "sweep.chunk_memory_mb", mb, "must be > 0")
+      B.check(k, sim[k], f"sim.{k}", ConfigError)
+  B.check("chunk_memory_mb", raw["sweep"].get("chunk_memory_mb", 1024.0), "sweep.chunk_memory_mb",
+          ConfigError)
   base, _ = _defaults(raw)
   for k, v in raw.get("fixed", {}).items():
     _check_value(k, v, base)
@@ -204,8 +194,78 @@ def _status(finite: bool, rec, duration: float) -> int:
   return STATUS.index("ok")
 
 
+def run_status(finite: bool, rec, duration: float) -> str:
+  """Status name (:data:`STATUS`) of one run from its finiteness and (unbatched, NumPy)
+  recorder; ``duration`` in s. Also used by ``mjx-mouse run`` and ``experiment``."""
+  return STATUS[_status(finite, rec, duration)]
+
+
+def status_counts(ds) -> dict[str, int]:
+  """Cells per status name of a sweep dataset."""
+  s = np.asarray(ds["status"].values).ravel()
+  return {name: int(np.sum(s == i)) for i, name in enumerate(STATUS)}
+
+
 def _chunk_path(out: Path, k: int) -> Path:
   return out / "chunks" / f"chunk_{k:05d}.npz"
+
+
+class ChunkError(ValueError):
+  """A chunk file that cannot be read, or does not hold the cells it should."""
+
+
+def read_chunk(path: Path, idx: list[tuple]) -> dict[str, np.ndarray]:
+  """Every array of the chunk file ``path``, checked to hold exactly the cells ``idx`` (axis
+  index tuples) with every metric and stride variable; ChunkError (one line) otherwise."""
+  try:
+    with np.load(path) as z:
+      arrays = {k: z[k] for k in z.files}  # reads (and CRC-checks) every member
+  except Exception as e:  # noqa: BLE001 - truncated / not a zip / bad member: all unreadable
+    raise ChunkError(f"{path.name}: unreadable ({type(e).__name__}: {e})") from None
+  want = ["index"] + [f"m_{n}" for n in METRICS + ("status",)] + [f"s_{n}" for n in STRIDE_VARS]
+  missing = [k for k in want if k not in arrays]
+  if missing:
+    raise ChunkError(f"{path.name}: lacks {', '.join(missing)}")
+  got = arrays["index"]
+  if got.shape[0] != len(idx) or not np.array_equal(got.reshape(len(idx), -1),
+                                                   np.array(idx, np.int64).reshape(len(idx), -1)):
+    raise ChunkError(f"{path.name}: holds other cells than chunk {path.stem} of this config")
+  bad = [k for k in want[1:] if arrays[k].shape[:1] != (len(idx),)]
+  if bad:
+    raise ChunkError(f"{path.name}: {', '.join(bad)} not of {len(idx)} cells")
+  return arrays
+
+
+def _chunk_cells(grid: list, pl: dict, k: int) -> list:
+  return grid[k * pl["chunk"]:(k + 1) * pl["chunk"]]
+
+
+def check_output(cfg: dict, pl: dict, resume: bool, process: tuple[int, int] = (0, 1)) -> Path:
+  """The output directory of ``cfg``, refused (ConfigError) if it holds another config's sweep,
+  or results of this one without ``resume``. Creates nothing; ``mjx-mouse sweep --dry-run``
+  runs it too."""
+  out = Path(cfg["raw"]["sweep"]["output"])
+  marker = out / "config.toml"
+  if marker.is_file() and marker.read_text() != cfg["text"]:
+    raise ConfigError(f"sweep.output = {str(out)!r}: holds a sweep of another config; "
+                      "choose another output or delete it")
+  index, count = process
+  mine = [k for k in range(pl["n_chunks"]) if k % count == index]
+  if not resume and any(_chunk_path(out, k).exists() for k in mine):
+    raise ConfigError(f"sweep.output = {str(out)!r}: has results; pass --resume to continue")
+  return out
+
+
+def stale_chunks(out: str | Path) -> list[Path]:
+  """Chunk files of the sweep output ``out`` written after its ``dataset.nc`` (newest first):
+  the dataset does not show them. Empty if there is no dataset."""
+  out = Path(out)
+  ds = out / "dataset.nc"
+  if not ds.is_file():
+    return []
+  t = ds.stat().st_mtime_ns
+  newer = [p for p in (out / "chunks").glob("chunk_*.npz") if p.stat().st_mtime_ns > t]
+  return sorted(newer, key=lambda p: p.stat().st_mtime_ns, reverse=True)
 
 
 def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int | None = None,
@@ -225,18 +285,21 @@ def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int 
   _check(isinstance(index, int) and 0 <= index < count, "process index", index,
          f"must be an integer in [0, {count})")
   pl = pl or plan(cfg)  # a caller that printed the plan passes it
-  out = Path(cfg["raw"]["sweep"]["output"])
+  out = check_output(cfg, pl, resume, (index, count))
   (out / "chunks").mkdir(parents=True, exist_ok=True)
   marker = out / "config.toml"
-  if marker.exists() and marker.read_text() != cfg["text"]:
-    raise ConfigError(f"sweep.output = {str(out)!r}: holds a sweep of another config; "
-                      "choose another output or delete it")
-  mine = [k for k in range(pl["n_chunks"]) if k % count == index]
-  if not resume and any(_chunk_path(out, k).exists() for k in mine):
-    raise ConfigError(f"sweep.output = {str(out)!r}: has results; pass --resume to continue")
   if not marker.exists():
     marker.write_text(cfg["text"])
+  mine = [k for k in range(pl["n_chunks"]) if k % count == index]
   grid = cells(cfg)
+  for k in mine:  # --resume keeps only chunks that read back whole; the others are recomputed
+    path = _chunk_path(out, k)
+    if path.exists():
+      try:
+        read_chunk(path, _chunk_cells(grid, pl, k))
+      except ChunkError as e:
+        print(f"sweep: {out / 'chunks'}/{e}; recomputing it", file=sys.stderr, flush=True)
+        path.unlink()
   hl, base, sim = pl["hindlimb"], pl["base"], pl["sim"]
   duration = cfg["raw"]["protocol"]["duration_s"]
   mesh = jax.sharding.Mesh(np.array(jax.local_devices()), ("batch",))
@@ -325,8 +388,13 @@ def assemble(cfg: dict, out: Path, pl: dict, tag: str = "0") -> Path:
   K = None
   metrics = {n: np.full(shape, np.nan) for n in METRICS + ("status",)}
   strides = {}
+  grid = cells(cfg)
   for k in range(pl["n_chunks"]):
-    z = np.load(_chunk_path(out, k))
+    try:
+      z = read_chunk(_chunk_path(out, k), _chunk_cells(grid, pl, k))
+    except ChunkError as e:  # another process's chunk: its --resume recomputes it
+      raise ConfigError(f"sweep.output = {str(out)!r}: chunks/{e}; rerun with --resume to "
+                        "recompute it") from None
     idx = tuple(z["index"].T)
     for n in METRICS + ("status",):
       metrics[n][idx] = z[f"m_{n}"]
@@ -364,6 +432,10 @@ def load(path: str | Path):
   path = Path(path)
   if path.is_dir():
     path = path / "dataset.nc"
+  newer = stale_chunks(path.parent)
+  if newer:
+    warnings.warn(f"{path}: older than {len(newer)} of its chunks (e.g. {newer[0].name}); "
+                  "reassemble it with `mjx-mouse sweep CONFIG --resume`", stacklevel=2)
   return xr.load_dataset(path, engine="scipy")
 
 

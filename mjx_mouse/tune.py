@@ -20,7 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mjx_mouse.experiment import ConfigError, _check, check_tables, read_toml
+from mjx_mouse.config import bounds as B
+from mjx_mouse.config.errors import ConfigError
+from mjx_mouse.experiment import _check, check_tables, read_toml
 from mjx_mouse.analysis.objectives import GAIT_SCALES, GAIT_TERMS
 
 KNOBS = ("knob.y", "knob.flexion_duration", "knob.e1_onset")
@@ -101,31 +103,28 @@ def load_config(path: str | Path) -> dict:
     raw[t] = {**d, **raw[t]}
   t, s = raw["tune"], raw["sim"]
   _check(t["objective"] in OBJECTIVES, "tune.objective", t["objective"], f"one of {list(OBJECTIVES)}")
-  _check(t["steps"] >= 1, "tune.steps", t["steps"], "must be an integer >= 1")
-  _check(t["learning_rate"] > 0, "tune.learning_rate", t["learning_rate"], "must be > 0")
-  _check(t["clip_norm"] > 0, "tune.clip_norm", t["clip_norm"], "must be > 0")
-  _check(1 <= t["starts"] <= 64, "tune.starts", t["starts"], "must be an integer in 1..64")
-  _check(t["start_spread"] >= 0, "tune.start_spread", t["start_spread"], "must be >= 0")
+  for k, name in (("steps", "steps"), ("learning_rate", "learning_rate"),
+                  ("clip_norm", "clip_norm"), ("starts", "starts"),
+                  ("start_spread", "start_spread"), ("seed", "seed")):
+    B.check(name, t[k], f"tune.{k}", ConfigError)
   _check(t["mode"] in ("reverse", "forward"), "tune.mode", t["mode"], "'reverse' or 'forward'")
   _check(t["optimizer"] in OPTIMIZERS, "tune.optimizer", t["optimizer"], f"one of {list(OPTIMIZERS)}")
   _check(t["precision"] in ("float64", "float32"), "tune.precision", t["precision"],
          "'float64' or 'float32'")
-  _check(s["duration_s"] > 0, "sim.duration_s", s["duration_s"], "must be > 0")
-  _check(0 <= s["settle_s"] < s["duration_s"] - 0.2, "sim.settle_s", s["settle_s"],
+  for k, name in (("duration_s", "duration_s"), ("settle_s", "time_s"),
+                  ("belt_speed_m_per_min", "belt_speed_m_per_min"),
+                  ("speed_ratio", "speed_ratio"), ("truncate_s", "time_s"),
+                  ("contact_temperature_m", "temperature_m"),
+                  ("order_temperature_m", "temperature_m")):
+    B.check(name, s[k], f"sim.{k}", ConfigError)
+  _check(s["settle_s"] < s["duration_s"] - 0.2, "sim.settle_s", s["settle_s"],
          f"must be >= 0 and leave >= 0.2 s of the {s['duration_s']} s rollout to measure")
-  _check(s["belt_speed_m_per_min"] > 0, "sim.belt_speed_m_per_min", s["belt_speed_m_per_min"],
-         "must be > 0")
-  _check(s["speed_ratio"] >= 1, "sim.speed_ratio", s["speed_ratio"], "must be >= 1 (fast / slow)")
   _check(s["fast_side"] in ("left", "right"), "sim.fast_side", s["fast_side"], "'left' or 'right'")
-  _check(s["truncate_s"] >= 0, "sim.truncate_s", s["truncate_s"], "must be >= 0 (0 = off)")
   if "solver_iterations" in s:
-    _check(s["solver_iterations"] >= 1, "sim.solver_iterations", s["solver_iterations"],
-           "must be an integer >= 1")
+    B.check("solver_iterations", s["solver_iterations"], "sim.solver_iterations", ConfigError)
     _check(t["mode"] == "forward" or s["solver_iterations"] == 1, "sim.solver_iterations",
            s["solver_iterations"], "reverse mode needs 1 (lax.while_loop is not reverse-"
            "differentiable, mujoco issue #2259); use tune.mode = 'forward' for more")
-  for k in ("contact_temperature_m", "order_temperature_m"):
-    _check(s[k] > 0, f"sim.{k}", s[k], "must be > 0")
   if t["objective"] == "symmetry":
     _check(s["speed_ratio"] > 1, "sim.speed_ratio", s["speed_ratio"],
            "the symmetry objective needs a split belt (> 1)")

@@ -34,7 +34,7 @@ def test_paper_config_is_valid():
 
 @pytest.mark.parametrize("old, new, needle", [
     ("base_speed_m_per_min = 6.0", "base_speed_m_per_min = -6.0", "protocol.base_speed_m_per_min = -6.0: must be > 0"),
-    ("ratio = [1.5, 1.7, 2.0]", "ratio = [0.8, 1.7]", "runs.ratio = 0.8: each ratio must be a finite number >= 1"),
+    ("ratio = [1.5, 1.7, 2.0]", "ratio = [0.8, 1.7]", "runs.ratio = 0.8: must be >= 1 and <= 10"),
     ("t_split_s = 10.0", "t_split_s = 40.0", "need 0 <= t_split_s < t_post_s <= duration_s"),
     ('fast_side = "right"', 'fast_side = "up"', "protocol.fast_side = 'up'"),
     ("alpha = 0.6", 'alpha = "fast"', "cerebellum.alpha = 'fast': must be a float"),

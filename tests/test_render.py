@@ -1,14 +1,29 @@
-"""Offscreen rendering (OSMesa on the CPU): belt motion, frames not blank and changing, the
-belt cue moving, cell selection, and the CLI writing MP4 + GIF."""
+"""Offscreen rendering (OSMesa or Mesa's EGL on the CPU): belt motion, frames not blank and
+changing, the belt cue moving, cell selection, and the CLI writing MP4 + GIF.
+
+The tests that draw pixels need a working backend (fixture ``gl``): where none renders they are
+skipped with the package to install, except under CI=true (``.ci/run`` installs libosmesa6),
+where a missing backend fails them."""
+
+import os
 
 import numpy as np
 import pytest
 
 from mjx_mouse import cli, render as RD
-
-# One short split-belt replay shared by the tests (the CLI test uses the same shapes, so its
-
 from mjx_mouse.core import protocol
+
+
+@pytest.fixture(scope="module")
+def gl():
+  """The offscreen backend this process renders with (``render.configure_gl``)."""
+  try:
+    return RD.configure_gl(check=True)
+  except RuntimeError as e:
+    if os.environ.get("CI", "").lower() == "true":
+      pytest.fail(f"CI must run the render tests: {e}")
+    pytest.skip(f"no offscreen OpenGL backend: install Debian's libosmesa6 "
+                f"(apt-get install -y libosmesa6) [{e}]")
 
 # One short split-belt replay shared by the tests (the CLI test uses the same shapes, so its
 # rollout comes from the compilation cache): split at 0.1 s, 2x, frames every 20 ms
@@ -66,7 +81,7 @@ def test_replay_follows_the_protocol(replay):
   assert np.ptp(replay.angles[:, :, 0]) > 0.01  # the hips move
 
 
-def test_frames_not_blank_and_changing(replay):
+def test_frames_not_blank_and_changing(replay, gl):
   imgs = np.stack(list(RD.frames(replay, W, H, FRAME_DT, overlay=True, t_split=0.1,
                                  t_post=T_END + 1.0)))
   assert imgs.shape == (len(replay.time), H, W, 3) and imgs.dtype == np.uint8
@@ -76,7 +91,7 @@ def test_frames_not_blank_and_changing(replay):
   assert min(diffs) > 0.5, diffs
 
 
-def test_belt_cue_moves_on_the_belt_pixels(replay):
+def test_belt_cue_moves_on_the_belt_pixels(replay, gl):
   period = RD.checker_period(0.2, FRAME_DT)
   with RD.GaitRenderer(W, H, fast_side=1, period=period) as r:
     a = r.frame(replay.angles[5], replay.belt_shift[5])
@@ -91,10 +106,10 @@ def test_belt_cue_moves_on_the_belt_pixels(replay):
 
 
 @pytest.mark.parametrize("argv, needle", [
-    (["--fps", "0"], "--fps = 0.0: must be a finite number > 0"),
-    (["--width", "101"], "--width = 101: must be an even number of pixels in [32, 3840]"),
+    (["--fps", "0"], "--fps = 0.0: must be > 0 and <= 120 frames/s"),
+    (["--width", "101"], "--width = 101: must be an even integer >= 32 and <= 3840 px"),
     (["--format", "avi"], "--format = 'avi': a comma-separated choice of mp4, gif"),
-    (["--ratio", "0.5"], "--ratio = 0.5: must be a number in [1, 10]"),
+    (["--ratio", "0.5"], "--ratio = 0.5: must be >= 1 and <= 10"),
     (["--start", "3", "--end", "2"], "--end = 2.0: must be above --start = 3.0"),
     (["--protocol", "tied", "--t-split", "1"], "--t-split = 1.0: only with --protocol split"),
     (["--sweep", "nowhere", "--cell", "ratio=1"], "--sweep = 'nowhere': no dataset.nc there"),
@@ -107,7 +122,7 @@ def test_bad_render_input_is_refused(argv, needle, capsys):
 
 
 @pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")  # reading the MP4 runs ffmpeg
-def test_cli_writes_mp4_and_gif(tmp_path, replay):
+def test_cli_writes_mp4_and_gif(tmp_path, replay, gl):
   import imageio.v3 as iio
   stem = tmp_path / "gait"
   rc = cli.main(["render", "--ratio", "2", "--t-split", "0.1", "--start", str(T_START),

@@ -55,17 +55,17 @@ def _config(tmp_path, name="out", text=CONFIG, **edits):
     ("[fixed]", "[extra]\nx = 1\n[fixed]", "extra = '[table]': unknown table"),
     ("duration_s = 5.0", 'duration_s = "long"', "protocol.duration_s = 'long': must be a float"),
     ("base_speed_m_per_min = 6.0", "base_speed_m_per_min = -6.0", "protocol.base_speed_m_per_min = -6.0: must be > 0"),
-    ("[1.5, 2.0]", "[0.5, 2.0]", "protocol.ratio = 0.5: allowed range [1.0, 10.0]"),
-    ("[1.5, 2.0]", "[1.5, nan]", "protocol.ratio = nan: must be finite"),
+    ("[1.5, 2.0]", "[0.5, 2.0]", "protocol.ratio = 0.5: must be >= 1 and <= 10"),
+    ("[1.5, 2.0]", "[1.5, nan]", "protocol.ratio = nan: must be >= 1 and <= 10"),
     ('"cerebellum.alpha"', '"cerebellum.beta"', "unknown parameter 'cerebellum.beta'"),
     ("log = [0.1, 1.0, 2]", "log = [0.0, 1.0, 2]", "axes.cerebellum.alpha.log = [0.0, 1.0, 2]: start and stop must be > 0"),
     ("log = [0.1, 1.0, 2]", "log = [0.1, 1.0, -2]", "must be [start, stop, n] with an integer n >= 1"),
-    ("chunk_memory_mb = 0.3", "chunk_memory_mb = 0", "sweep.chunk_memory_mb = 0: must be > 0"),
+    ("chunk_memory_mb = 0.3", "chunk_memory_mb = 0", "sweep.chunk_memory_mb = 0: must be a finite number > 0 MiB"),
     ("[fixed]", "[sim]\ntimestep_s = 0.0\n[fixed]", "sim.timestep_s = 0.0: must be > 0 and <= 0.002 s"),
     ("[fixed]", "[sim]\ntimestep_s = -1e-4\n[fixed]", "sim.timestep_s = -0.0001: must be > 0"),
     ("[fixed]", "[sim]\nmuscle_substeps = 0\n[fixed]", "sim.muscle_substeps = 0: must be an integer >= 1"),
     ("[fixed]", "[sim]\nmuscle_substeps = 2.5\n[fixed]", "sim.muscle_substeps = 2.5: must be an int"),
-    ('"cerebellum.enabled" = true', '"cerebellum.enabled" = true\n"cerebellum.e_max" = nan', "cerebellum.e_max = nan: must not be NaN"),
+    ('"cerebellum.enabled" = true', '"cerebellum.enabled" = true\n"cerebellum.e_max" = nan', "cerebellum.e_max = nan: must be > 0 s, or inf"),
 ])
 def test_bad_config_is_refused(tmp_path, old, new, needle, capsys):
   path = _config(tmp_path, **{old: new})

@@ -156,7 +156,7 @@ def test_config_errors_name_key_value_and_allowed(tmp_path, old, new, expect):
 def test_cli_tune_refuses_bad_config_before_compiling(tmp_path, capsys):
   p = _write(tmp_path, GOOD.replace("clip_norm = 1.0", "clip_norm = -1.0"))
   assert cli.main(["tune", str(p)]) == 2
-  assert "tune.clip_norm = -1.0: must be > 0" in capsys.readouterr().err
+  assert "tune.clip_norm = -1.0: must be a finite number > 0" in capsys.readouterr().err
 
 
 def test_shipped_configs_validate():

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import io
+import re
 import sys
-import warnings
 from pathlib import Path
 
 import jax
@@ -13,11 +14,16 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-# mujoco.mjx prints "Failed to import warp" on stdout when the optional Warp backend is absent;
-# keep stdout clean for `mjx-mouse run --json`.
-with warnings.catch_warnings(), contextlib.redirect_stdout(sys.stderr):
-  warnings.simplefilter("ignore")
+# Without the optional Warp backend, importing mujoco.mjx prints "Failed to import warp: No
+# module named 'warp'" (and the same for mujoco_warp) on stdout. Those two lines are dropped;
+# anything else it prints goes to stderr (stdout stays clean for `mjx-mouse run --json`).
+_WARP_ABSENT = re.compile(r"Failed to import (warp|mujoco_warp): No module named '?warp'?$")
+_printed = io.StringIO()
+with contextlib.redirect_stdout(_printed):
   from mujoco import mjx  # noqa: E402
+for _line in _printed.getvalue().splitlines():
+  if not _WARP_ABSENT.match(_line):
+    print(_line, file=sys.stderr)
 
 from mjx_mouse.paths import MODELS_DIR  # noqa: E402,F401
 LEGS = ("l", "r")

@@ -1,0 +1,170 @@
+"""The one table of bounds for every numeric option and config value.
+
+Command-line options (``mjx-mouse run --duration``), config keys (``[protocol] duration_s``) and
+sweepable parameters (``protocol.ratio`` in ``[fixed]`` / ``[axes]``) are checked against the
+same :data:`BOUNDS` entry with :func:`check`, which raises the one-line error
+``"KEY = VALUE: must be ALLOWED"`` (a :class:`~mjx_mouse.config.errors.UsageError`, or the
+``error`` given, e.g. ``ConfigError`` for config files). NaN is never inside a bound; +inf only
+where the upper bound is inf and closed (``e_max_s``: the linear learning rule).
+
+:data:`PARAMS` maps dotted parameter names to bounds in the parameters' SI units, derived from
+:data:`BOUNDS` (``protocol.base_speed`` in m/s from ``belt_speed_m_per_min``). Parameters not
+listed there need only be finite.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from mjx_mouse.config.errors import UsageError
+
+INF = math.inf
+
+
+@dataclasses.dataclass(frozen=True)
+class Bound:
+  """Allowed values: ``lo`` <(=) x <(=) ``hi`` in ``unit``, elementwise for lists."""
+  lo: float
+  hi: float
+  unit: str = ""
+  doc: str = ""             # what it is, and which options / keys use it
+  lo_open: bool = False     # lo itself not allowed
+  hi_open: bool = False     # hi itself not allowed (hi = inf with hi_open: finite only)
+  integer: bool = False     # Python / TOML integers only (no bool, no 2.0)
+  even: bool = False
+
+  def ok(self, value) -> bool:
+    """True if ``value`` (a number or a list / array of numbers) lies inside, elementwise."""
+    if isinstance(value, (bool, str, type(None), dict)):
+      return False
+    try:
+      a = np.asarray(value)
+    except (TypeError, ValueError):  # ragged lists
+      return False
+    if a.dtype == bool or a.dtype.kind not in ("iuf" if not self.integer else "iu"):
+      return False
+    a = a.astype(float)
+    inside = (a > self.lo if self.lo_open else a >= self.lo) & (
+        a < self.hi if self.hi_open else a <= self.hi)
+    if self.even:
+      inside &= np.mod(a, 2) == 0
+    return bool(np.all(inside))  # NaN compares False
+
+  def allowed(self) -> str:
+    """What is allowed, in words: ``'> 0 and <= 0.002 s'``, ``'an integer >= 1'``."""
+    conds = []
+    if self.lo > -INF:
+      conds.append(f"{'>' if self.lo_open else '>='} {_num(self.lo)}")
+    if self.hi < INF:
+      conds.append(f"{'<' if self.hi_open else '<='} {_num(self.hi)}")
+    kind = ("an even integer" if self.even else "an integer" if self.integer else
+            "a finite number" if self.hi == INF and self.hi_open or self.lo == -INF else "")
+    text = " ".join(filter(None, [kind, " and ".join(conds), self.unit]))
+    return text + (", or inf" if self.hi == INF and not self.hi_open else "")
+
+  def scaled(self, factor: float, unit: str) -> "Bound":
+    """The same bound in another unit (x_new = factor * x)."""
+    return dataclasses.replace(self, lo=self.lo * factor, hi=self.hi * factor, unit=unit)
+
+
+def _num(x: float) -> str:
+  return str(int(x)) if float(x).is_integer() and abs(x) < 1e15 else f"{x:g}"
+
+
+BOUNDS: dict[str, Bound] = {
+    # times
+    "duration_s": Bound(0, 1000, "s", "simulated length: run --duration, [protocol] "
+                        "duration_s, tune [sim] duration_s, bench --duration", lo_open=True),
+    "time_s": Bound(0, 1000, "s", "a time in the trial: run --settle, [protocol] t_split_s / "
+                    "t_post_s, tune [sim] settle_s / truncate_s, render --t-split / --t-post / "
+                    "--start / --end"),
+    "timestep_s": Bound(0, 2e-3, "s", "physics timestep: run --timestep, [sim] timestep_s, "
+                        "bench --variant timestep=; above 2 ms contacts and muscles are not "
+                        "resolved", lo_open=True),
+    # belts
+    "belt_speed_m_per_min": Bound(0, 120, "m/min", "(slow) belt speed: run / render "
+                                  "--belt-speed, [protocol] base_speed_m_per_min, tune [sim] "
+                                  "belt_speed_m_per_min", lo_open=True),
+    "speed_ratio": Bound(1, 10, "", "fast / slow belt speed: render --ratio, [runs] ratio, "
+                         "tune [sim] speed_ratio"),
+    # learning rule
+    "alpha_rad_per_s": Bound(0, 100, "rad/s", "learning rate alpha: render --alpha, "
+                             "[cerebellum] alpha"),
+    "y_max_rad": Bound(0, 10, "rad", "bound of the cerebellar output y: [cerebellum] y_max",
+                       lo_open=True),
+    "e_max_s": Bound(0, INF, "s", "bound of the teaching signal: [cerebellum] e_max (inf or "
+                     "omitted: the paper's linear rule)", lo_open=True),
+    # numerics
+    "muscle_substeps": Bound(1, 64, "", "l_CE sub-steps per physics step: [sim] "
+                             "muscle_substeps, bench --variant muscle_substeps=", integer=True),
+    "scan_unroll": Bound(1, 256, "", "lax.scan unroll: [sim] scan_unroll, bench --variant "
+                         "unroll=", integer=True),
+    "solver_iterations": Bound(1, 100, "", "constraint solver (line-search) iterations: tune "
+                               "[sim] solver_iterations, bench --variant iterations= / "
+                               "ls_iterations=", integer=True),
+    "chunk_memory_mb": Bound(0, INF, "MiB", "memory budget per sweep chunk: [sweep] "
+                             "chunk_memory_mb", lo_open=True, hi_open=True),
+    "batch": Bound(1, 2**24, "", "worlds per batch: bench --batches / --cpu-batch / "
+                   "--variant-batch", integer=True),
+    "repeats": Bound(1, 1000, "", "timed runs: bench --repeats", integer=True),
+    # video
+    "fps": Bound(0, 120, "frames/s", "video frame rate: render --fps", lo_open=True),
+    "playback": Bound(0, 10, "simulated s per video s", "render --playback", lo_open=True),
+    "pixels": Bound(32, 3840, "px", "video size: render --width / --height", integer=True,
+                    even=True),
+    # gradient tuning
+    "steps": Bound(1, 10**6, "", "optimiser steps: tune --steps, [tune] steps", integer=True),
+    "starts": Bound(1, 64, "", "parallel starts: [tune] starts", integer=True),
+    "start_spread": Bound(0, INF, "", "jitter of the starts in z: [tune] start_spread",
+                          hi_open=True),
+    "seed": Bound(0, 2**32 - 1, "", "random seed: [tune] seed, the sweep axis seed",
+                  integer=True),
+    "learning_rate": Bound(0, INF, "", "[tune] learning_rate", lo_open=True, hi_open=True),
+    "clip_norm": Bound(0, INF, "", "global gradient-norm clip: [tune] clip_norm",
+                       lo_open=True, hi_open=True),
+    "temperature_m": Bound(0, INF, "m", "soft contact / toe-order temperatures: tune [sim] "
+                           "contact_temperature_m / order_temperature_m", lo_open=True,
+                           hi_open=True),
+}
+
+# Sweepable parameters by dotted name ([fixed] / [axes] of a sweep), in their SI units.
+PARAMS: dict[str, Bound] = {
+    "protocol.base_speed": BOUNDS["belt_speed_m_per_min"].scaled(1 / 60, "m/s"),
+    "protocol.ratio": BOUNDS["speed_ratio"],
+    "protocol.t_split": BOUNDS["time_s"],
+    "protocol.t_post": BOUNDS["time_s"],
+    "protocol.fast_side": Bound(0, 1, "", "0 = left, 1 = right", integer=True),
+    "cerebellum.alpha": BOUNDS["alpha_rad_per_s"],
+    "cerebellum.y_max": BOUNDS["y_max_rad"],
+    "cerebellum.e_max": BOUNDS["e_max_s"],
+    "cerebellum.y0": Bound(-10, 10, "rad", "initial cerebellar output"),
+    "cpg.omega": Bound(1e-3, 200, "rad/s", "CPG intrinsic frequency"),
+    "cpg.k_phi": Bound(0, 200, "rad/s", "CPG phase coupling"),
+    "cpg.hip_threshold": Bound(-1, 1, "rad", "hip angle of the phase reset"),
+    "muscle.f_max": Bound(0, 100, "N", "maximal isometric muscle force"),
+}
+
+
+def bound(name: str) -> Bound:
+  """The bound of a :data:`BOUNDS` or :data:`PARAMS` name (KeyError for an unknown name)."""
+  return BOUNDS[name] if name in BOUNDS else PARAMS[name]
+
+
+def check(name: str, value, key: str | None = None, error: type = UsageError):
+  """Returns ``value`` if it lies inside the bound ``name``; else raises ``error`` with the one
+  line ``"KEY = VALUE: must be ALLOWED"`` (``key`` defaults to ``name``)."""
+  b = bound(name)
+  if not b.ok(value):
+    raise error(f"{key or name} = {value!r}: must be {b.allowed()}")
+  return value
+
+
+def markdown() -> str:
+  """The table as Markdown (the README's "Bounds" section is this text)."""
+  lines = ["| name | allowed | what, used by |", "|---|---|---|"]
+  for name, b in {**BOUNDS, **PARAMS}.items():
+    lines.append(f"| `{name}` | {b.allowed()} | {b.doc} |")
+  return "\n".join(lines)
