@@ -94,7 +94,7 @@ def configure_gl(backend: str | None = None, check: bool = False) -> str:
   ``backend``, else ``$MUJOCO_GL``, else the first of :func:`find_backend` (egl / osmesa) that
   renders a frame here. MuJoCo reads ``MUJOCO_GL`` when it is first imported; if it was
   imported with another backend, the renderer's context class is switched to the chosen one.
-  ``check``: also make (and free) a GL context in this process. ValueError for an unknown
+  ``check``: also render one frame of a tiny model in this process. ValueError for an unknown
   name, RuntimeError (one line, with the fix) when no backend works or the context fails.
   """
   global _SELECTED
@@ -123,9 +123,9 @@ def configure_gl(backend: str | None = None, check: bool = False) -> str:
       raise RuntimeError(_gl_hint(want, e)) from e
   if check:
     try:
-      ctx = gl_context.GLContext(16, 16)
-      ctx.make_current()
-      ctx.free()
+      with warnings.catch_warnings():  # glfw warns (no display) before it fails
+        warnings.simplefilter("ignore")
+        exec(_PROBE, {})  # noqa: S102 - our own constant: one frame of a tiny model
     except Exception as e:  # noqa: BLE001 - report with the fix
       raise RuntimeError(_gl_hint(want, e)) from e
   _SELECTED = want

@@ -81,7 +81,7 @@ def test_replay_follows_the_protocol(replay):
   assert np.ptp(replay.angles[:, :, 0]) > 0.01  # the hips move
 
 
-def test_frames_not_blank_and_changing(replay, gl):
+def test_frames_not_blank_and_changing(gl, replay):
   imgs = np.stack(list(RD.frames(replay, W, H, FRAME_DT, overlay=True, t_split=0.1,
                                  t_post=T_END + 1.0)))
   assert imgs.shape == (len(replay.time), H, W, 3) and imgs.dtype == np.uint8
@@ -91,7 +91,7 @@ def test_frames_not_blank_and_changing(replay, gl):
   assert min(diffs) > 0.5, diffs
 
 
-def test_belt_cue_moves_on_the_belt_pixels(replay, gl):
+def test_belt_cue_moves_on_the_belt_pixels(gl, replay):
   period = RD.checker_period(0.2, FRAME_DT)
   with RD.GaitRenderer(W, H, fast_side=1, period=period) as r:
     a = r.frame(replay.angles[5], replay.belt_shift[5])
@@ -122,7 +122,7 @@ def test_bad_render_input_is_refused(argv, needle, capsys):
 
 
 @pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")  # reading the MP4 runs ffmpeg
-def test_cli_writes_mp4_and_gif(tmp_path, replay, gl):
+def test_cli_writes_mp4_and_gif(gl, tmp_path, replay):
   import imageio.v3 as iio
   stem = tmp_path / "gait"
   rc = cli.main(["render", "--ratio", "2", "--t-split", "0.1", "--start", str(T_START),
