@@ -272,3 +272,11 @@ def test_run_json(tmp_path):
   assert (tmp_path / "r" / "trial.png").stat().st_size > 10_000
   assert (tmp_path / "r" / "trace.npz").exists()
   assert "warp" not in out.stderr  # mujoco.mjx's "Failed to import warp" lines are silenced
+
+
+def test_readme_bounds_section_is_the_table():
+  """README's "Bounds" section is `bounds.markdown()` verbatim (regenerate it when the table
+  changes)."""
+  from mjx_mouse.config import bounds as B
+  from mjx_mouse.paths import REPO
+  assert B.markdown() in (REPO / "README.md").read_text()

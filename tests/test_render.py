@@ -22,8 +22,8 @@ def gl():
   except RuntimeError as e:
     if os.environ.get("CI", "").lower() == "true":
       pytest.fail(f"CI must run the render tests: {e}")
-    pytest.skip(f"no offscreen OpenGL backend: install Debian's libosmesa6 "
-                f"(apt-get install -y libosmesa6) [{e}]")
+    fix = "" if "libosmesa6" in str(e) else "; install Debian's libosmesa6 (apt-get install -y libosmesa6)"
+    pytest.skip(f"{e}{fix}")
 
 # One short split-belt replay shared by the tests (the CLI test uses the same shapes, so its
 # rollout comes from the compilation cache): split at 0.1 s, 2x, frames every 20 ms

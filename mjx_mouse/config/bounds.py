@@ -165,6 +165,10 @@ def check(name: str, value, key: str | None = None, error: type = UsageError):
 def markdown() -> str:
   """The table as Markdown (the README's "Bounds" section is this text)."""
   lines = ["| name | allowed | what, used by |", "|---|---|---|"]
-  for name, b in {**BOUNDS, **PARAMS}.items():
+  for name, b in BOUNDS.items():
     lines.append(f"| `{name}` | {b.allowed()} | {b.doc} |")
+  for name, b in PARAMS.items():
+    src = [n for n, q in BOUNDS.items() if q.doc == b.doc]  # derived from a BOUNDS entry
+    doc = f"sweep parameter, as `{src[0]}`" if src else f"sweep parameter: {b.doc}"
+    lines.append(f"| `{name}` | {b.allowed()} | {doc} |")
   return "\n".join(lines)
