@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from mjx_mouse.analysis import gait
+from mjx_mouse.config import bounds as B
 from mjx_mouse.config.errors import ConfigError  # noqa: F401 (experiment.ConfigError)
 from mjx_mouse.config.tables import (PROTOCOL_SCHEMA, check, check_protocol,  # noqa: F401
                                      check_tables, read_toml, resolve_controller, to_toml)
@@ -42,14 +43,13 @@ def load_config(path: str | Path) -> dict:
   resolve_controller(raw, path)
   p, c, r = raw["protocol"], raw["cerebellum"], raw["runs"]
   check_protocol(p)
-  _check(c["alpha"] >= 0, "cerebellum.alpha", c["alpha"], "must be >= 0")
-  _check(c["y_max"] > 0, "cerebellum.y_max", c["y_max"], "must be > 0")
-  e_max = c.get("e_max", math.inf)
-  _check(e_max > 0, "cerebellum.e_max", e_max, "must be > 0 s (omit it for the paper's linear rule)")
+  B.check("alpha_rad_per_s", c["alpha"], "cerebellum.alpha", ConfigError)
+  B.check("y_max_rad", c["y_max"], "cerebellum.y_max", ConfigError)
+  if "e_max" in c:  # omitted: the paper's linear rule
+    B.check("e_max_s", c["e_max"], "cerebellum.e_max", ConfigError)
   _check(len(r["ratio"]) > 0, "runs.ratio", r["ratio"], "must be a non-empty list")
   for q in r["ratio"]:
-    _check(isinstance(q, (int, float)) and math.isfinite(q) and q >= 1, "runs.ratio", q,
-           "each ratio must be a finite number >= 1 (fast / slow belt speed)")
+    B.check("speed_ratio", q, "runs.ratio", ConfigError)
   for b in r["cerebellum"]:
     _check(isinstance(b, bool), "runs.cerebellum", b, "each entry must be true or false")
   return raw

@@ -56,20 +56,26 @@ def check_tables(raw: dict, schema: dict, optional: set = frozenset()) -> None:
       check(k in got or f"{table}.{k}" in optional, f"{table}.{k}", None, "required")
 
 
-def protocol_spec(p: dict):
-  """A ``[protocol]`` table (ranges checked) as the tied baseline of a ``ProtocolSpec``; the
-  split values t_split_s / t_post_s / fast_side are kept, the ratio is set per run."""
-  from mjx_mouse.config.spec import ProtocolSpec
+def check_protocol(p: dict) -> None:
+  """Bounds (:mod:`mjx_mouse.config.bounds`) and order of a ``[protocol]`` table."""
+  from mjx_mouse.config import bounds as B
+  B.check("belt_speed_m_per_min", p["base_speed_m_per_min"], "protocol.base_speed_m_per_min",
+          ConfigError)
+  B.check("duration_s", p["duration_s"], "protocol.duration_s", ConfigError)
+  for k in ("t_split_s", "t_post_s"):
+    B.check("time_s", p[k], f"protocol.{k}", ConfigError)
   check(0 <= p["t_split_s"] < p["t_post_s"] <= p["duration_s"], "protocol.t_split_s / t_post_s",
         (p["t_split_s"], p["t_post_s"]), "need 0 <= t_split_s < t_post_s <= duration_s")
-  check(p["base_speed_m_per_min"] > 0, "protocol.base_speed_m_per_min",
-        p["base_speed_m_per_min"], "must be > 0")
+  check(p["fast_side"] in ("left", "right"), "protocol.fast_side", p["fast_side"],
+        "'left' or 'right'")
+
+
+def protocol_spec(p: dict):
+  """A ``[protocol]`` table (checked) as the tied baseline of a ``ProtocolSpec``; the split
+  values t_split_s / t_post_s / fast_side are kept, the ratio is set per run."""
+  from mjx_mouse.config.spec import ProtocolSpec
+  check_protocol(p)
   return ProtocolSpec(**{k: (float(v) if k != "fast_side" else v) for k, v in p.items()})
-
-
-def check_protocol(p: dict) -> None:
-  """Ranges of a ``[protocol]`` table."""
-  protocol_spec(p)
 
 
 def resolve_controller(raw: dict, path: str | Path) -> None:
