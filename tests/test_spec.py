@@ -13,22 +13,22 @@ from mjx_mouse.core import params as P, protocol
 
 
 @pytest.mark.parametrize("make, message", [
-    (lambda: SP.ProtocolSpec(base_speed_m_per_min=-1.0), "protocol.base_speed_m_per_min = -1.0: must be >= 0"),
-    (lambda: SP.ProtocolSpec(duration_s=math.nan), "protocol.duration_s = nan: must be finite"),
+    (lambda: SP.ProtocolSpec(base_speed_m_per_min=-1.0), "protocol.base_speed_m_per_min = -1.0: must be > 0"),
+    (lambda: SP.ProtocolSpec(duration_s=math.nan), "protocol.duration_s = nan: must be > 0 and <= 1000 s"),
     (lambda: SP.ProtocolSpec(duration_s=0.0), "protocol.duration_s = 0.0: must be > 0"),
     (lambda: SP.ProtocolSpec(ratio=0.5), "protocol.ratio = 0.5: must be >= 1"),
     (lambda: SP.ProtocolSpec(ratio=1.5, t_split_s=3.0, t_post_s=2.0),
      "protocol.t_split_s / t_post_s = (3.0, 2.0): a split needs t_split_s < t_post_s"),
     (lambda: SP.ProtocolSpec(fast_side="up"), "protocol.fast_side = 'up': one of ['left', 'right']"),
-    (lambda: SP.ModelSpec(timestep_s=0.01), "model.timestep_s = 0.01: must be > 0 and <= 0.002"),
-    (lambda: SP.ModelSpec(solver_iterations=0), "model.solver_iterations = 0: must be >= 1"),
+    (lambda: SP.ModelSpec(timestep_s=0.01), "model.timestep_s = 0.01: must be > 0 and <= 0.002 s"),
+    (lambda: SP.ModelSpec(solver_iterations=0), "model.solver_iterations = 0: must be an integer >= 1"),
     (lambda: SP.ModelSpec(backend="torch"), "model.backend = 'torch': one of"),
     (lambda: SP.ModelSpec(file="/nowhere.xml"), "model.file = '/nowhere.xml': no such file"),
     (lambda: SP.LearningSpec(alpha=-0.1), "learning.alpha = -0.1: must be >= 0"),
-    (lambda: SP.LearningSpec(e_max=0.0), "learning.e_max = 0.0: must be a number > 0 s"),
-    (lambda: SP.SimSpec(muscle_substeps=0), "sim.muscle_substeps = 0: must be >= 1"),
+    (lambda: SP.LearningSpec(e_max=0.0), "learning.e_max = 0.0: must be > 0 s, or inf"),
+    (lambda: SP.SimSpec(muscle_substeps=0), "sim.muscle_substeps = 0: must be an integer >= 1"),
     (lambda: SP.SimSpec(reset="soft"), "sim.reset = 'soft': one of ['hard', 'interpolated']"),
-    (lambda: SP.RunSpec(seed=-1), "seed = -1: must be >= 0"),
+    (lambda: SP.RunSpec(seed=-1), "seed = -1: must be an integer >= 0"),
     (lambda: SP.RunSpec(protocol={"ratio": 2}), "protocol = {'ratio': 2}: must be a ProtocolSpec"),
 ])
 def test_bad_values_are_one_line_naming_field_and_value(make, message):

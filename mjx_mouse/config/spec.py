@@ -22,6 +22,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from mjx_mouse.config import bounds as B
 from mjx_mouse.config.errors import ConfigError
 from mjx_mouse.paths import MODELS_DIR
 
@@ -49,6 +50,12 @@ def _number(key: str, v, lo: float = -math.inf, hi: float = math.inf, *, lo_open
                                                                   hi < math.inf else ""))
 
 
+def _bound(name: str, key: str, v):
+  """``bounds.check`` of an optional value (None = the file's), as a ConfigError."""
+  if v is not None:
+    B.check(name, v, key, ConfigError)
+
+
 def _choice(key: str, v, allowed: tuple):
   if v not in allowed:
     _fail(key, v, f"one of {list(allowed)}")
@@ -74,14 +81,11 @@ class ModelSpec:
   x64: bool = False                     # float64 model arrays (inside jax.enable_x64)
   backend: str = "jax"                  # MJX implementation
 
-  MAX_TIMESTEP_S = 2e-3  # above this the contact and muscle integration are not resolved
-
   def __post_init__(self):
     _file("model.file", self.file)
-    _number("model.timestep_s", self.timestep_s, 0.0, self.MAX_TIMESTEP_S, lo_open=True,
-            optional=True)
-    _number("model.solver_iterations", self.solver_iterations, 1, integer=True, optional=True)
-    _number("model.ls_iterations", self.ls_iterations, 1, integer=True, optional=True)
+    _bound("timestep_s", "model.timestep_s", self.timestep_s)
+    _bound("solver_iterations", "model.solver_iterations", self.solver_iterations)
+    _bound("solver_iterations", "model.ls_iterations", self.ls_iterations)
     _flag("model.x64", self.x64)
     _choice("model.backend", self.backend, BACKENDS)
 
@@ -110,16 +114,12 @@ class ProtocolSpec:
   t_post_s: float = 0.0
   fast_side: str = "right"
 
-  MAX_SPEED_M_PER_MIN = 120.0
-  MAX_RATIO = 10.0
-
   def __post_init__(self):
-    _number("protocol.base_speed_m_per_min", self.base_speed_m_per_min, 0.0,
-            self.MAX_SPEED_M_PER_MIN)
-    _number("protocol.duration_s", self.duration_s, 0.0, lo_open=True)
-    _number("protocol.ratio", self.ratio, 1.0, self.MAX_RATIO)
-    _number("protocol.t_split_s", self.t_split_s, 0.0)
-    _number("protocol.t_post_s", self.t_post_s, 0.0)
+    _bound("belt_speed_m_per_min", "protocol.base_speed_m_per_min", self.base_speed_m_per_min)
+    _bound("duration_s", "protocol.duration_s", self.duration_s)
+    _bound("speed_ratio", "protocol.ratio", self.ratio)
+    _bound("time_s", "protocol.t_split_s", self.t_split_s)
+    _bound("time_s", "protocol.t_post_s", self.t_post_s)
     if self.ratio != 1.0 and not (self.t_split_s < self.t_post_s <= self.duration_s):
       _fail("protocol.t_split_s / t_post_s", (self.t_split_s, self.t_post_s),
             f"a split needs t_split_s < t_post_s <= duration_s = {self.duration_s}")
@@ -146,12 +146,10 @@ class LearningSpec:
 
   def __post_init__(self):
     _flag("learning.enabled", self.enabled, optional=True)
-    _number("learning.alpha", self.alpha, 0.0, 100.0, optional=True)
-    _number("learning.y_max", self.y_max, 0.0, 10.0, lo_open=True, optional=True)
+    _bound("alpha_rad_per_s", "learning.alpha", self.alpha)
+    _bound("y_max_rad", "learning.y_max", self.y_max)
     _flag("learning.signed_ds", self.signed_ds, optional=True)
-    if self.e_max is not None and not (isinstance(self.e_max, (int, float))
-                                       and not isinstance(self.e_max, bool) and self.e_max > 0):
-      _fail("learning.e_max", self.e_max, "must be a number > 0 s (inf = the linear rule)")
+    _bound("e_max_s", "learning.e_max", self.e_max)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -174,8 +172,8 @@ class SimSpec:
   def __post_init__(self):
     _number("sim.record_every_s", self.record_every_s, 0.0)
     _number("sim.record_every", self.record_every, 0, integer=True, optional=True)
-    _number("sim.muscle_substeps", self.muscle_substeps, 1, 64, integer=True, optional=True)
-    _number("sim.scan_unroll", self.scan_unroll, 1, 64, integer=True, optional=True)
+    _bound("muscle_substeps", "sim.muscle_substeps", self.muscle_substeps)
+    _bound("scan_unroll", "sim.scan_unroll", self.scan_unroll)
     _flag("sim.smooth_pulses", self.smooth_pulses, optional=True)
     _number("sim.contact_threshold_m", self.contact_threshold_m, 0.0, 1e-2, optional=True)
     _number("sim.debounce_s", self.debounce_s, 0.0, 0.1, optional=True)
@@ -218,7 +216,7 @@ class RunSpec:
                       ("sim", SimSpec)):
       if not isinstance(getattr(self, name), typ):
         _fail(name, getattr(self, name), f"must be a {typ.__name__}")
-    _number("seed", self.seed, 0, integer=True)
+    _bound("seed", "seed", self.seed)
     object.__setattr__(self, "fixed", tuple((str(k), _frozen(v)) for k, v in dict(self.fixed).items()))
 
   def replace(self, **parts) -> "RunSpec":
