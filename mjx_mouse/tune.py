@@ -524,7 +524,9 @@ def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
              "reduction": 1.0 - best["loss"] / loss0 if loss0 > 0 else float("nan"),
              "nonfinite_events": events, "backtracks": n_back,
              "mode": t["mode"], "precision": t["precision"],
-             "solver_iterations": setup["iterations"], "device": str(jax.devices()[0])}
+             "solver_iterations": setup["iterations"], "device": str(jax.devices()[0]),
+             # the ordinary-rollout spec of the tuned values (hard_check), to re-simulate them
+             "run_spec": run_spec(cfg).to_dict()}
   (out / "history.json").write_text(json.dumps(
       {"loss": [[None if not np.isfinite(v) else float(v) for v in row] for row in history],
        "terms": terms_hist, "nonfinite_events": events}))

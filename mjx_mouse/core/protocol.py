@@ -11,10 +11,8 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 LEFT, RIGHT = 0, 1
-PERIODS = ("baseline", "split", "post")
 
 
 class ProtocolParams(NamedTuple):
@@ -50,9 +48,3 @@ def belt_speed(p: ProtocolParams, t: jax.Array) -> jax.Array:
 def slow_fast(p: ProtocolParams) -> tuple[jax.Array, jax.Array]:
   """Leg indices (slow, fast)."""
   return 1 - p.fast_side, p.fast_side
-
-
-def period_of(t: np.ndarray, t_split: float, t_post: float) -> np.ndarray:
-  """0 = baseline, 1 = split, 2 = post for times t (NumPy)."""
-  t = np.asarray(t)
-  return np.where(t < t_split, 0, np.where(t < t_post, 1, 2))
