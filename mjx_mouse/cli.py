@@ -371,7 +371,8 @@ def cmd_render(args) -> int:
     alpha = args.alpha  # None: the controller file's
     if alpha is not None:
       B.check("alpha_rad_per_s", alpha, "--alpha")
-    side = 0 if (args.fast_side or "right") == "left" else 1
+    from mjx_mouse.config.spec import FAST_SIDES
+    side = FAST_SIDES.index(args.fast_side or "right")
     try:
       spec = RD.protocol_spec(kind, speed, ratio, t_split, t_post, on, alpha, side,
                               duration=max(end, t_post))

@@ -18,6 +18,7 @@ import numpy as np
 from mjx_mouse.analysis import gait
 from mjx_mouse.config import bounds as B
 from mjx_mouse.config.errors import ConfigError  # noqa: F401 (experiment.ConfigError)
+from mjx_mouse.config.spec import FAST_SIDES
 from mjx_mouse.config.tables import (PROTOCOL_SCHEMA, check, check_protocol,  # noqa: F401
                                      check_tables, read_toml, resolve_controller, to_toml)
 from mjx_mouse.paths import SWEEPS_DIR
@@ -122,7 +123,7 @@ def from_dataset(ds, cfg: dict) -> dict:
   """The runs of an experiment sweep's dataset, as ``run_experiment`` returns them."""
   from mjx_mouse import sweep as S
   pr = cfg["protocol"]
-  fast = 0 if pr["fast_side"] == "left" else 1
+  fast = FAST_SIDES.index(pr["fast_side"])
   labels, strides, rows = [], [], []
   for q in ds["protocol.ratio"].values:
     for on in ds["cerebellum.enabled"].values:
@@ -186,7 +187,7 @@ def load_results(out: str | Path) -> dict:
     if not (out / name).is_file():
       raise FileNotFoundError(f"{out / name}: missing; run `mjx-mouse experiment --out {out}`")
   run = json.loads((out / "run.json").read_text())
-  fast = 0 if run["config"]["protocol"]["fast_side"] == "left" else 1
+  fast = FAST_SIDES.index(run["config"]["protocol"]["fast_side"])
   labels = [{"ratio": float(r["ratio"]), "cerebellum": r["cerebellum"] in (True, "True"),
              "fast": fast} for r in run["summary"]]
   rows: dict[tuple, list] = {(lab["ratio"], lab["cerebellum"]): [] for lab in labels}

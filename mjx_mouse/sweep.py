@@ -24,7 +24,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from mjx_mouse.core import model, params as P, protocol, rollout as R
+from mjx_mouse.core import model, params as P, rollout as R
 
 from mjx_mouse.analysis import gait
 from mjx_mouse.config import bounds as B

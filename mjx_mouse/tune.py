@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from pathlib import Path
 
@@ -24,7 +23,8 @@ import numpy as np
 from mjx_mouse.config import bounds as B
 from mjx_mouse.config.errors import ConfigError
 from mjx_mouse.experiment import _check, check_tables, read_toml
-from mjx_mouse.analysis.objectives import GAIT_SCALES, GAIT_TERMS
+from mjx_mouse.analysis.objectives import GAIT_TERMS
+from mjx_mouse.config.output import atomic_write
 
 # Per-leg knobs (2,) rad by their tuning names: the cerebellum's output y held at y0 (F duration
 # and E1 onset together, as the cerebellum moves them) and the two pattern offsets alone.
@@ -214,7 +214,6 @@ def build(cfg: dict) -> dict:
   Call inside ``jax.enable_x64(cfg precision == 'float64')``. ``loss(z)`` maps the unbounded
   free values {name: array} to (loss, terms).
   """
-  import jax
   import jax.numpy as jnp
   from mjx_mouse.config import spec as SP
   from mjx_mouse.core import params as P, rollout as R
@@ -317,54 +316,6 @@ def first_nonfinite(loss: np.ndarray, grad: dict) -> np.ndarray:
 
 # --- Output ---------------------------------------------------------------------------------
 
-def _fmt(x) -> str:
-  a = np.asarray(x, float)
-  if a.ndim == 0:
-    return f"{float(a):.6g}"
-  return "[" + ", ".join(f"{float(v):.6g}" for v in a.ravel()) + "]"
-
-
-def controller_text(params, muscle_names, header: list[str], tuned: dict) -> str:
-  """A complete controller TOML (``params.load_controller`` layout) for ``params``.
-
-  ``[sim]`` sets ``smooth_pulses = true`` (the pulses the parameters were tuned with); the
-  tuned ``knob.y`` is the cerebellum's initial output ``y0`` (held when learning is off) and
-  the per-leg offsets are the ``[knobs]`` table; ``[tuned]`` records the tuning.
-  """
-  c, cb = params.cpg, params.cerebellum
-  lines = [f"# {h}" for h in header] + ["", "[cpg]"]
-  for k in ("omega", "k_phi", "onset", "duration", "hip_threshold", "reset_phase",
-            "reset_window", "edge_width"):
-    lines.append(f"{k} = {_fmt(getattr(c, k))}")
-  lines += ["", "[weights]", "# muscle = [F, E1, E2, E3]"]
-  for n, row in zip(muscle_names, np.asarray(c.weights)):
-    lines.append(f"{n} = {_fmt(row)}")
-  lines += ["", "[cerebellum]", f"enabled = {str(bool(cb.enabled)).lower()}",
-            f"alpha = {_fmt(cb.alpha)}", f"y_max = {_fmt(cb.y_max)}",
-            f"signed_ds = {str(bool(cb.signed)).lower()}"]
-  if math.isfinite(float(getattr(cb, "e_max", math.inf))):
-    lines.append(f"e_max = {_fmt(cb.e_max)}")
-  lines.append(f"y0 = {_fmt(cb.y0)}  # rad (left, right): the tuned knob.y as initial output")
-  lines += ["", "[knobs]", "# per-leg pattern offsets, rad (left, right)"]
-  lines += [f"{k} = {_fmt(getattr(params.knobs, k))}" for k in params.knobs._fields]
-  lines += ["", "[sim]",
-            "muscle_substeps = 8", "contact_threshold = 1e-05",
-            "smooth_pulses = true  # tuned with smooth pulses", "", "[tuned]"]
-  for k, v in tuned.items():
-    lines.append(f"{k} = {json.dumps(v) if isinstance(v, str) else _fmt(v)}")
-  return "\n".join(lines) + "\n"
-
-
-def atomic_write(path: Path, text: str) -> None:
-  """Writes via a temporary file in the same directory and os.replace (never half a file)."""
-  tmp = path.with_name(path.name + ".tmp")
-  with open(tmp, "w") as f:
-    f.write(text)
-    f.flush()
-    os.fsync(f.fileno())
-  os.replace(tmp, path)
-
-
 def hard_check(cfg: dict, x: dict, duration: float | None = None) -> dict:
   """The free values x (bounded, {name: array}) in the ordinary ``rollout`` (float32, the file's
   solver, smooth pulses, hard reset and contacts, event recorder on, cerebellum off so y stays
@@ -403,27 +354,6 @@ def hard_check(cfg: dict, x: dict, duration: float | None = None) -> dict:
           "e_t_s": ds_s - ds_f, "n_strides": int(min(keep.sum(1)))}
 
 
-def plot_losses(history: np.ndarray, path: Path, title: str) -> list[Path]:
-  """Loss per start against optimiser step (PNG and PDF)."""
-  import matplotlib
-  matplotlib.use("Agg")
-  import matplotlib.pyplot as plt
-  fig, ax = plt.subplots(figsize=(5.5, 3.6))
-  for i in range(history.shape[1]):
-    ax.plot(np.arange(history.shape[0]), history[:, i], marker=".", label=f"start {i}")
-  ax.set_yscale("log")
-  ax.set_xlabel("optimiser step")
-  ax.set_ylabel("loss")
-  ax.set_title(title)
-  ax.legend(fontsize=8)
-  fig.tight_layout()
-  out = [path.with_suffix(".png"), path.with_suffix(".pdf")]
-  for p in out:
-    fig.savefig(p, dpi=150)
-  plt.close(fig)
-  return out
-
-
 def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
         progress=print, validate: bool = True) -> dict:
   """Runs the tuning of a validated config; writes into ``out_dir`` (default tune.output).
@@ -436,6 +366,7 @@ def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
   import jax
   import jax.numpy as jnp
   import optax
+  from mjx_mouse.analysis import plots
   from mjx_mouse.core import model, muscles
 
   t = cfg["raw"]["tune"]
@@ -530,7 +461,7 @@ def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
   (out / "history.json").write_text(json.dumps(
       {"loss": [[None if not np.isfinite(v) else float(v) for v in row] for row in history],
        "terms": terms_hist, "nonfinite_events": events}))
-  figs = plot_losses(history, out / "loss", f"{t['objective']}: {Path(cfg['path']).name}")
+  figs = plots.plot_losses(history, out / "loss", f"{t['objective']}: {Path(cfg['path']).name}")
   if validate and "x" in best:
     progress("checking start and best in the ordinary rollout (hard contacts, file's solver)")
     summary["check_start"] = hard_check(cfg, start_x)
@@ -546,6 +477,7 @@ def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
 
 def _write_best(cfg: dict, setup: dict, best: dict, names, out: Path) -> None:
   import jax.numpy as jnp
+  from mjx_mouse.core import params as P
   params = setup["assemble"]({n: jnp.asarray(v, setup["dtype"]) for n, v in best["x"].items()})
   params = params._replace(cerebellum=params.cerebellum._replace(enabled=jnp.asarray(False)))
   header = [f"tuned by `mjx-mouse tune {cfg['path']}`: objective {cfg['raw']['tune']['objective']},"
@@ -554,9 +486,9 @@ def _write_best(cfg: dict, setup: dict, best: dict, names, out: Path) -> None:
             "the experiment switches it per run"]
   tuned = {"objective": cfg["raw"]["tune"]["objective"], "loss": best["loss"],
            "step": float(best["step"]), "start": float(best["start"])}
-  atomic_write(out / "tuned.toml", controller_text(params, names, header, tuned))
+  atomic_write(out / "tuned.toml", P.controller_text(params, names, header, tuned, setup["sim"]))
   fixed = ["# tuned values as a sweep [fixed] table (paste into a sweep config)", "[fixed]"]
-  fixed += [f'"{KNOBS.get(n, n)}" = {_fmt(v) if np.asarray(v).ndim < 2 else json.dumps(np.round(np.asarray(v), 6).tolist())}'
+  fixed += [f'"{KNOBS.get(n, n)}" = {P._fmt(v) if np.asarray(v).ndim < 2 else json.dumps(np.round(np.asarray(v), 6).tolist())}'
             for n, v in best["x"].items()]
   atomic_write(out / "fixed.toml", "\n".join(fixed) + "\n")
   atomic_write(out / "best.json", json.dumps(

@@ -301,7 +301,7 @@ def test_experiment_config_takes_a_controller_file(tmp_path):
 
 
 def test_tuned_knobs_are_written_and_read_back(tmp_path):
-  """controller_text writes knob.y as [cerebellum] y0 and the per-leg offsets as [knobs]; the
+  """params.controller_text writes knob.y as [cerebellum] y0 and the per-leg offsets as [knobs]; the
   loaders read back the same params."""
   import jax.numpy as jnp
   base, _ = P.default_params()
@@ -309,7 +309,7 @@ def test_tuned_knobs_are_written_and_read_back(tmp_path):
   tuned = P.replace(P.replace(base, "cerebellum.y0", jnp.array([-0.26, 0.36])),
                     "knobs.e1_onset", jnp.array([0.05, -0.07]))
   f = tmp_path / "tuned.toml"
-  f.write_text(TU.controller_text(tuned, names, ["test"], {"loss": 1.0}))
+  f.write_text(P.controller_text(tuned, names, ["test"], {"loss": 1.0}, R.SimConfig()))
   back, _ = P.default_params(controller_file=f)
   np.testing.assert_allclose(np.asarray(back.cerebellum.y0), [-0.26, 0.36], atol=1e-6)
   np.testing.assert_allclose(np.asarray(back.knobs.e1_onset), [0.05, -0.07], atol=1e-6)

@@ -31,6 +31,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from mjx_mouse.core.rollout import SimConfig
+
 GAIT_TERMS = ("stride_frequency_hz", "duty_factor", "relative_phase_rad",
               "stance_toe_speed_ratio", "step_length_m")
 CIRCULAR = ("relative_phase_rad",)
@@ -42,7 +44,7 @@ SYMMETRY_SCALE_S = 0.01  # s
 
 class Soft(NamedTuple):
   contact_temperature: float = 2e-5  # m (stance penetration is 0-0.14 mm)
-  contact_threshold: float = 1e-5    # m
+  contact_threshold: float = SimConfig.contact_threshold  # m, the hard contact's
   order_temperature: float = 1e-3    # m, toe x difference that decides the trailing leg
 
 

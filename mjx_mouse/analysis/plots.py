@@ -248,3 +248,21 @@ def sweep_lines(ds, metric: str, x: str, hue: str | None = None, spread: str = "
   if path is not None:
     _save(fig, Path(path))
   return fig
+
+
+def plot_losses(history: np.ndarray, path: Path, title: str) -> list[Path]:
+  """Loss per start against optimiser step (PNG and PDF)."""
+  fig, ax = plt.subplots(figsize=(5.5, 3.6))
+  for i in range(history.shape[1]):
+    ax.plot(np.arange(history.shape[0]), history[:, i], marker=".", label=f"start {i}")
+  ax.set_yscale("log")
+  ax.set_xlabel("optimiser step")
+  ax.set_ylabel("loss")
+  ax.set_title(title)
+  ax.legend(fontsize=8)
+  fig.tight_layout()
+  out = [path.with_suffix(".png"), path.with_suffix(".pdf")]
+  for p in out:
+    fig.savefig(p, dpi=150)
+  plt.close(fig)
+  return out

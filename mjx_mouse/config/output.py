@@ -47,3 +47,13 @@ def check_stem(key: str, stem: str | os.PathLike, suffixes, error: type = UsageE
     if f.is_dir():
       raise error(f"{key} = {str(stem)!r}: {str(f)!r} is a directory")
   return s
+
+
+def atomic_write(path: Path, text: str) -> None:
+  """Writes via a temporary file in the same directory and os.replace (never half a file)."""
+  tmp = path.with_name(path.name + ".tmp")
+  with open(tmp, "w") as f:
+    f.write(text)
+    f.flush()
+    os.fsync(f.fileno())
+  os.replace(tmp, path)

@@ -7,6 +7,7 @@ Leaves are addressed by dotted names such as ``cpg.omega`` or ``muscle.f_max``.
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from pathlib import Path
@@ -147,3 +148,42 @@ def stack(params_list: list[Params]) -> Params:
   leaf: a per-cell device op per leaf made large chunks slow to assemble)."""
   return jax.tree.map(lambda *xs: jnp.asarray(np.stack([np.asarray(x) for x in xs])),
                       *params_list)
+
+
+def _fmt(x) -> str:
+  a = np.asarray(x, float)
+  if a.ndim == 0:
+    return f"{float(a):.6g}"
+  return "[" + ", ".join(f"{float(v):.6g}" for v in a.ravel()) + "]"
+
+
+def controller_text(params, muscle_names, header: list[str], tuned: dict, sim) -> str:
+  """A complete controller TOML (the :func:`load_controller` layout) for ``params``.
+
+  ``[sim]`` keeps the tuning's sub-steps and contact threshold (``sim``, a SimConfig) and sets
+  ``smooth_pulses = true`` (the pulses the parameters were tuned with); the
+  tuned ``knob.y`` is the cerebellum's initial output ``y0`` (held when learning is off) and
+  the per-leg offsets are the ``[knobs]`` table; ``[tuned]`` records the tuning.
+  """
+  c, cb = params.cpg, params.cerebellum
+  lines = [f"# {h}" for h in header] + ["", "[cpg]"]
+  for k in ("omega", "k_phi", "onset", "duration", "hip_threshold", "reset_phase",
+            "reset_window", "edge_width"):
+    lines.append(f"{k} = {_fmt(getattr(c, k))}")
+  lines += ["", "[weights]", "# muscle = [F, E1, E2, E3]"]
+  for n, row in zip(muscle_names, np.asarray(c.weights)):
+    lines.append(f"{n} = {_fmt(row)}")
+  lines += ["", "[cerebellum]", f"enabled = {str(bool(cb.enabled)).lower()}",
+            f"alpha = {_fmt(cb.alpha)}", f"y_max = {_fmt(cb.y_max)}",
+            f"signed_ds = {str(bool(cb.signed)).lower()}"]
+  if math.isfinite(float(getattr(cb, "e_max", math.inf))):
+    lines.append(f"e_max = {_fmt(cb.e_max)}")
+  lines.append(f"y0 = {_fmt(cb.y0)}  # rad (left, right): the tuned knob.y as initial output")
+  lines += ["", "[knobs]", "# per-leg pattern offsets, rad (left, right)"]
+  lines += [f"{k} = {_fmt(getattr(params.knobs, k))}" for k in params.knobs._fields]
+  lines += ["", "[sim]", f"muscle_substeps = {sim.muscle_substeps}",
+            f"contact_threshold = {sim.contact_threshold!r}",
+            "smooth_pulses = true  # tuned with smooth pulses", "", "[tuned]"]
+  for k, v in tuned.items():
+    lines.append(f"{k} = {json.dumps(v) if isinstance(v, str) else _fmt(v)}")
+  return "\n".join(lines) + "\n"

@@ -19,6 +19,7 @@ from mjx_mouse.cli import enable_compilation_cache
 
 enable_compilation_cache()
 from mjx_mouse import experiment as X, tune as TU  # noqa: E402
+from mjx_mouse.config import spec as SP  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -31,7 +32,7 @@ def main():
   a = ap.parse_args()
   summ = json.loads((Path(a.tune_out) / "summary.json").read_text())
   tcfg = TU.load_config(a.config)
-  fast = 0 if tcfg["raw"]["sim"]["fast_side"] == "left" else 1
+  fast = SP.FAST_SIDES.index(tcfg["raw"]["sim"]["fast_side"])
   slow = 1 - fast
 
   cfg = X.load_config(ROOT / "sweeps" / "paper.toml")
