@@ -90,8 +90,8 @@ def resolve_controller(raw: dict, path: str | Path) -> None:
   check(f.is_file(), "controller.file", given, "no such file")
   try:
     SP.resolve(SP.RunSpec(controller=SP.ControllerSpec(file=str(f))))
-  except ConfigError as e:
-    raise ConfigError(f"controller.file = {given!r}: {e}") from None
+  except ConfigError as e:  # "controller.file = '/abs/path': not a valid controller file (...)"
+    raise ConfigError(f"controller.file = {given!r}: {str(e).partition(': ')[2]}") from None
   raw["controller"]["file"] = str(f)
 
 
