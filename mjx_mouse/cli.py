@@ -173,13 +173,14 @@ def cmd_sweep(args) -> int:
         f"{pl['bytes_per_cell'] / 2**20:.2f} MiB per cell, {pl['chunk'] * pl['bytes_per_cell'] / 2**30:.2f} "
         f"GiB per chunk; {pl['steps']} steps per cell", file=msg)
   if args.dry_run:
+    S.check_output(cfg, pl, resume=True)  # refuses an output holding another config's sweep
     done = sum(S._chunk_path(out, k).exists() for k in range(pl["n_chunks"]))
     print(f"output {out}: writable; " + (f"{done} of {pl['n_chunks']} chunks there (--resume "
           "computes the rest)" if done else "no chunks yet"), file=msg)
     if jax.default_backend() == "cpu":
       eta = pl["n_cells"] * pl["steps"] / CPU_STEPS_PER_S
       print(f"estimated time on this CPU: {eta / 60:.1f} min (+ ~30 s compile), from "
-            f"{CPU_STEPS_PER_S:.3g} steps/s (2 shared CPU cores)", file=msg)
+            f"{CPU_STEPS_PER_S:.3g} steps/s (calibrated on a 2-core CPU machine)", file=msg)
     else:
       print("estimated time: no calibration for this backend yet", file=msg)
     return 0
@@ -249,11 +250,11 @@ def cmd_bench(args) -> int:
   B.check("duration_s", args.duration, "--duration")
   B.check("repeats", args.repeats, "--repeats")
   kinds = args.kinds
-  from mjx_mouse import bench as B2
-  variants = [B2.Variant()]
+  from mjx_mouse import bench as BN
+  variants = [BN.Variant()]
   for text in args.variant:
     try:
-      v = B2.Variant.parse(text)
+      v = BN.Variant.parse(text)
     except ValueError as e:
       raise UsageError(f"--variant = {text!r}: {e}") from None
     for field, name in (("iterations", "solver_iterations"), ("ls_iterations", "solver_iterations"),
@@ -264,7 +265,7 @@ def cmd_bench(args) -> int:
     variants.append(v)
   out = check_dir("--out", args.out)
   enable_compilation_cache()
-  env = B2.environment()
+  env = BN.environment()
   env.update({"duration_s": args.duration, "repeats": args.repeats})
   print(f"{env['device']} ({env['backend']}, {env['n_devices']} device(s)), jax {env['jax']}, "
         f"mujoco {env['mujoco']}, {env['host_cpus']} host CPUs; {args.duration:g} s simulated "
@@ -273,27 +274,27 @@ def cmd_bench(args) -> int:
 
   def add(r):
     rows.append(r)
-    print(B2.format_table([r]).splitlines()[1], flush=True)
-    B2.write(rows, env, out)  # keep what is done if the run is cut short
+    print(BN.format_table([r]).splitlines()[1], flush=True)
+    BN.write(rows, env, out)  # keep what is done if the run is cut short
 
-  print(B2.format_table([]), flush=True)
+  print(BN.format_table([]), flush=True)
   if "mujoco_c" in kinds:
-    add(B2.mujoco_c(args.cpu_batch, args.duration, repeats=args.repeats))
+    add(BN.mujoco_c(args.cpu_batch, args.duration, repeats=args.repeats))
   for v in variants:
     for b in (args.batches if v.name == "default" else [args.variant_batch]):
       if "bare" in kinds:
-        add(B2.bare_mjx(b, args.duration, v, args.repeats))
+        add(BN.bare_mjx(b, args.duration, v, args.repeats))
       if "replay" in kinds:
-        add(B2.replay_mjx(b, args.duration, v, args.repeats))
+        add(BN.replay_mjx(b, args.duration, v, args.repeats))
       if "closed" in kinds:
-        add(B2.closed_loop(b, args.duration, v, args.repeats))
+        add(BN.closed_loop(b, args.duration, v, args.repeats))
   if args.memory_check and "closed" in kinds:
     for d in (args.duration, 4 * args.duration):
-      r = B2.closed_loop(args.variant_batch, d, B2.Variant(name=f"mem {d:g}s"), 1)
+      r = BN.closed_loop(args.variant_batch, d, BN.Variant(name=f"mem {d:g}s"), 1)
       add(r)
-  print("\n" + B2.format_table(rows))
-  B2.write(rows, env, out)
-  png = B2.plot(rows, env, out / "throughput")
+  print("\n" + BN.format_table(rows))
+  BN.write(rows, env, out)
+  png = BN.plot(rows, env, out / "throughput")
   print(f"wrote {out / 'bench.csv'}, {out / 'bench.json'}, {png}")
   return 0
 
