@@ -166,6 +166,7 @@ def period_labels(t_td: np.ndarray, t_lo: np.ndarray, t_split: float, t_post: fl
 
 def run_experiment(cfg: dict, progress=print) -> dict:
   """Runs every run of ``cfg`` in one batch; returns labels, strides, summary rows, timing."""
+  from mjx_mouse import sweep as S  # run_status (sweep imports this module)
   hl = model.load()
   base, sim = P.default_params(controller_file=cfg.get("controller", {}).get("file"))
   labels, batch = build_runs(cfg, base)
@@ -187,7 +188,6 @@ def run_experiment(cfg: dict, progress=print) -> dict:
                                           pr["t_split_s"], pr["t_post_s"]) for j in range(2)])
     strides.append(s)
     m = gait.split_metrics(s, 1, pr["t_split_s"], pr["t_post_s"])
-    from mjx_mouse import sweep as S  # (sweep imports this module)
     status = S.run_status(bool(finite[i]), one, pr["duration_s"])
     rows.append({**{k: lab[k] for k in ("ratio", "cerebellum")}, **m, "status": status})
   progress(f"done in {wall:.1f} s")
