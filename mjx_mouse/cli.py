@@ -123,25 +123,30 @@ def cmd_run(args) -> int:
 def cmd_experiment(args) -> int:
   from mjx_mouse import experiment as X
   cfg = X.load_config(args.config)  # ConfigError is a UsageError
+  if args.seeds is not None:
+    cfg["runs"]["seeds"] = B.check("seeds", args.seeds, "--seeds")
   out = check_dir("--out", args.out)
   enable_compilation_cache()
-  from mjx_mouse.analysis import plots
+  from mjx_mouse.analysis import claims as C, plots
   log = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
   result = X.run_experiment(cfg, out, progress=log)  # the sweep's files in out/sweep
   paths = X.write_results(result, out)
   figs = [plots.plot_learning(result, out), plots.plot_gait_parameters(result, out, 1.5),
           plots.plot_double_support(result, out)]
   if args.json:
-    print(json.dumps(result["summary"]))
+    print(json.dumps({"summary": result["summary"], "claims": C.evaluate(result["runs"])},
+                     default=float))
   else:
     print(X.format_summary(result["summary"]))
-    print(f"wrote {paths['summary']}, {paths['strides']}, {paths['run']}, "
+    print()
+    print(C.format_table(C.evaluate(result["runs"])))
+    print("wrote " + ", ".join(str(p) for p in paths.values()) + ", "
           + ", ".join(str(f) for f in figs))
-  bad = [r for r in result["summary"] if r["status"] != "ok"]
+  bad = [r for r in result["runs"] if r["status"] != "ok"]
   if bad:
-    raise ResultError(f"{len(bad)} of {len(result['summary'])} runs failed: " + "; ".join(
-        f"ratio {r['ratio']:g} cerebellum {'on' if r['cerebellum'] else 'off'}: {r['status']}"
-        for r in bad))
+    raise ResultError(f"{len(bad)} of {len(result['runs'])} runs failed: " + "; ".join(
+        f"ratio {r['ratio']:g} cerebellum {'on' if r['cerebellum'] else 'off'} seed "
+        f"{r['seed']}: {r['status']}" for r in bad))
   return 0
 
 
@@ -238,7 +243,11 @@ def cmd_summarize(args) -> int:
                      f"({str(e).strip().splitlines()[0]})") from None
   if "status" not in ds:
     raise UsageError(f"RESULTS = {args.results!r}: not a sweep dataset (no status variable)")
-  print(S.summary_table(ds))
+  if "seed" in ds.dims and ds.sizes["seed"] > 1:
+    from mjx_mouse.analysis import stats
+    print(stats.seed_table(ds))  # statistics over the seeds ("individuals")
+  else:
+    print(S.summary_table(ds))
   return 0
 
 
@@ -455,7 +464,10 @@ def build_parser() -> argparse.ArgumentParser:
           "summary.csv and figures")
   e.add_argument("--config", default=str(SWEEPS_DIR / "paper.toml"), help="experiment TOML")
   e.add_argument("--out", default="runs/experiment", help="output directory")
-  e.add_argument("--json", action="store_true", help="print the summary rows as JSON")
+  e.add_argument("--seeds", type=int, default=None, help="individuals (seeds 1..N) per "
+                 "condition (default: the config's [runs] seeds, else 8)")
+  e.add_argument("--json", action="store_true", help="print the summary rows and the claim "
+                 "tests as JSON")
   e.set_defaults(func=cmd_experiment)
   w = add("sweep", help="a batched parameter sweep from a TOML config")
   w.add_argument("config", help="sweep TOML ([sweep], [protocol], [fixed], [axes]; e.g. "
@@ -483,7 +495,8 @@ def build_parser() -> argparse.ArgumentParser:
   u.add_argument("--no-check", action="store_true",
                  help="skip the final check of start and best in the ordinary rollout")
   u.set_defaults(func=cmd_tune)
-  m = add("summarize", help="print the per-cell summary table of a sweep result")
+  m = add("summarize", help="print the per-cell summary table of a sweep result (with a "
+          "seed axis: mean [95 % CI] n over the seeds)")
   m.add_argument("results", help="sweep output directory or its dataset.nc")
   m.set_defaults(func=cmd_summarize)
   b = add("bench", help="throughput: closed loop vs bare MJX vs MuJoCo C")

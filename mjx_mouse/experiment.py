@@ -1,10 +1,12 @@
 """The paper's split-belt experiment, a preset of the sweep engine: speed ratios x cerebellum
-on/off, written as per-stride CSVs, a summary table and the paper's figures.
+on/off, each over N seeds ("individual mice"), written as per-stride and per-run CSVs, a
+summary over seeds (mean, SD, bootstrap CI, n), the paper's claims tested over seeds, and the
+paper's figures (mean with a CI band over seeds).
 
 ``load_config`` validates ``sweeps/paper.toml``; ``sweep_config`` turns it into a sweep over
-``protocol.ratio`` x ``cerebellum.enabled`` (the learning rule as ``[fixed]`` values);
-``run_experiment`` runs that sweep (``sweep.run``: one analysis path and one status vocabulary
-for both) and reads the runs back from its dataset.
+``protocol.ratio`` x ``cerebellum.enabled`` x ``seed`` (the learning rule as ``[fixed]``
+values); ``run_experiment`` runs that sweep (``sweep.run``: one analysis path and one status
+vocabulary for both) and reads the runs back from its dataset.
 """
 
 from __future__ import annotations
@@ -29,17 +31,28 @@ PERIOD_NAMES = ("baseline", "early_split", "split", "late_split", "early_post", 
 PAPER_CONFIG = SWEEPS_DIR / "paper.toml"  # the six runs
 _SCHEMA = {
     "protocol": PROTOCOL_SCHEMA,
-    "runs": {"ratio": list, "cerebellum": list},
+    "runs": {"ratio": list, "cerebellum": list, "seeds": int},
     "cerebellum": {"alpha": float, "y_max": float, "signed_ds": bool, "e_max": float},
     "controller": {"file": str},  # optional: a controller TOML instead of models/controller.toml
+    "individuals": {"sd": float},  # optional: parameter jitter of each seed (RunSpec.individual_sd)
+    "sim": {"x64": bool},          # optional: the float64 reference mode
 }
+_OPTIONAL = {"cerebellum.e_max", "controller.file", "runs.seeds", "individuals.sd", "sim.x64"}
+DEFAULT_SEEDS = 8  # individuals per condition when neither --seeds nor [runs] seeds says
+
+
+def seeds_of(cfg: dict) -> list[int]:
+  """The seeds (individuals) of an experiment config: 1..N, N = ``[runs] seeds`` (default
+  :data:`DEFAULT_SEEDS`). Seed 0, the un-jittered individual, is left out so that every
+  individual is a draw of the same distribution."""
+  return list(range(1, int(cfg["runs"].get("seeds", DEFAULT_SEEDS)) + 1))
 _check = check
 
 
 def load_config(path: str | Path) -> dict:
   """Reads and validates an experiment TOML; raises ConfigError naming key, value, allowed."""
   raw, _ = read_toml(path)
-  check_tables(raw, _SCHEMA, optional={"cerebellum.e_max", "controller.file"})  # no e_max: linear
+  check_tables(raw, _SCHEMA, optional=_OPTIONAL)  # no e_max: linear
   resolve_controller(raw, path)
   p, c, r = raw["protocol"], raw["cerebellum"], raw["runs"]
   check_protocol(p)
@@ -52,13 +65,18 @@ def load_config(path: str | Path) -> dict:
     B.check("speed_ratio", q, "runs.ratio", ConfigError)
   for b in r["cerebellum"]:
     _check(isinstance(b, bool), "runs.cerebellum", b, "each entry must be true or false")
+  if "seeds" in r:
+    B.check("seeds", r["seeds"], "runs.seeds", ConfigError)
+  if "sd" in raw.get("individuals", {}):
+    B.check("individual_sd", raw["individuals"]["sd"], "individuals.sd", ConfigError)
   return raw
 
 
 def sweep_config(cfg: dict, out: str | Path) -> dict:
   """The experiment as a sweep (validated by ``sweep.load_config``), written to
   ``out/sweep.toml`` with its results in ``out/sweep``: axes ``protocol.ratio`` x
-  ``cerebellum.enabled`` (ratio outer), the learning rule in ``[fixed]``."""
+  ``cerebellum.enabled`` x ``seed`` (ratio outer, seed fastest; :func:`seeds_of`), the
+  learning rule in ``[fixed]``, ``[individuals]`` and ``[sim]`` passed on."""
   from mjx_mouse import sweep as S
   out = Path(out)
   cb = cfg["cerebellum"]
@@ -67,9 +85,11 @@ def sweep_config(cfg: dict, out: str | Path) -> dict:
   raw = {"sweep": {"name": "experiment", "output": str(out / "sweep")},
          "protocol": dict(cfg["protocol"]), "fixed": fixed,
          "axes": {"protocol.ratio": {"list": [float(q) for q in cfg["runs"]["ratio"]]},
-                  "cerebellum.enabled": {"list": list(cfg["runs"]["cerebellum"])}}}
-  if "controller" in cfg:
-    raw["controller"] = dict(cfg["controller"])
+                  "cerebellum.enabled": {"list": list(cfg["runs"]["cerebellum"])},
+                  "seed": {"list": seeds_of(cfg)}}}
+  for table in ("controller", "individuals", "sim"):
+    if table in cfg:
+      raw[table] = dict(cfg[table])
   out.mkdir(parents=True, exist_ok=True)
   path = out / "sweep.toml"
   path.write_text(to_toml(raw, "the split-belt experiment as a sweep (mjx-mouse experiment)"))
@@ -110,59 +130,113 @@ def run_experiment(cfg: dict, out: str | Path | None = None, progress=print) -> 
   shutil.rmtree(Path(out) / "sweep", ignore_errors=True)
   scfg = sweep_config(cfg, out)
   pl = S.plan(scfg)
-  progress(f"{pl['n_cells']} runs x {cfg['protocol']['duration_s']:g} s in "
-           f"{pl['n_chunks']} batch(es) ({pl['steps']} steps each)")
+  n_seeds = len(seeds_of(cfg))
+  progress(f"{pl['n_cells']} runs ({pl['n_cells'] // n_seeds} conditions x {n_seeds} seeds) x "
+           f"{cfg['protocol']['duration_s']:g} s in {pl['n_chunks']} batch(es) ({pl['steps']} "
+           "steps each)")
   path = S.run(scfg, progress=False, pl=pl)
   result = from_dataset(S.load(path), cfg)
   progress(f"done in {result['wall_s']:.1f} s")
   return result
 
 
+KEYS = ("ratio", "cerebellum")        # one summary row per condition
+RUN_KEYS = ("ratio", "cerebellum", "seed")  # one runs.csv row per individual run
+FIRST_METRICS = ("early_split_asym_s", "late_split_asym_s", "strides_to_adapt",
+                 "aftereffect_s", "strides_to_deadapt")
+
+
 def from_dataset(ds, cfg: dict) -> dict:
-  """The runs of an experiment sweep's dataset, as ``run_experiment`` returns them."""
+  """The runs of an experiment sweep's dataset, as ``run_experiment`` returns them: ``labels``,
+  ``strides`` and ``runs`` (metric rows) per run (ratio x cerebellum x seed), ``summary`` (one
+  row per condition: :func:`summary_rows`), wall time, config, device."""
   from mjx_mouse import sweep as S
   pr = cfg["protocol"]
   fast = 0 if pr["fast_side"] == "left" else 1
+  seeds = ds["seed"].values if "seed" in ds.dims else [0]
   labels, strides, rows = [], [], []
   for q in ds["protocol.ratio"].values:
     for on in ds["cerebellum.enabled"].values:
-      cell = ds.sel({"protocol.ratio": q, "cerebellum.enabled": on})
-      lab = {"ratio": float(q), "cerebellum": bool(on), "fast": fast}
-      s = {n: np.asarray(cell[n].values, float) for n in gait.STRIDE_FIELDS}
-      s["period"] = np.stack([period_labels(s["t_touchdown"][j], s["t_liftoff"][j],
-                                            pr["t_split_s"], pr["t_post_s"]) for j in range(2)])
-      status = S.STATUS[int(cell["status"])]
-      m = {n: (int(cell[n]) if n.startswith("n_") and status == "ok" else float(cell[n]))
-           for n in S.METRICS}
-      labels.append(lab)
-      strides.append(s)
-      rows.append({"ratio": lab["ratio"], "cerebellum": lab["cerebellum"], **m, "status": status})
-  return {"labels": labels, "strides": strides, "summary": rows,
+      for seed in seeds:
+        sel = {"protocol.ratio": q, "cerebellum.enabled": on}
+        if "seed" in ds.dims:
+          sel["seed"] = seed
+        cell = ds.sel(sel)
+        lab = {"ratio": float(q), "cerebellum": bool(on), "seed": int(seed), "fast": fast}
+        s = {n: np.asarray(cell[n].values, float) for n in gait.STRIDE_FIELDS}
+        s["period"] = np.stack([period_labels(s["t_touchdown"][j], s["t_liftoff"][j],
+                                              pr["t_split_s"], pr["t_post_s"]) for j in range(2)])
+        status = S.STATUS[int(cell["status"])]
+        m = {n: (int(cell[n]) if n.startswith("n_") and status == "ok" else float(cell[n]))
+             for n in S.METRICS if n in cell}
+        for n in ("tau_adapt_code", "tau_sat_code"):  # the reason, in words
+          if n in m:
+            m[n.replace("_code", "_reason")] = (gait.TAU_CODES[int(m[n])] if np.isfinite(m[n])
+                                                else status)
+        labels.append(lab)
+        strides.append(s)
+        rows.append({"ratio": lab["ratio"], "cerebellum": lab["cerebellum"], "seed": lab["seed"],
+                     **m, "status": status})
+  return {"labels": labels, "strides": strides, "runs": rows, "summary": summary_rows(ds),
+          "seeds": [int(x) for x in seeds],
           "wall_s": float(ds.attrs.get("wall_s", float("nan"))), "config": cfg,
-          "device": ds.attrs.get("device", "")}
+          "device": ds.attrs.get("device", ""), "git_commit": ds.attrs.get("git_commit", "")}
 
 
-SUMMARY_COLUMNS = ("ratio", "cerebellum", "early_split_asym_s", "late_split_asym_s",
-                   "strides_to_adapt", "aftereffect_s", "strides_to_deadapt")
+def summary_metrics(names) -> list[str]:
+  """The metrics of summary.csv, in order: :data:`FIRST_METRICS`, then the others of
+  ``sweep.METRICS`` (``stats.seed_metrics``: no fit codes or per-run fit CIs)."""
+  from mjx_mouse.analysis import stats
+  names = stats.seed_metrics(names)
+  return [m for m in FIRST_METRICS if m in names] + [m for m in names if m not in FIRST_METRICS]
+
+
+def summary_rows(ds) -> list[dict]:
+  """One row per condition (ratio x cerebellum): ``n_seeds``, ``n_ok`` and, for each metric,
+  ``NAME_mean``, ``NAME_sd``, ``NAME_ci_low``, ``NAME_ci_high``, ``NAME_n`` over the ok seeds
+  where it is defined (``stats.reduce_seeds``; a dataset without a seed axis counts as one)."""
+  from mjx_mouse import sweep as S
+  from mjx_mouse.analysis import stats
+  if "seed" not in ds.dims:
+    ds = ds.expand_dims(seed=[0])
+  metrics = summary_metrics([m for m in S.METRICS if m in ds])
+  red = stats.reduce_seeds(ds, metrics)
+  rows = []
+  for q in ds["protocol.ratio"].values:
+    for on in ds["cerebellum.enabled"].values:
+      c = red.sel({"protocol.ratio": q, "cerebellum.enabled": on})
+      row = {"ratio": float(q), "cerebellum": bool(on), "n_seeds": int(c["n_seeds"]),
+             "n_ok": int(c["n_ok"])}
+      for m in metrics:
+        for st in stats.STATS:
+          v = c[f"{m}_{st}"].values
+          row[f"{m}_{st}"] = int(v) if st == "n" else float(v)
+      rows.append(row)
+  return rows
 
 
 def write_results(result: dict, out: Path) -> dict[str, Path]:
-  """Writes summary.csv, strides.csv (long format: one row per run, limb and stride) and
-  run.json (config, device, wall time, summary rows); ``load_results`` reads them back."""
+  """Writes summary.csv (one row per condition: statistics over seeds), runs.csv (one row per
+  condition and seed), strides.csv (long format: one row per run, limb and stride),
+  claims.csv / claims.json (``claims.evaluate`` of the runs) and run.json (config, device,
+  wall time, seeds, summary, runs and claims); ``load_results`` reads them back."""
   import json
+
+  from mjx_mouse.analysis import claims as C
   out = Path(out)
   out.mkdir(parents=True, exist_ok=True)
-  paths = {"summary": out / "summary.csv", "strides": out / "strides.csv", "run": out / "run.json"}
+  paths = {"summary": out / "summary.csv", "runs": out / "runs.csv",
+           "strides": out / "strides.csv", "run": out / "run.json"}
+  tests = C.evaluate(result["runs"])
+  paths.update(C.write(tests, out))
   paths["run"].write_text(json.dumps(
       {"config": result["config"], "device": result["device"], "wall_s": result["wall_s"],
-       "summary": result["summary"]}, indent=1, default=str))
-  extra = [k for k in result["summary"][0] if k not in SUMMARY_COLUMNS]
-  with open(paths["summary"], "w", newline="") as f:
-    w = csv.DictWriter(f, fieldnames=list(SUMMARY_COLUMNS) + extra)
-    w.writeheader()
-    for r in result["summary"]:
-      w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
-  fields = ["ratio", "cerebellum", "limb", "stride", "period"] + list(gait.STRIDE_FIELDS)
+       "git_commit": result.get("git_commit", ""), "seeds": result.get("seeds", [0]),
+       "summary": result["summary"], "runs": result["runs"], "claims": tests},
+      indent=1, default=str))
+  _write_rows(paths["summary"], result["summary"], KEYS)
+  _write_rows(paths["runs"], result["runs"], RUN_KEYS)
+  fields = ["ratio", "cerebellum", "seed", "limb", "stride", "period"] + list(gait.STRIDE_FIELDS)
   with open(paths["strides"], "w", newline="") as f:
     w = csv.writer(f)
     w.writerow(fields)
@@ -171,15 +245,24 @@ def write_results(result: dict, out: Path) -> dict[str, Path]:
         for k in range(s["t_touchdown"].shape[1]):
           if not np.isfinite(s["t_touchdown"][j, k]):
             continue
-          w.writerow([lab["ratio"], lab["cerebellum"], limb, k, s["period"][j, k]]
-                     + [f"{s[n][j, k]:.6g}" for n in gait.STRIDE_FIELDS])
+          w.writerow([lab["ratio"], lab["cerebellum"], lab.get("seed", 0), limb, k,
+                      s["period"][j, k]] + [f"{s[n][j, k]:.6g}" for n in gait.STRIDE_FIELDS])
   return paths
+
+
+def _write_rows(path: Path, rows: list[dict], keys: tuple) -> None:
+  names = list(keys) + [k for k in rows[0] if k not in keys]
+  with open(path, "w", newline="") as f:
+    w = csv.DictWriter(f, fieldnames=names)
+    w.writeheader()
+    for r in rows:
+      w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
 
 
 def load_results(out: str | Path) -> dict:
   """Reads a directory written by ``write_results`` (or ``mjx-mouse experiment``) back into
-  the dict of ``run_experiment`` (labels, strides as (2, K) arrays slow/fast, summary, config),
-  so the figures can be redrawn without re-running."""
+  the dict of ``run_experiment`` (labels, strides as (2, K) arrays slow/fast, runs, summary,
+  config), so the figures can be redrawn without re-running."""
   import json
   out = Path(out)
   for name in ("run.json", "strides.csv"):
@@ -187,15 +270,16 @@ def load_results(out: str | Path) -> dict:
       raise FileNotFoundError(f"{out / name}: missing; run `mjx-mouse experiment --out {out}`")
   run = json.loads((out / "run.json").read_text())
   fast = 0 if run["config"]["protocol"]["fast_side"] == "left" else 1
-  labels = [{"ratio": float(r["ratio"]), "cerebellum": r["cerebellum"] in (True, "True"),
-             "fast": fast} for r in run["summary"]]
-  rows: dict[tuple, list] = {(lab["ratio"], lab["cerebellum"]): [] for lab in labels}
+  runs = run.get("runs", run["summary"])
+  key = lambda r: (float(r["ratio"]), r["cerebellum"] in (True, "True"), int(r.get("seed", 0)))
+  labels = [dict(zip(RUN_KEYS, key(r)), fast=fast) for r in runs]
+  rows: dict[tuple, list] = {key(r): [] for r in runs}
   with open(out / "strides.csv", newline="") as f:
     for r in csv.DictReader(f):
-      rows[(float(r["ratio"]), r["cerebellum"] == "True")].append(r)
+      rows[key(r)].append(r)
   strides = []
   for lab in labels:
-    got = rows[(lab["ratio"], lab["cerebellum"])]
+    got = rows[(lab["ratio"], lab["cerebellum"], lab["seed"])]
     k = 1 + max((int(r["stride"]) for r in got), default=-1)
     s = {n: np.full((2, k), np.nan) for n in gait.STRIDE_FIELDS}
     s["period"] = np.full((2, k), "", dtype=object)
@@ -205,19 +289,31 @@ def load_results(out: str | Path) -> dict:
         s[n][j, i] = float(r[n])
       s["period"][j, i] = r["period"]
     strides.append(s)
-  return {"labels": labels, "strides": strides, "summary": run["summary"],
-          "wall_s": run.get("wall_s"), "config": run["config"], "device": run.get("device")}
+  return {"labels": labels, "strides": strides, "runs": runs, "summary": run["summary"],
+          "claims": run.get("claims", []), "seeds": run.get("seeds", [0]),
+          "wall_s": run.get("wall_s"), "config": run["config"], "device": run.get("device"),
+          "git_commit": run.get("git_commit", "")}
 
 
 def format_summary(rows: list[dict]) -> str:
-  head = (f"{'ratio':>5} {'cereb':>5} {'early split':>11} {'late split':>10} {'adapt':>6} "
-          f"{'after-effect':>12} {'de-adapt':>8}  status")
+  """The summary rows as a table: mean [95 % CI] over seeds, and ok / run seeds."""
+  from mjx_mouse.analysis import stats
+  cols = (("early_split_asym_s", "early split (ms)", 1000), ("late_split_asym_s", "late split (ms)", 1000),
+          ("strides_to_adapt", "strides to adapt", 1), ("aftereffect_s", "after-effect (ms)", 1000),
+          ("strides_to_deadapt", "strides to de-adapt", 1))
+  head = f"{'ratio':>5} {'cereb':>5} {'seeds':>7}  " + "  ".join(f"{c[1]:>24}" for c in cols)
   lines = [head, "-" * len(head)]
   for r in rows:
+    cells = []
+    for m, _, k in cols:
+      d = {st: r.get(f"{m}_{st}", float("nan")) for st in stats.STATS}
+      txt = stats.fmt_ci(d, k)
+      n = d["n"]
+      cells.append(f"{txt}{'' if n == r['n_ok'] else f' n={n}'}")
     lines.append(f"{r['ratio']:5.2f} {'on' if r['cerebellum'] else 'off':>5} "
-                 f"{1000 * r['early_split_asym_s']:9.1f}ms {1000 * r['late_split_asym_s']:8.1f}ms "
-                 f"{r['strides_to_adapt']:6.0f} {1000 * r['aftereffect_s']:10.1f}ms "
-                 f"{r['strides_to_deadapt']:8.0f}  {r['status']}")
-  lines.append("asymmetry e_t = DS_slow - DS_fast (mean over the period window); adapt/de-adapt:"
-               f" strides until |e_t| <= {1000 * gait.ADAPT_TOL_S:g} ms for {gait.ADAPT_RUN} strides")
+                 f"{r['n_ok']:>3}/{r['n_seeds']:<3}  " + "  ".join(f"{c:>24}" for c in cells))
+  lines.append(f"mean [{int(100 * stats.CI_LEVEL)} % bootstrap CI] over the ok seeds (n= where "
+               "fewer seeds define the metric); asymmetry e_t = DS_slow - DS_fast (mean over the "
+               f"period window); adapt/de-adapt: strides until |e_t| <= {1000 * gait.ADAPT_TOL_S:g} "
+               f"ms for {gait.ADAPT_RUN} strides")
   return "\n".join(lines)

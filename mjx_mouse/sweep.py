@@ -42,13 +42,21 @@ FAILED = ("diverged", "no_gait")  # results that make `mjx-mouse run` / `experim
 NO_GAIT_S = 1.0  # a leg without touchdown for this long (s) means the gait broke down
 METRICS = ("early_split_asym_s", "late_split_asym_s", "strides_to_adapt", "tau_adapt_strides",
            "aftereffect_s", "strides_to_deadapt", "baseline_asym_s", "late_post_asym_s",
-           "n_split_strides", "n_post_strides")
+           "n_split_strides", "n_post_strides",
+           # fits that say why they give no value (gait.TAU_CODES), the bounded rule's model
+           "tau_adapt_code", "tau_sat_strides", "tau_sat_ci_low", "tau_sat_ci_high",
+           "tau_sat_code",
+           # period-2 gaits per period (gait.lag1_autocorrelation of DS), stance per limb
+           "ds_lag1_baseline", "ds_lag1_split", "ds_lag1_post",
+           "period2_baseline", "period2_split", "period2_post",
+           "late_split_stance_slow_s", "late_split_stance_fast_s")
 STRIDE_VARS = gait.STRIDE_FIELDS
 
 _TABLES = {"sweep": {"name": str, "output": str, "chunk_memory_mb": float},
            "protocol": PROTOCOL_SCHEMA, "fixed": None, "axes": None,
-           "sim": {"timestep_s": float, "muscle_substeps": int, "scan_unroll": int},
-           "controller": {"file": str}}
+           "sim": {"timestep_s": float, "muscle_substeps": int, "scan_unroll": int,
+                   "x64": bool},
+           "controller": {"file": str}, "individuals": {"sd": float}}
 _SIM_OPTIONAL = {f"sim.{k}" for k in _TABLES["sim"]}
 MAX_TIMESTEP_S = B.BOUNDS["timestep_s"].hi  # s; above it contacts and muscles are not resolved
 
@@ -103,12 +111,15 @@ def load_config(path: str | Path) -> dict:
   raw, text = read_toml(path)
   for t in ("sweep", "protocol", "axes"):
     _check(t in raw, t, None, "required table")
-  check_tables(raw, _TABLES, optional={"sweep.chunk_memory_mb", "controller.file"} | _SIM_OPTIONAL)
+  check_tables(raw, _TABLES, optional={"sweep.chunk_memory_mb", "controller.file",
+                                      "individuals.sd"} | _SIM_OPTIONAL)
   resolve_controller(raw, path)
   sim = raw.get("sim", {})
   for k in ("timestep_s", "muscle_substeps", "scan_unroll"):
     if k in sim:
       B.check(k, sim[k], f"sim.{k}", ConfigError)
+  if "sd" in raw.get("individuals", {}):
+    B.check("individual_sd", raw["individuals"]["sd"], "individuals.sd", ConfigError)
   B.check("chunk_memory_mb", raw["sweep"].get("chunk_memory_mb", 1024.0), "sweep.chunk_memory_mb",
           ConfigError)
   cfg = {"raw": raw, "text": text, "path": str(path)}
@@ -129,14 +140,22 @@ def load_config(path: str | Path) -> dict:
 
 def base_spec(cfg: dict) -> SP.RunSpec:
   """The run specification every cell starts from: the config's protocol (ratio 1 until an
-  axis sets it), ``[sim]``, ``[controller]`` and ``[fixed]``."""
+  axis sets it), ``[sim]`` (``x64 = true``: the float64 reference mode), ``[controller]``,
+  ``[fixed]`` and ``[individuals] sd`` (the parameter jitter of each seed)."""
   raw = cfg["raw"]
   sim = dict(raw.get("sim", {}))
   return SP.RunSpec(
       protocol=protocol_spec(raw["protocol"]),
-      model=SP.ModelSpec(timestep_s=sim.pop("timestep_s", None)),
+      model=SP.ModelSpec(timestep_s=sim.pop("timestep_s", None), x64=sim.pop("x64", False)),
       controller=SP.ControllerSpec(file=raw.get("controller", {}).get("file")),
-      sim=SP.SimSpec(**sim), fixed=tuple(raw.get("fixed", {}).items()))
+      sim=SP.SimSpec(**sim), fixed=tuple(raw.get("fixed", {}).items()),
+      individual_sd=float(raw.get("individuals", {}).get("sd", 0.0)))
+
+
+def precision(cfg: dict):
+  """The context every array of this sweep is made in: ``jax.enable_x64`` with ``[sim] x64``
+  (the float64 reference mode; ``plan`` and ``run`` enter it themselves)."""
+  return jax.enable_x64(bool(cfg["spec"].model.x64))
 
 
 def base_params(cfg: dict) -> P.Params:
@@ -150,14 +169,18 @@ def cells(cfg: dict) -> list[tuple]:
 
 
 def cell_params(cfg: dict, base: P.Params, idx: tuple) -> P.Params:
+  """Params of one cell: the axis values, then the seed's individual (initial phases; the
+  parameter jitter of ``[individuals] sd`` last, as ``spec.resolve`` does)."""
   p = base
+  seed = 0
   for (name, vals), i in zip(cfg["axes"].items(), idx):
     v = vals[i]
     if name == "seed":
+      seed = int(v)
       p = P.replace(p, "phase0", SP.seed_phase0(v))
     else:
       p = P.replace(p, name, v)
-  return p
+  return SP.apply_individual(p, seed, cfg["spec"].individual_sd)
 
 
 def cell_spec(spec: SP.RunSpec, values: dict) -> SP.RunSpec:
@@ -189,8 +212,14 @@ def simulation(cfg: dict) -> tuple[model.Hindlimb, R.SimConfig]:
   return r.hindlimb, r.sim
 
 
-def plan(cfg: dict) -> dict:
-  """Cells, chunk size (from the memory budget and the device count) and a memory estimate."""
+def plan(cfg: dict, chunk: int | None = None) -> dict:
+  """Cells, chunk size (from the memory budget and the device count, or ``chunk`` cells, a
+  multiple of the device count) and a memory estimate."""
+  with precision(cfg):
+    return _plan(cfg, chunk)
+
+
+def _plan(cfg: dict, chunk_size: int | None) -> dict:
   hl, cfg_sim = simulation(cfg)
   base = base_params(cfg)
   per_cell = 4 * _state_bytes(hl, cfg_sim, base)  # carry, its copy, params, outputs (estimate)
@@ -201,6 +230,10 @@ def plan(cfg: dict) -> dict:
   n_chunks = math.ceil(n_cells / largest)
   # equal chunks (the last one padded by at most n_dev - 1 + rounding), a multiple of n_dev
   chunk = math.ceil(math.ceil(n_cells / n_chunks) / n_dev) * n_dev
+  if chunk_size is not None:
+    _check(isinstance(chunk_size, int) and chunk_size >= 1 and chunk_size % n_dev == 0,
+           "chunk", chunk_size, f"must be a positive multiple of the {n_dev} device(s)")
+    chunk = chunk_size
   return {"n_cells": n_cells, "chunk": chunk, "n_chunks": math.ceil(n_cells / chunk),
           "bytes_per_cell": per_cell, "devices": n_dev, "hindlimb": hl, "base": base,
           "sim": cfg_sim, "steps": cfg_sim.n_steps(hl.timestep)}
@@ -302,8 +335,14 @@ def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int 
   ``process = (index, count)`` (default ``(jax.process_index(), jax.process_count())``, i.e.
   the ``jax.distributed`` job, or (0, 1)): this process takes chunks k with
   k % count == index. Processes share nothing but the output directory (a shared file system
-  past one host); whichever finishes last assembles the dataset.
+  past one host); whichever finishes last assembles the dataset. Runs inside
+  :func:`precision` (float64 with ``[sim] x64 = true``).
   """
+  with precision(cfg):
+    return _run(cfg, resume, progress, stop_after, process, pl)
+
+
+def _run(cfg, resume, progress, stop_after, process, pl) -> Path:
   from tqdm import tqdm
   t_start = time.time()
   index, count = process or (jax.process_index(), jax.process_count())
@@ -353,7 +392,8 @@ def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int 
       one = jax.tree.map(lambda x: x[c], rec)
       s = gait.recorder_strides(one, fast=int(np.asarray(plist[c].protocol.fast_side)))
       st = _status(bool(finite[c]), one, duration)
-      m = gait.split_metrics(s, 1, float(plist[c].protocol.t_split), float(plist[c].protocol.t_post))
+      m = gait.split_metrics(s, 1, float(plist[c].protocol.t_split), float(plist[c].protocol.t_post),
+                             e_max=float(plist[c].cerebellum.e_max))
       for name in METRICS:
         res[name].append(m[name] if st == 0 else np.nan)
       res["status"].append(st)

@@ -214,24 +214,144 @@ def strides_within(e: np.ndarray, tol: float = ADAPT_TOL_S, run: int = ADAPT_RUN
   return float("nan")
 
 
-def adaptation_tau(e: np.ndarray, min_strides: int = 8) -> float:
-  """Adaptation time constant (strides) of e_n = c + A exp(-n / tau), least squares.
+# Why a fit gives no time constant (the ``*_code`` metrics; ``TAU_CODES[code]``): 0 a time
+# constant; 1 fewer than ``min_strides`` finite strides; 2 the least-squares fit failed (or its
+# covariance is singular); 3 nothing decays (|A| or |e_0 - c| below TAU_MIN_AMPLITUDE_S); 4 a
+# parameter ended at a bound of the fit (tau at TAU_BOUNDS: a step, or no decay at all); 5 tau
+# longer than the fitted window (less than 63 % of the decay is seen, so tau is not measured);
+# 6 tau below one stride (a step between two strides: the strides cannot resolve a decay).
+TAU_CODES = ("ok", "too_few_strides", "fit_failed", "no_decay", "at_bound", "beyond_window",
+             "sub_stride")
+TAU_BOUNDS = (0.05, 1e4)      # strides, bounds of tau in both fits
+TAU_MIN_AMPLITUDE_S = 1e-3    # s, a decay smaller than this is "nothing decays"
+TAU_MIN_STRIDES = 8
+_AT_BOUND_REL = 0.01          # within 1 % of a bound counts as "at the bound"
 
-  NaN when there are too few strides, the fit fails, or nothing decays (|A| below 1 ms).
+
+def _tau_code(tau: float, amplitude: float, n: int, at_bound: bool) -> int:
+  if abs(amplitude) < TAU_MIN_AMPLITUDE_S:
+    return TAU_CODES.index("no_decay")
+  if at_bound or tau <= TAU_BOUNDS[0] * (1 + _AT_BOUND_REL) or tau >= TAU_BOUNDS[1] / (1 + _AT_BOUND_REL):
+    return TAU_CODES.index("at_bound")
+  if tau > n:
+    return TAU_CODES.index("beyond_window")
+  if tau < 1.0:
+    return TAU_CODES.index("sub_stride")
+  return 0
+
+
+def saturated_decay(n, c, d0, tau, e_max=math.inf):
+  """The response of the bounded learning rule: e_n = c + E asinh(sinh(d0 / E) exp(-n / tau)),
+  E = ``e_max`` (s), d0 = e_0 - c (s), tau (strides).
+
+  It solves de/dn = -(E / tau) tanh((e - c) / E), the continuous form of the teaching signal
+  e_max tanh(e_t / e_max) acting on a linear loop: while |e - c| >> E the error falls on a linear
+  ramp of slope E / tau, once |e - c| << E it decays exponentially with time constant tau. With
+  E = inf it is the exponential c + d0 exp(-n / tau).
   """
-  from scipy.optimize import curve_fit
+  n = np.asarray(n, float)
+  if not math.isfinite(e_max):
+    return c + d0 * np.exp(-n / tau)
+  return c + e_max * np.arcsinh(np.sinh(d0 / e_max) * np.exp(-n / tau))
+
+
+def _fit(model, n, e, p0, lo, hi):
+  """Least squares of ``model(n, *p)`` to e inside [lo, hi]: (p, covariance or None, ok)."""
+  from scipy.optimize import least_squares
+  try:
+    r = least_squares(lambda p: model(n, *p) - e, p0, bounds=(lo, hi), method="trf",
+                      x_scale="jac", max_nfev=5000)
+  except (ValueError, FloatingPointError):
+    return None, None, False
+  if not r.success or not np.all(np.isfinite(r.x)):
+    return None, None, False
+  dof = len(e) - len(p0)
+  cov = None
+  if dof > 0:
+    jtj = r.jac.T @ r.jac
+    if np.linalg.cond(jtj) < 1e12:
+      cov = np.linalg.inv(jtj) * (2 * r.cost / dof)
+  at_bound = bool(np.any(np.abs(np.asarray(r.active_mask)) > 0))
+  return r.x, (cov, at_bound), True
+
+
+def adaptation_fits(e: np.ndarray, e_max: float = math.inf,
+                    min_strides: int = TAU_MIN_STRIDES) -> dict:
+  """The two adaptation fits of an error series e_n (s, one per stride, n from 0):
+
+  - ``tau_adapt_strides``: e_n = c + A exp(-n / tau) (tau in ``TAU_BOUNDS``);
+  - ``tau_sat_strides``: the bounded rule's :func:`saturated_decay` with E = ``e_max`` (the
+    run's teaching-signal bound; inf: the same exponential), with ``tau_sat_ci_low`` /
+    ``_high``, a 95 % CI from the fit's covariance (t quantile, in log tau; it assumes
+    independent residuals, so it is too narrow when the strides zig-zag, see ``period2_*``).
+
+  A time constant is NaN unless its ``*_code`` (``TAU_CODES``) is 0: never a bound returned as
+  a value. The CI is NaN with the time constant, or when the covariance is singular.
+  """
+  from scipy import stats
+  nan = float("nan")
+  out = {"tau_adapt_strides": nan, "tau_adapt_code": float(TAU_CODES.index("too_few_strides")),
+         "tau_sat_strides": nan, "tau_sat_ci_low": nan, "tau_sat_ci_high": nan,
+         "tau_sat_code": float(TAU_CODES.index("too_few_strides"))}
   e = np.asarray(e, float)
   e = e[np.isfinite(e)]
   if len(e) < min_strides:
-    return float("nan")
+    return out
   n = np.arange(len(e), dtype=float)
-  model = lambda n, c, a, tau: c + a * np.exp(-n / tau)
-  try:
-    (c, a, tau), _ = curve_fit(model, n, e, p0=(e[-1], e[0] - e[-1], max(1.0, len(e) / 5)),
-                               bounds=([-1.0, -1.0, 0.05], [1.0, 1.0, 1e4]), maxfev=5000)
-  except (RuntimeError, ValueError):
+  lu = np.log(TAU_BOUNDS)
+  u0 = math.log(max(1.0, len(e) / 5))
+  # exponential: (c, A, log tau)
+  exp_model = lambda n, c, a, u: c + a * np.exp(-n / np.exp(u))
+  p, info, ok = _fit(exp_model, n, e, (e[-1], e[0] - e[-1], u0), (-1.0, -1.0, lu[0]),
+                     (1.0, 1.0, lu[1]))
+  if not ok:
+    out["tau_adapt_code"] = float(TAU_CODES.index("fit_failed"))
+  else:
+    tau = math.exp(p[2])
+    code = _tau_code(tau, p[1], len(e), info[1])
+    out["tau_adapt_code"] = float(code)
+    out["tau_adapt_strides"] = tau if code == 0 else nan
+  # the saturated rule: (c, d0, log tau)
+  sat = lambda n, c, d0, u: saturated_decay(n, c, d0, np.exp(u), e_max)
+  p, info, ok = _fit(sat, n, e, (e[-1], e[0] - e[-1], u0), (-1.0, -1.0, lu[0]), (1.0, 1.0, lu[1]))
+  if not ok:
+    out["tau_sat_code"] = float(TAU_CODES.index("fit_failed"))
+    return out
+  tau = math.exp(p[2])
+  code = _tau_code(tau, p[1], len(e), info[1])
+  if code == 0 and info[0] is None:
+    code = TAU_CODES.index("fit_failed")
+  out["tau_sat_code"] = float(code)
+  if code == 0:
+    se = math.sqrt(max(info[0][2, 2], 0.0))
+    q = stats.t.ppf(0.975, len(e) - 3)
+    out.update(tau_sat_strides=tau, tau_sat_ci_low=math.exp(p[2] - q * se),
+               tau_sat_ci_high=math.exp(p[2] + q * se))
+  return out
+
+
+def adaptation_tau(e: np.ndarray, min_strides: int = TAU_MIN_STRIDES) -> float:
+  """Adaptation time constant (strides) of e_n = c + A exp(-n / tau), least squares; NaN
+  unless the fit gives one (:func:`adaptation_fits`, ``tau_adapt_code``)."""
+  return adaptation_fits(e, min_strides=min_strides)["tau_adapt_strides"]
+
+
+PERIOD2_R1 = -0.5   # lag-1 autocorrelation of the stride-by-stride DS below which a period is period-2
+PERIOD2_MIN_STRIDES = 8
+
+
+def lag1_autocorrelation(x: np.ndarray, min_strides: int = PERIOD2_MIN_STRIDES) -> float:
+  """sum (x_k - m)(x_k+1 - m) / sum (x_k - m)^2 over the finite values in order (NaN with
+  fewer than ``min_strides`` or no variance). A stride-to-stride zig-zag gives about -1."""
+  x = np.asarray(x, float)
+  x = x[np.isfinite(x)]
+  if len(x) < min_strides:
     return float("nan")
-  return float(tau) if abs(a) >= 1e-3 else float("nan")
+  d = x - x.mean()
+  den = float(np.sum(d * d))
+  if den <= 1e-18 * len(x):  # constant (to rounding)
+    return float("nan")
+  return float(np.sum(d[:-1] * d[1:]) / den)
 
 
 def stride_period(t_td: np.ndarray, t_lo: np.ndarray, t_split: float, t_post: float) -> np.ndarray:
@@ -246,28 +366,51 @@ def stride_period(t_td: np.ndarray, t_lo: np.ndarray, t_split: float, t_post: fl
   return np.where(ok, p_td, -1)
 
 
-def split_metrics(strides: dict, fast: int, t_split: float, t_post: float) -> dict:
+PERIODS = ("baseline", "split", "post")  # stride_period indices 0, 1, 2
+
+
+def split_metrics(strides: dict, fast: int, t_split: float, t_post: float,
+                  e_max: float = math.inf) -> dict:
   """Per-run summary from the fast leg's strides (e_t recorded with each fast-leg stride).
 
   Strides are assigned to periods by :func:`stride_period`. Windows (fixed up front): early =
   first 5 strides of a period, late = last 10 strides. ``strides_to_adapt``: split strides
   until |e_t| <= 2 ms for 5 consecutive strides; ``strides_to_deadapt``: the same in post;
-  ``aftereffect_s``: mean e_t of early post.
+  ``aftereffect_s``: mean e_t of early post. Fits of the split e_t (:func:`adaptation_fits`,
+  E = ``e_max``, the run's teaching-signal bound). Period-2 per period: ``ds_lag1_<period>`` is
+  the lower of the two limbs' :func:`lag1_autocorrelation` of their DS (each limb's strides of
+  that period), ``period2_<period>`` 1 if it is below ``PERIOD2_R1``, else 0 (NaN if
+  undefined). ``late_split_stance_<limb>_s``: mean stance time of the limb's last 10 split
+  strides (slow = the other leg than ``fast``).
   """
   per = stride_period(strides["t_touchdown"][fast], strides["t_liftoff"][fast], t_split, t_post)
   e = strides["e_t"][fast]
   ok = np.isfinite(e)
   base, split, post = (e[ok & (per == k)] for k in (0, 1, 2))
   mean = lambda x: float(np.mean(x)) if len(x) else float("nan")
-  return {
+  out = {
       "baseline_asym_s": mean(base[-LATE_STRIDES:]),
       "early_split_asym_s": mean(split[:EARLY_STRIDES]),
       "late_split_asym_s": mean(split[-LATE_STRIDES:]),
       "strides_to_adapt": strides_within(split),
-      "tau_adapt_strides": adaptation_tau(split),
       "aftereffect_s": mean(post[:EARLY_STRIDES]),
       "late_post_asym_s": mean(post[-LATE_STRIDES:]),
       "strides_to_deadapt": strides_within(post),
       "n_split_strides": int(len(split)),
       "n_post_strides": int(len(post)),
   }
+  out.update(adaptation_fits(split, e_max=e_max))
+  legs = {"slow": 1 - fast, "fast": fast}
+  leg_per = {j: stride_period(strides["t_touchdown"][j], strides["t_liftoff"][j], t_split, t_post)
+             for j in legs.values()}
+  for k, name in enumerate(PERIODS):
+    r1 = [lag1_autocorrelation(strides["double_support"][j][leg_per[j] == k])
+          for j in legs.values()]
+    r1 = [r for r in r1 if np.isfinite(r)]
+    low = min(r1) if r1 else float("nan")
+    out[f"ds_lag1_{name}"] = low
+    out[f"period2_{name}"] = float(low < PERIOD2_R1) if np.isfinite(low) else float("nan")
+  for limb, j in legs.items():
+    st = strides["stance_time"][j][(leg_per[j] == 1) & np.isfinite(strides["stance_time"][j])]
+    out[f"late_split_stance_{limb}_s"] = mean(st[-LATE_STRIDES:])
+  return out

@@ -12,6 +12,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from mjx_mouse.analysis import stats  # noqa: E402
+
 LEG_NAMES = ("left", "right")
 # The one colour map of every figure and of the video overlay (mjx_mouse.render): limbs by their
 # role on the split belt (slow / fast), legs by side (left / right, as the toes in
@@ -92,19 +94,48 @@ def _save(fig, stem: Path) -> Path:
   return png
 
 
+def conditions(result: dict) -> list[tuple[dict, list[dict]]]:
+  """The runs of an experiment result grouped by condition (ratio, cerebellum), in order:
+  [(label of the first run, [strides of each seed])]."""
+  groups: dict = {}
+  for lab, st in zip(result["labels"], result["strides"]):
+    key = (lab["ratio"], lab["cerebellum"])
+    groups.setdefault(key, (lab, []))[1].append(st)
+  return list(groups.values())
+
+
+def _mean_band(ax, strides: list[dict], key: str, limb: int, scale: float, time: str, color,
+               label: str, **style):
+  """Mean over seeds of one limb's per-stride ``key`` (strides aligned per period,
+  ``stats.align_periods``) with its 95 % bootstrap CI band; one seed: the line alone."""
+  t, rows = stats.align_periods([s[key][limb] for s in strides],
+                                [s["period"][limb] for s in strides],
+                                [s[time][limb] for s in strides])
+  mean, lo, hi = stats.band(scale * rows)
+  n = len(strides)
+  ax.plot(t, mean, color=color, label=label + (f" (mean of {n})" if n > 1 else ""), **style)
+  if n > 1:
+    ax.fill_between(t, lo, hi, color=color, alpha=0.2, lw=0)
+
+
+def _band_note(result: dict) -> str:
+  n = len({lab.get("seed", 0) for lab in result["labels"]})
+  return (f"; mean over {n} seeds, band: 95 % bootstrap CI" if n > 1 else "")
+
+
 def plot_learning(result: dict, out: Path) -> Path:
-  """e_t and y_fast over time (fast-limb liftoffs), every ratio, split shaded."""
+  """e_t and y_fast per fast-limb stride (at its liftoff time), every ratio, split shaded:
+  the mean over seeds with a 95 % CI band."""
   pr = result["config"]["protocol"]
   fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
   ratios = [lab["ratio"] for lab in result["labels"]]
-  for lab, s in zip(result["labels"], result["strides"]):
-    t = s["t_liftoff"][1]
+  for lab, strides in conditions(result):
     color = ratio_color(lab["ratio"], ratios)
     style = CEREBELLUM_STYLE[lab["cerebellum"]]
     name = f"{lab['ratio']:g}x, cerebellum {'on' if lab['cerebellum'] else 'off'}"
-    axes[0].plot(t, 1000 * s["e_t"][1], color=color, label=name, **style)
+    _mean_band(axes[0], strides, "e_t", 1, 1000, "t_liftoff", color, name, **style)
     if lab["cerebellum"]:
-      axes[1].plot(t, s["y"][1], color=color, label=name, **style)
+      _mean_band(axes[1], strides, "y", 1, 1, "t_liftoff", color, name, **style)
   for ax in axes:
     _shade_split(ax, pr["t_split_s"], pr["t_post_s"])
   axes[0].axhline(0, color="k", lw=0.5)
@@ -112,26 +143,28 @@ def plot_learning(result: dict, out: Path) -> Path:
   axes[1].set_ylabel("y_fast (rad)")
   axes[1].set_xlabel("time (s)")
   axes[0].legend(fontsize=7, ncol=2)
-  fig.suptitle("Cerebellar error and output (split period shaded)")
+  fig.suptitle("Cerebellar error and output (split period shaded" + _band_note(result) + ")",
+               fontsize=10)
   return _save(fig, out / "learning")
 
 
 def plot_gait_parameters(result: dict, out: Path, ratio: float = 1.5) -> Path:
-  """Step length, step time, stance length, stance time, DS per stride; without | with."""
+  """Step length, step time, stance length, stance time, DS per stride; without | with;
+  the mean over seeds with a 95 % CI band."""
   pr = result["config"]["protocol"]
   rows = [("step_length", 1000, "step length (mm)"), ("step_time", 1000, "step time (ms)"),
           ("stance_length", 1000, "stance length (mm)"), ("stance_time", 1000, "stance time (ms)"),
           ("double_support", 1000, "double support (ms)")]
   fig, axes = plt.subplots(len(rows), 2, figsize=(11, 12), sharex=True, sharey="row")
-  for lab, s in zip(result["labels"], result["strides"]):
+  for lab, strides in conditions(result):
     if abs(lab["ratio"] - ratio) > 1e-6:
       continue
     col = int(lab["cerebellum"])
     for r, (key, scale, label) in enumerate(rows):
       ax = axes[r, col]
       for j, limb in enumerate(("slow", "fast")):
-        ax.plot(s["t_touchdown"][j], scale * s[key][j], ".-", ms=3, lw=0.8,
-                color=LIMB_COLORS[limb], label=limb)
+        _mean_band(ax, strides, key, j, scale, "t_touchdown", LIMB_COLORS[limb], limb,
+                   marker=".", ms=3, lw=0.8)
       _shade_split(ax, pr["t_split_s"], pr["t_post_s"])
       ax.set_ylabel(label)
   axes[0, 0].set_title(f"{ratio:g}x without cerebellum")
@@ -139,28 +172,34 @@ def plot_gait_parameters(result: dict, out: Path, ratio: float = 1.5) -> Path:
   axes[0, 0].legend(fontsize=8)
   for ax in axes[-1]:
     ax.set_xlabel("time of touchdown (s)")
+  if _band_note(result):
+    fig.suptitle(_band_note(result)[2:], fontsize=9)
   return _save(fig, out / f"gait_parameters_{ratio:g}x")
 
 
 def plot_double_support(result: dict, out: Path, ratios=(1.7, 2.0)) -> Path:
-  """Double-support time per stride of both limbs at the given ratios, without | with."""
+  """Double-support time per stride of both limbs at the given ratios, without | with; the
+  mean over seeds with a 95 % CI band."""
   pr = result["config"]["protocol"]
   fig, axes = plt.subplots(len(ratios), 2, figsize=(11, 3.2 * len(ratios)), sharex=True,
                            sharey=True, squeeze=False)
-  for lab, s in zip(result["labels"], result["strides"]):
+  for lab, strides in conditions(result):
     if not any(abs(lab["ratio"] - q) < 1e-6 for q in ratios):
       continue
     r = [abs(lab["ratio"] - q) < 1e-6 for q in ratios].index(True)
     ax = axes[r, int(lab["cerebellum"])]
     for j, limb in enumerate(("slow", "fast")):
-      ax.plot(s["t_touchdown"][j], 1000 * s["double_support"][j], ".-", ms=3, lw=0.8,
-              color=LIMB_COLORS[limb], label=f"{limb} (DS_{limb[0]})")
+      _mean_band(ax, strides, "double_support", j, 1000, "t_touchdown", LIMB_COLORS[limb],
+                 f"{limb} (DS_{limb[0]})", marker=".", ms=3, lw=0.8)
     _shade_split(ax, pr["t_split_s"], pr["t_post_s"])
-    ax.set_title(f"{lab['ratio']:g}x {'with' if lab['cerebellum'] else 'without'} cerebellum")
+    ax.set_title(f"{lab['ratio']:g}x {'with' if lab['cerebellum'] else 'without'} cerebellum",
+                 fontsize=9)
     ax.set_ylabel("double support (ms)")
   axes[0, 0].legend(fontsize=8)
   for ax in axes[-1]:
     ax.set_xlabel("time of touchdown (s)")
+  if _band_note(result):
+    fig.suptitle(_band_note(result)[2:], fontsize=9)
   return _save(fig, out / "double_support")
 
 
@@ -184,6 +223,9 @@ METRIC_LABELS = {
     "aftereffect_s": "after-effect e_t, early post (ms)",
     "baseline_asym_s": "baseline asymmetry e_t (ms)",
     "late_post_asym_s": "late post asymmetry e_t (ms)",
+    "tau_sat_strides": "time constant of the bounded-rule model (strides)",
+    "period2_split": "period-2 gait in split (fraction of seeds)",
+    "ds_lag1_split": "lag-1 autocorrelation of DS in split (-)",
 }
 
 

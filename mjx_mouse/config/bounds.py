@@ -122,6 +122,11 @@ BOUNDS: dict[str, Bound] = {
                           hi_open=True),
     "seed": Bound(0, 2**32 - 1, "", "random seed: [tune] seed, the sweep axis seed",
                   integer=True),
+    "seeds": Bound(1, 65536, "", "individuals (seeds) per condition: experiment --seeds, "
+                   "[runs] seeds", integer=True),
+    "individual_sd": Bound(0, 0.2, "", "relative SD of an individual's parameter jitter "
+                           "(cpg.omega, cpg.onset, muscle.f_max scaled by N(1, sd)): "
+                           "[individuals] sd of experiment and sweep configs"),
     "learning_rate": Bound(0, INF, "", "[tune] learning_rate", lo_open=True, hi_open=True),
     "clip_norm": Bound(0, INF, "", "global gradient-norm clip: [tune] clip_norm",
                        lo_open=True, hi_open=True),

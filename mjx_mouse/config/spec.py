@@ -29,6 +29,11 @@ from mjx_mouse.paths import MODELS_DIR
 FAST_SIDES = ("left", "right")
 BACKENDS = ("jax",)
 SEED_PHASE_SD = 0.3  # rad, SD of the initial-phase jitter of a seed ("an individual")
+# Parameters an individual's optional jitter scales (``RunSpec.individual_sd``): each element by
+# its own factor N(1, individual_sd), drawn in this order from the seed's own stream
+# (models/individuals.toml and docs/parameters.md: values and their source).
+INDIVIDUAL_PARAMS = ("cpg.omega", "cpg.onset", "muscle.f_max")
+INDIVIDUAL_STREAM = 0x1D  # second entropy word of the jitter stream (the phases use the seed alone)
 
 
 def _fail(key: str, value, allowed: str):
@@ -200,8 +205,10 @@ class SimSpec:
 
 @dataclasses.dataclass(frozen=True)
 class RunSpec:
-  """One simulation. ``fixed`` are dotted-parameter overrides applied last (``P.leaf_names``);
-  ``seed`` > 0 jitters the initial CPG phases (an individual), 0 keeps [0, pi]."""
+  """One simulation. ``fixed`` are dotted-parameter overrides (``P.leaf_names``); ``seed`` > 0
+  is an individual: its initial CPG phases are jittered (0 keeps [0, pi]) and, with
+  ``individual_sd`` > 0, every element of :data:`INDIVIDUAL_PARAMS` is scaled by its own
+  factor N(1, individual_sd) (after ``fixed``; seed 0: none)."""
   protocol: ProtocolSpec = ProtocolSpec()
   model: ModelSpec = ModelSpec()
   controller: ControllerSpec = ControllerSpec()
@@ -209,6 +216,7 @@ class RunSpec:
   sim: SimSpec = SimSpec()
   fixed: tuple[tuple[str, Any], ...] = ()
   seed: int = 0
+  individual_sd: float = 0.0  # relative SD of the individual's parameter jitter (0: phases only)
 
   def __post_init__(self):
     for name, typ in (("protocol", ProtocolSpec), ("model", ModelSpec),
@@ -217,6 +225,7 @@ class RunSpec:
       if not isinstance(getattr(self, name), typ):
         _fail(name, getattr(self, name), f"must be a {typ.__name__}")
     _bound("seed", "seed", self.seed)
+    _bound("individual_sd", "individual_sd", self.individual_sd)
     object.__setattr__(self, "fixed", tuple((str(k), _frozen(v)) for k, v in dict(self.fixed).items()))
 
   def replace(self, **parts) -> "RunSpec":
@@ -255,7 +264,8 @@ class RunSpec:
       if bad:
         _fail(f"{name}.{bad[0]}", got[bad[0]], f"unknown key; allowed: {sorted(known)}")
       kw[name] = typ(**got)
-    return cls(**kw, fixed=tuple(d.get("fixed", {}).items()), seed=d.get("seed", 0))
+    return cls(**kw, fixed=tuple(d.get("fixed", {}).items()), seed=d.get("seed", 0),
+               individual_sd=d.get("individual_sd", 0.0))
 
   def files(self) -> list[Path]:
     """The files this spec reads (model, controller, muscles), resolved."""
@@ -293,6 +303,30 @@ def seed_phase0(seed: int) -> np.ndarray:
   return np.array([0.0, math.pi]) + jitter
 
 
+def individual_factors(seed: int, sd: float, shapes: dict[str, tuple]) -> dict[str, np.ndarray]:
+  """Scale factors of individual ``seed``: for each name of :data:`INDIVIDUAL_PARAMS` (in that
+  order) one N(1, sd) factor per element of its shape in ``shapes`` (the default model: omega
+  (), onset (4,), f_max (8,)), drawn from ``numpy.random.default_rng([seed, INDIVIDUAL_STREAM])``,
+  so a seed is the same individual in every run, batch and machine. Seed 0 or sd 0: all ones."""
+  if not seed or not sd:
+    return {n: np.ones(shapes[n]) for n in INDIVIDUAL_PARAMS}
+  rng = np.random.default_rng([int(seed), INDIVIDUAL_STREAM])
+  return {n: 1.0 + sd * rng.standard_normal(shapes[n]) for n in INDIVIDUAL_PARAMS}
+
+
+def apply_individual(params, seed: int, sd: float):
+  """``params`` with the parameter jitter of individual ``seed`` (:func:`individual_factors`)
+  applied to their current values; unchanged for seed 0 or sd 0. The phases are not touched
+  (:func:`seed_phase0`)."""
+  if not seed or not sd:
+    return params
+  from mjx_mouse.core import params as P
+  shapes = {n: np.shape(P.get(params, n)) for n in INDIVIDUAL_PARAMS}
+  for name, f in individual_factors(seed, sd, shapes).items():
+    params = P.replace(params, name, np.asarray(P.get(params, name), np.float64) * f)
+  return params
+
+
 class Resolved(NamedTuple):
   """What the core runs: ``jax.jit(partial(rollout.rollout, hindlimb, sim))(params)``."""
   hindlimb: Any   # core.model.Hindlimb
@@ -314,7 +348,8 @@ def resolve(spec: RunSpec) -> Resolved:
 
   Order: the controller and muscle files, the controller's ``[sim]`` table with the spec's
   ``sim`` overrides, the protocol, the learning rule, the reset switch, the seed's initial
-  phases, then ``fixed`` (dotted names); float64 with ``model.x64``. Raises ConfigError naming
+  phases, then ``fixed`` (dotted names), then the individual's parameter jitter
+  (``individual_sd``); float64 with ``model.x64``. Raises ConfigError naming
   the field for anything the files or the overrides refuse.
   """
   import jax.numpy as jnp
@@ -355,6 +390,7 @@ def resolve(spec: RunSpec) -> Resolved:
       params = P.replace(params, name, _plain(value))
     except (KeyError, ValueError) as e:
       raise ConfigError(f"fixed.{name} = {_plain(value)!r}: {e.args[0]}") from None
+  params = apply_individual(params, spec.seed, spec.individual_sd)
   if spec.model.x64:
     params = P.cast(params, jnp.float64)
   return Resolved(hl, sim, params, spec)
