@@ -78,8 +78,11 @@ def main(argv=None) -> int:
   if (a / "summary.csv").is_file() or (a / "strides.csv").is_file():
     rows.append(("summary.csv", *compare_csv(a / "summary.csv", b / "summary.csv",
                                              ["ratio", "cerebellum"])))
+    if (a / "runs.csv").is_file() or (b / "runs.csv").is_file():  # seed ensembles (issue 14)
+      rows.append(("runs.csv", *compare_csv(a / "runs.csv", b / "runs.csv",
+                                            ["ratio", "cerebellum", "seed"])))
     rows.append(("strides.csv", *compare_csv(a / "strides.csv", b / "strides.csv",
-                                             ["ratio", "cerebellum", "limb", "stride"])))
+                                             ["ratio", "cerebellum", "seed", "limb", "stride"])))
   else:
     rows += compare_dataset(a, b)
   for name, n, bad, worst in rows:

@@ -134,10 +134,42 @@ def run_experiment(cfg: dict, out: str | Path | None = None, progress=print) -> 
   progress(f"{pl['n_cells']} runs ({pl['n_cells'] // n_seeds} conditions x {n_seeds} seeds) x "
            f"{cfg['protocol']['duration_s']:g} s in {pl['n_chunks']} batch(es) ({pl['steps']} "
            "steps each)")
+  import time
+  t0, load0 = time.time(), _load_average()
   path = S.run(scfg, progress=False, pl=pl)
   result = from_dataset(S.load(path), cfg)
+  result["machine"] = machine_info(total_wall_s=round(time.time() - t0, 1), load_start=load0)
   progress(f"done in {result['wall_s']:.1f} s")
   return result
+
+
+def _load_average() -> float:
+  import os
+  try:
+    return round(os.getloadavg()[0], 2)
+  except OSError:
+    return float("nan")
+
+
+def machine_info(**extra) -> dict:
+  """Where a result was computed: host, CPUs (count, model), platform, Python, JAX backend and
+  version, the 1-minute load average (a shared machine runs slower), plus ``extra``."""
+  import os
+  import platform
+
+  import jax
+  model = ""
+  try:
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+      if line.startswith("model name"):
+        model = line.split(":", 1)[1].strip()
+        break
+  except OSError:
+    pass
+  return {"host": platform.node(), "cpus": os.cpu_count(), "cpu_model": model or platform.processor(),
+          "platform": platform.platform(), "python": platform.python_version(),
+          "backend": jax.default_backend(), "jax_version": jax.__version__,
+          "load_end": _load_average(), **extra}
 
 
 KEYS = ("ratio", "cerebellum")        # one summary row per condition
@@ -231,7 +263,7 @@ def write_results(result: dict, out: Path) -> dict[str, Path]:
   paths.update(C.write(tests, out))
   paths["run"].write_text(json.dumps(
       {"config": result["config"], "device": result["device"], "wall_s": result["wall_s"],
-       "git_commit": result.get("git_commit", ""), "seeds": result.get("seeds", [0]),
+       "machine": result.get("machine", {}), "git_commit": result.get("git_commit", ""), "seeds": result.get("seeds", [0]),
        "summary": result["summary"], "runs": result["runs"], "claims": tests},
       indent=1, default=str))
   _write_rows(paths["summary"], result["summary"], KEYS)
@@ -292,7 +324,7 @@ def load_results(out: str | Path) -> dict:
   return {"labels": labels, "strides": strides, "runs": runs, "summary": run["summary"],
           "claims": run.get("claims", []), "seeds": run.get("seeds", [0]),
           "wall_s": run.get("wall_s"), "config": run["config"], "device": run.get("device"),
-          "git_commit": run.get("git_commit", "")}
+          "machine": run.get("machine", {}), "git_commit": run.get("git_commit", "")}
 
 
 def format_summary(rows: list[dict]) -> str:

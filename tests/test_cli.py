@@ -120,6 +120,14 @@ def _cases():
   add("experiment", "range", lambda f: ["experiment", "--config",
       f.paper("ratio = [1.5, 1.7, 2.0]", "ratio = [1.5, 20.0]")],
       "runs.ratio = 20.0: must be >= 1 and <= 10")
+  add("experiment", "seeds-zero", lambda f: ["experiment", "--seeds", "0"],
+      "--seeds = 0: must be an integer >= 1 and <= 65536")
+  add("experiment", "seeds-config", lambda f: ["experiment", "--config",
+      f.paper("cerebellum = [false, true]", "cerebellum = [false, true]\nseeds = 2.5")],
+      "runs.seeds = 2.5: must be an int")
+  add("experiment", "individual-sd", lambda f: ["experiment", "--config",
+      f.paper("[cerebellum]", "[individuals]\nsd = 0.5\n[cerebellum]")],
+      "individuals.sd = 0.5: must be >= 0 and <= 0.2")
   add("experiment", "file-in-way", lambda f: ["experiment", "--out", str(f.blocked)], "--out = '")
   add("experiment", "read-only", lambda f: ["experiment", "--out", str(f.readonly)],
       "not writable")

@@ -42,6 +42,9 @@ def test_paper_config_is_valid():
     ("y_max = 1.0", "y_max = 1.0\nbeta = 2", "cerebellum.beta = 2: unknown key"),
     ("signed_ds = true", "signed_ds = 1", "cerebellum.signed_ds = 1: must be a bool"),
     ("e_max = 0.01", "e_max = -0.01", "cerebellum.e_max = -0.01: must be > 0 s"),
+    ("cerebellum = [false, true]", "cerebellum = [false, true]\nseeds = 0", "runs.seeds = 0: must be an integer >= 1"),
+    ("[cerebellum]", "[individuals]\nsd = -0.1\n[cerebellum]", "individuals.sd = -0.1: must be >= 0"),
+    ("[cerebellum]", "[sim]\nx64 = \"yes\"\n[cerebellum]", "sim.x64 = 'yes': must be a bool"),
 ])
 def test_bad_config_is_refused(tmp_path, old, new, needle):
   path = _write(tmp_path, _paper_with(**{old: new}))
@@ -80,6 +83,7 @@ def short_experiment(tmp_path_factory):
                         "ratio = [1.5, 1.7, 2.0]": "ratio = [1.5, 2.0]"})
   path = _write(tmp_path_factory.mktemp("cfg"), text)
   cfg = X.load_config(path)
+  cfg["runs"]["seeds"] = 2  # two individuals (the default is 8)
   res = X.run_experiment(cfg, progress=lambda *a: None)
   out = tmp_path_factory.mktemp("exp")
   X.write_results(res, out)
@@ -88,21 +92,67 @@ def short_experiment(tmp_path_factory):
 
 def test_short_experiment_shapes_and_signs(short_experiment):
   res, out = short_experiment
-  rows = {(r["ratio"], r["cerebellum"]): r for r in res["summary"]}
-  assert all(r["status"] == "ok" for r in rows.values())
+  assert res["seeds"] == [1, 2] and len(res["runs"]) == 8 and len(res["summary"]) == 4
+  runs = {(r["ratio"], r["cerebellum"], r["seed"]): r for r in res["runs"]}
+  assert all(r["status"] == "ok" for r in runs.values())
   for q in (1.5, 2.0):
-    off, on = rows[(q, False)], rows[(q, True)]
-    assert off["early_split_asym_s"] > 0.005          # the split creates a DS asymmetry
-    assert abs(off["baseline_asym_s"]) < 0.002        # none on tied belts
-    assert abs(on["late_split_asym_s"]) < abs(on["early_split_asym_s"])  # learning reduces it
-    assert on["aftereffect_s"] < 0                     # opposite sign after the split
+    for seed in (1, 2):
+      off, on = runs[(q, False, seed)], runs[(q, True, seed)]
+      assert off["early_split_asym_s"] > 0.005          # the split creates a DS asymmetry
+      assert abs(off["baseline_asym_s"]) < 0.002        # none on tied belts
+      assert abs(on["late_split_asym_s"]) < abs(on["early_split_asym_s"])  # learning reduces it
+      assert on["aftereffect_s"] < 0                     # opposite sign after the split
+  # two seeds are two individuals: their runs differ
+  assert runs[(1.5, True, 1)]["early_split_asym_s"] != runs[(1.5, True, 2)]["early_split_asym_s"]
   # y is mirror-symmetric and grows for the fast leg
-  s = res["strides"][1]
+  s = res["strides"][[lab["cerebellum"] for lab in res["labels"]].index(True)]
   assert np.nanmax(s["y"][1]) > 0.05
   lines = (out / "summary.csv").read_text().splitlines()
-  assert lines[0].startswith("ratio,cerebellum,early_split_asym_s,late_split_asym_s,strides_to_adapt,aftereffect_s,strides_to_deadapt")
-  assert len(lines) == 5
-  assert (out / "strides.csv").stat().st_size > 1000
+  head = lines[0].split(",")
+  assert head[:4] == ["ratio", "cerebellum", "n_seeds", "n_ok"]
+  for m in ("strides_to_adapt", "early_split_asym_s", "aftereffect_s", "tau_sat_strides",
+            "period2_split"):
+    for st in ("mean", "sd", "ci_low", "ci_high", "n"):
+      assert f"{m}_{st}" in head
+  assert "tau_sat_code_mean" not in head and len(lines) == 5
+  assert (out / "strides.csv").read_text().splitlines()[0].startswith("ratio,cerebellum,seed,limb")
+  assert len((out / "runs.csv").read_text().splitlines()) == 9
+
+
+def test_summary_is_the_statistics_of_the_runs(short_experiment):
+  """Every summary column is what stats.describe gives for the ok runs of that condition."""
+  from mjx_mouse.analysis import stats
+  res, out = short_experiment
+  for row in res["summary"]:
+    runs = [r for r in res["runs"] if (r["ratio"], r["cerebellum"]) == (row["ratio"], row["cerebellum"])]
+    assert row["n_seeds"] == len(runs) == 2 and row["n_ok"] == 2
+    for m in ("early_split_asym_s", "late_split_asym_s", "aftereffect_s", "strides_to_adapt"):
+      d = stats.describe([r[m] for r in runs])
+      for st in stats.STATS:
+        got, want = row[f"{m}_{st}"], d[st]
+        assert (got == want) or (np.isnan(got) and np.isnan(want)), (m, st, got, want)
+
+
+def test_claims_and_the_shared_check_read_the_files(short_experiment):
+  import json
+  import subprocess
+  import sys
+  res, out = short_experiment
+  tests = json.loads((out / "claims.json").read_text())["tests"]
+  names = {t["claim"] for t in tests}
+  assert {"constant_without_cerebellum", "falls_with_cerebellum", "aftereffect_opposite",
+          "fast_stance_changes_less", "adapt_grows_with_ratio", "period2"} <= names
+  for t in tests:
+    if t["claim"] == "aftereffect_opposite":  # shown by every seed above
+      assert t["n"] == 2 and t["estimate"] < 0 and t["p_value"] == pytest.approx(0.25)
+  check = Path("/work/shared/checks/experiment_summary.py")
+  if check.is_file():  # reads NAME_mean; 1.7x is missing from this short config
+    r = subprocess.run([sys.executable, str(check), str(out / "summary.csv")], capture_output=True,
+                       text=True)
+    assert "1.5x: without" in r.stdout and "1.7x: missing" in r.stdout, r.stdout + r.stderr
+  back = X.load_results(out)
+  assert back["runs"] == json.loads(json.dumps(res["runs"], default=str))
+  assert [lab["seed"] for lab in back["labels"]] == [lab["seed"] for lab in res["labels"]]
 
 
 def test_online_ds_matches_appendix_a(short_experiment):
@@ -120,3 +170,22 @@ def test_online_ds_matches_appendix_a(short_experiment):
     np.testing.assert_allclose(online[ok], want, atol=2.6e-4)  # one step
     if signed:
       assert (ds[ok] < 0).any()  # the split really produces airborne gaps
+
+
+def test_docs_are_generated_from_the_files(short_experiment, tmp_path):
+  import csv
+  import importlib.util
+  res, out = short_experiment
+  spec = importlib.util.spec_from_file_location("generate", Path(__file__).parents[1] / "docs" / "generate.py")
+  gen = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(gen)
+  page = tmp_path / "results.md"
+  assert gen.main([str(out), "--out", str(page)]) == 0
+  text = page.read_text()
+  row = next(r for r in csv.DictReader(open(out / "summary.csv")) if r["cerebellum"] == "True")
+  assert gen.ci(row, "aftereffect_s", 1000) in text  # the file's numbers, as written there
+  assert "commit `" in text and res["machine"]["host"] in text and "Run time" in text
+  import json
+  for t in json.loads((out / "claims.json").read_text())["tests"]:
+    if t["claim"] != "period2":
+      assert f"| `{t['claim']}` | {t['ratio']} |" in text and f"| {gen.g(t['p_value'])} |" in text

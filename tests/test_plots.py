@@ -15,7 +15,7 @@ from mjx_mouse.analysis import gait, plots
 T_SPLIT, T_POST = 2.0, 5.0
 
 
-def _result():
+def _result(n_seeds=1):
   cfg = {"protocol": {"base_speed_m_per_min": 6.0, "t_split_s": T_SPLIT, "t_post_s": T_POST,
                       "duration_s": 7.0, "fast_side": "right"},
          "runs": {"ratio": [1.5, 1.7, 2.0], "cerebellum": [False, True]},
@@ -24,19 +24,20 @@ def _result():
   labels, strides, rows = [], [], []
   for q in cfg["runs"]["ratio"]:
     for on in cfg["runs"]["cerebellum"]:
-      k = 40
-      td = np.stack([np.arange(k) * 0.17, np.arange(k) * 0.17 + 0.08])
-      s = {n: 0.01 * rng.random((2, k)) for n in gait.STRIDE_FIELDS}
-      s["t_touchdown"], s["t_liftoff"] = td, td + 0.09
-      s["t_touchdown"][:, -3:] = np.nan  # unused buffer entries
-      s["period"] = np.stack([X.period_labels(s["t_touchdown"][j], s["t_liftoff"][j], T_SPLIT,
-                                              T_POST) for j in range(2)])
-      labels.append({"ratio": q, "cerebellum": on, "fast": 1})
-      strides.append(s)
-      rows.append({"ratio": q, "cerebellum": on, **{c: 0.001 for c in X.SUMMARY_COLUMNS[2:]},
-                   "status": "ok"})
-  return {"labels": labels, "strides": strides, "summary": rows, "wall_s": 1.0, "config": cfg,
-          "device": "cpu:0"}
+      for seed in range(1, n_seeds + 1):
+        k = 40
+        td = np.stack([np.arange(k) * 0.17, np.arange(k) * 0.17 + 0.08]) + 0.01 * seed
+        s = {n: 0.01 * rng.random((2, k)) for n in gait.STRIDE_FIELDS}
+        s["t_touchdown"], s["t_liftoff"] = td, td + 0.09
+        s["t_touchdown"][:, -3:] = np.nan  # unused buffer entries
+        s["period"] = np.stack([X.period_labels(s["t_touchdown"][j], s["t_liftoff"][j], T_SPLIT,
+                                                T_POST) for j in range(2)])
+        labels.append({"ratio": q, "cerebellum": on, "seed": seed, "fast": 1})
+        strides.append(s)
+        rows.append({"ratio": q, "cerebellum": on, "seed": seed,
+                     **{c: 0.001 for c in X.FIRST_METRICS}, "status": "ok"})
+  return {"labels": labels, "strides": strides, "runs": rows, "summary": rows, "wall_s": 1.0,
+          "config": cfg, "device": "cpu:0"}
 
 
 def _check_saved(png: Path):
@@ -83,16 +84,26 @@ def _split_shaded(fig):
     assert (x0, x1) == pytest.approx((T_SPLIT, T_POST))
 
 
+@pytest.mark.parametrize("n_seeds", [1, 3])
 @pytest.mark.parametrize("fn", ["learning", "gait_parameters", "double_support"])
-def test_experiment_figures(fn, tmp_path, monkeypatch):
+def test_experiment_figures(fn, n_seeds, tmp_path, monkeypatch):
   seen = _figure_of(monkeypatch)
   png = {"learning": lambda r: plots.plot_learning(r, tmp_path),
          "gait_parameters": lambda r: plots.plot_gait_parameters(r, tmp_path, 1.5),
-         "double_support": lambda r: plots.plot_double_support(r, tmp_path)}[fn](_result())
+         "double_support": lambda r: plots.plot_double_support(r, tmp_path)}[fn](_result(n_seeds))
   _check_saved(png)
   fig = seen[-1]
   _axes_labelled(fig)
   _split_shaded(fig)
+  from matplotlib.collections import PolyCollection
+  bands = [c for ax in fig.axes for c in ax.collections if isinstance(c, PolyCollection)]
+  named = [l for ax in fig.axes for l in ax.get_lines() if not l.get_label().startswith("_")]
+  assert named
+  if n_seeds > 1:  # the mean over seeds, with its CI band
+    assert len(bands) == len(named) and all("(mean of 3)" in l.get_label() for l in named)
+    assert "95 % bootstrap CI" in (fig._suptitle.get_text() if fig._suptitle else "")
+  else:
+    assert not bands
   if fn != "learning":
     assert _limb_lines_coloured(fig) >= 4
   else:  # ratio colours are none of the limb / leg colours

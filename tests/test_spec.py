@@ -29,6 +29,8 @@ from mjx_mouse.core import params as P, protocol
     (lambda: SP.SimSpec(muscle_substeps=0), "sim.muscle_substeps = 0: must be an integer >= 1"),
     (lambda: SP.SimSpec(reset="soft"), "sim.reset = 'soft': one of ['hard', 'interpolated']"),
     (lambda: SP.RunSpec(seed=-1), "seed = -1: must be an integer >= 0"),
+    (lambda: SP.RunSpec(individual_sd=0.5), "individual_sd = 0.5: must be >= 0 and <= 0.2"),
+    (lambda: SP.RunSpec(individual_sd=math.nan), "individual_sd = nan: must be >= 0"),
     (lambda: SP.RunSpec(protocol={"ratio": 2}), "protocol = {'ratio': 2}: must be a ProtocolSpec"),
 ])
 def test_bad_values_are_one_line_naming_field_and_value(make, message):
@@ -100,3 +102,31 @@ def test_x64_spec_resolves_to_float64():
     r = SP.resolve(SP.RunSpec(model=SP.ModelSpec(x64=True)))
     assert r.params.cpg.omega.dtype == jnp.float64
     assert r.hindlimb.mjx_model.opt.timestep.dtype == jnp.float64
+
+
+def test_an_individual_is_a_deterministic_jitter_of_the_named_parameters():
+  base = SP.resolve(SP.RunSpec()).params
+  spec = SP.RunSpec(seed=3, individual_sd=0.05, fixed=(("cpg.omega", 18.0),))
+  a, b = SP.resolve(spec).params, SP.resolve(spec).params
+  shapes = {n: np.shape(P.get(base, n)) for n in SP.INDIVIDUAL_PARAMS}
+  f = SP.individual_factors(3, 0.05, shapes)
+  assert f["muscle.f_max"].shape == (8,) and f["cpg.onset"].shape == (4,)
+  assert 0.0 < np.std(np.concatenate([v.ravel() for v in f.values()]) - 1) < 0.2
+  # fixed first, then the individual's factor on the fixed value
+  assert float(a.cpg.omega) == pytest.approx(18.0 * float(f["cpg.omega"]), rel=1e-6)
+  for n in ("cpg.onset", "muscle.f_max"):
+    np.testing.assert_allclose(np.asarray(P.get(a, n)), np.asarray(P.get(base, n)) * f[n],
+                               rtol=1e-6)
+  for n in P.leaf_names(a):  # deterministic, and nothing else changes
+    np.testing.assert_array_equal(np.asarray(P.get(a, n)), np.asarray(P.get(b, n)))
+    if n not in SP.INDIVIDUAL_PARAMS + ("phase0",):
+      np.testing.assert_array_equal(np.asarray(P.get(a, n)), np.asarray(P.get(base, n)), n)
+  other = SP.resolve(SP.RunSpec(seed=4, individual_sd=0.05)).params
+  assert not np.allclose(np.asarray(other.muscle.f_max), np.asarray(a.muscle.f_max))
+  # seed 0, or sd 0: no jitter; the phases of a seed do not depend on sd
+  for s in (SP.RunSpec(seed=0, individual_sd=0.05), SP.RunSpec(seed=3)):
+    r = SP.resolve(s).params
+    np.testing.assert_array_equal(np.asarray(r.muscle.f_max), np.asarray(base.muscle.f_max))
+  np.testing.assert_array_equal(np.asarray(SP.resolve(SP.RunSpec(seed=3)).params.phase0),
+                                np.asarray(a.phase0))
+  assert SP.RunSpec.from_dict(json.loads(json.dumps(spec.to_dict()))) == spec

@@ -65,6 +65,9 @@ def _config(tmp_path, name="out", text=CONFIG, **edits):
     ("[fixed]", "[sim]\ntimestep_s = -1e-4\n[fixed]", "sim.timestep_s = -0.0001: must be > 0"),
     ("[fixed]", "[sim]\nmuscle_substeps = 0\n[fixed]", "sim.muscle_substeps = 0: must be an integer >= 1"),
     ("[fixed]", "[sim]\nmuscle_substeps = 2.5\n[fixed]", "sim.muscle_substeps = 2.5: must be an int"),
+    ("[fixed]", "[sim]\nx64 = 1\n[fixed]", "sim.x64 = 1: must be a bool"),
+    ("[fixed]", "[individuals]\nsd = 0.3\n[fixed]", "individuals.sd = 0.3: must be >= 0 and <= 0.2"),
+    ("[fixed]", "[individuals]\nspread = 0.1\n[fixed]", "individuals.spread = 0.1: unknown key"),
     ('"cerebellum.enabled" = true', '"cerebellum.enabled" = true\n"cerebellum.e_max" = nan', "cerebellum.e_max = nan: must be > 0 s, or inf"),
 ])
 def test_bad_config_is_refused(tmp_path, old, new, needle, capsys):
@@ -244,6 +247,33 @@ def test_four_cpu_devices_equal_one(tmp_path, full_run):
   assert np.abs(td[ok] - td1[ok]).max() <= 2.6e-4  # within one timestep
   for k in ("early_split_asym_s", "late_split_asym_s", "aftereffect_s"):
     np.testing.assert_allclose(ds[k].values, ds_full[k].values, atol=5e-4, err_msg=k)
+
+
+def test_individuals_and_x64_reach_every_cell(tmp_path):
+  """[individuals] sd jitters each seed's parameters as spec.resolve does (cell_params ==
+  resolve(cell_spec)); [sim] x64 = true gives float64 params and model in the plan."""
+  from mjx_mouse.config import spec as SP
+  from mjx_mouse.core import params as P
+  path = _config(tmp_path, **{"[fixed]": "[individuals]\nsd = 0.05\n[sim]\nx64 = true\n[fixed]",
+                              '"cerebellum.alpha" = { log = [0.1, 1.0, 2] }':
+                              'seed = { list = [0, 2] }'})
+  cfg = S.load_config(path)
+  assert cfg["spec"].individual_sd == 0.05 and cfg["spec"].model.x64
+  pl = S.plan(cfg)
+  assert pl["base"].cpg.omega.dtype == np.float64
+  assert pl["hindlimb"].mjx_model.opt.timestep.dtype == np.float64
+  assert not jax.config.jax_enable_x64  # only inside the sweep's own context
+  with S.precision(cfg):
+    for idx in S.cells(cfg):
+      values = {k: v[i] for (k, v), i in zip(cfg["axes"].items(), idx)}
+      a = S.cell_params(cfg, pl["base"], idx)
+      b = SP.resolve(S.cell_spec(cfg["spec"], values)).params
+      for n in P.leaf_names(a):
+        np.testing.assert_allclose(np.asarray(P.get(a, n)), np.asarray(P.get(b, n)), rtol=1e-12,
+                                   err_msg=n)
+      f_max = np.asarray(a.muscle.f_max)
+      base_f = np.asarray(pl["base"].muscle.f_max)
+      assert np.array_equal(f_max, base_f) == (values["seed"] == 0)
 
 
 def test_adaptation_tau_recovers_a_synthetic_time_constant():

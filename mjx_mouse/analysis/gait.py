@@ -258,6 +258,8 @@ def saturated_decay(n, c, d0, tau, e_max=math.inf):
 def _fit(model, n, e, p0, lo, hi):
   """Least squares of ``model(n, *p)`` to e inside [lo, hi]: (p, covariance or None, ok)."""
   from scipy.optimize import least_squares
+  lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+  p0 = np.clip(np.asarray(p0, float), lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
   try:
     r = least_squares(lambda p: model(n, *p) - e, p0, bounds=(lo, hi), method="trf",
                       x_scale="jac", max_nfev=5000)

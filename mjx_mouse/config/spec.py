@@ -383,14 +383,13 @@ def resolve(spec: RunSpec) -> Resolved:
       cb = cb._replace(**{leaf: conv(getattr(lr, field))})
   params = params._replace(protocol=prot, cerebellum=cb,
                            reset_enabled=jnp.asarray(spec.controller.reset_enabled))
-  if spec.seed:
-    params = P.replace(params, "phase0", seed_phase0(spec.seed))
+  if spec.model.x64:  # before the values below, so that they are set in float64 (as a sweep's)
+    params = P.cast(params, jnp.float64)
+  params = P.replace(params, "phase0", seed_phase0(spec.seed))  # seed 0: [0, pi], as the files'
   for name, value in spec.fixed:
     try:
       params = P.replace(params, name, _plain(value))
     except (KeyError, ValueError) as e:
       raise ConfigError(f"fixed.{name} = {_plain(value)!r}: {e.args[0]}") from None
   params = apply_individual(params, spec.seed, spec.individual_sd)
-  if spec.model.x64:
-    params = P.cast(params, jnp.float64)
   return Resolved(hl, sim, params, spec)

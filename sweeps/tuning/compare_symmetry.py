@@ -37,11 +37,12 @@ def main():
   cfg = X.load_config(ROOT / "sweeps" / "paper.toml")
   cfg["runs"]["ratio"] = [1.5]
   cfg["runs"]["cerebellum"] = [False, True]
+  cfg["runs"]["seeds"] = 1  # one individual (seed 1), as the tuning compares one solution
   res = X.run_experiment(cfg)
   if a.exp_out:
     X.write_results(res, Path(a.exp_out))
   rows = {}
-  for lab, s, r in zip(res["labels"], res["strides"], res["summary"]):
+  for lab, s, r in zip(res["labels"], res["strides"], res["runs"]):
     late = s["period"] == "late_split"   # (2 limbs slow/fast, K)
     y = [float(np.nanmean(np.where(late[j], s["y"][j], np.nan))) for j in range(2)]
     rows[lab["cerebellum"]] = {"y_slow": y[0], "y_fast": y[1], "e_t": r["late_split_asym_s"]}

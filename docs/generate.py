@@ -1,0 +1,199 @@
+"""Writes the results tables of the docs from output files, never from memory.
+
+  python docs/generate.py EXPERIMENT_DIR [--reproducibility REPRO_DIR] [--out docs/results.md]
+
+EXPERIMENT_DIR is an `mjx-mouse experiment --out DIR` output (summary.csv, claims.json,
+run.json, sweep/dataset.nc); REPRO_DIR a `sweeps/reproducibility.py --out DIR` output
+(reproducibility.json). Every number in the page is read from those files; the page is stamped
+with the commit and machine of each run and of this generation. Rerun it after a new run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def _git(*args) -> str:
+  try:
+    return subprocess.run(["git", *args], capture_output=True, text=True, cwd=ROOT,
+                          check=True).stdout.strip()
+  except Exception:  # noqa: BLE001
+    return "unknown"
+
+
+def _commit() -> str:
+  dirty = _git("status", "--porcelain", "--untracked-files=no")
+  return _git("rev-parse", "--short", "HEAD") + ("+dirty" if dirty else "")
+
+
+def g(v, k: float = 1.0, digits: int = 3) -> str:
+  try:
+    v = float(v)
+  except (TypeError, ValueError):
+    return "-"
+  return f"{k * v:.{digits}g}" if math.isfinite(v) else "-"
+
+
+def ci(row: dict, name: str, k: float = 1.0, sd: bool = True) -> str:
+  """``mean ± SD [ci_low, ci_high] (n)`` of a summary.csv row."""
+  m = row.get(f"{name}_mean")
+  n = int(float(row.get(f"{name}_n", 0) or 0))
+  if not n:
+    return "n/a (0)"
+  s = f" ± {g(row[f'{name}_sd'], k)}" if sd else ""
+  return f"{g(m, k)}{s} [{g(row[f'{name}_ci_low'], k)}, {g(row[f'{name}_ci_high'], k)}] ({n})"
+
+
+def experiment_section(d: Path) -> tuple[list[str], dict]:
+  import xarray as xr
+  run = json.loads((d / "run.json").read_text())
+  rows = list(csv.DictReader(open(d / "summary.csv", newline="")))
+  tests = json.loads((d / "claims.json").read_text())["tests"]
+  attrs = {}
+  nc = d / "sweep" / "dataset.nc"
+  if nc.is_file():
+    attrs = dict(xr.open_dataset(nc, engine="scipy").attrs)
+  mach = run.get("machine", {})
+  cfg = run["config"]
+  pr = cfg["protocol"]
+  seeds = run.get("seeds", [])
+  sd = cfg.get("individuals", {}).get("sd", 0.0)
+  out = [
+      "## Split-belt experiment over seeds",
+      "",
+      f"Source: `{d}` (`mjx-mouse experiment`), commit `{run.get('git_commit') or attrs.get('git_commit', '?')}`, "
+      f"device {run.get('device') or attrs.get('device', '?')}"
+      + (f", host {mach.get('host')} ({mach.get('cpus')} CPUs, {mach.get('cpu_model', '?')})" if mach else "")
+      + f", jax {attrs.get('jax_version', mach.get('jax_version', '?'))}, mujoco "
+      f"{attrs.get('mujoco_version', '?')}, created {attrs.get('created', '?')}. Run time "
+      f"**{g(run.get('wall_s'), digits=4)} s** (the sweep, compile included)"
+      + (f", {g(mach.get('total_wall_s'), digits=4)} s for the whole command" if mach.get("total_wall_s") else "")
+      + (f"; 1-min load average {g(mach.get('load_start'))} at the start, {g(mach.get('load_end'))} "
+         f"at the end (a shared machine: expect faster runs alone)" if "load_start" in mach else "")
+      + ".",
+      "",
+      f"Protocol: tied {pr['base_speed_m_per_min']:g} m/min to {pr['t_split_s']:g} s, split "
+      f"(fast {pr['fast_side']}) to {pr['t_post_s']:g} s, tied to {pr['duration_s']:g} s; "
+      f"learning rule alpha = {cfg['cerebellum']['alpha']:g} rad/s, e_max = "
+      f"{cfg['cerebellum'].get('e_max', math.inf):g} s. Seeds {seeds[0] if seeds else '?'}.."
+      f"{seeds[-1] if seeds else '?'} ({len(seeds)} individuals per condition: initial CPG phases"
+      + (f" and parameters jittered by N(1, {sd:g})" if sd else " jittered; parameters equal")
+      + ").",
+      "",
+      "Each cell: mean ± SD [95 % percentile-bootstrap CI of the mean] (n seeds where the metric is "
+      "defined), over the seeds whose run is ok. Asymmetries e_t = DS_slow - DS_fast in ms.",
+      "",
+      "| ratio | cerebellum | ok / seeds | early split e_t (ms) | late split e_t (ms) | strides to adapt | "
+      "after-effect (ms) | strides to de-adapt | tau, bounded-rule model (strides) | tau, exponential (strides) | period-2 in split (fraction) |",
+      "|---|---|---|---|---|---|---|---|---|---|---|"]
+  for r in rows:
+    on = str(r["cerebellum"]) == "True"
+    out.append(f"| {g(r['ratio'])} | {'on' if on else 'off'} | {r['n_ok']} / {r['n_seeds']} | "
+               f"{ci(r, 'early_split_asym_s', 1000)} | {ci(r, 'late_split_asym_s', 1000)} | "
+               f"{ci(r, 'strides_to_adapt')} | {ci(r, 'aftereffect_s', 1000)} | "
+               f"{ci(r, 'strides_to_deadapt')} | {ci(r, 'tau_sat_strides')} | "
+               f"{ci(r, 'tau_adapt_strides')} | {ci(r, 'period2_split', sd=False)} |")
+  out += ["", "n/a (0): no seed defines the metric (strides to adapt: never within 2 ms for 5 "
+          "strides; the fits: `tau_*_reason` in runs.csv says why for each run).", ""]
+  paper = {1.5: 30, 1.7: 40, 2.0: 50}
+  on_rows = [r for r in rows if str(r["cerebellum"]) == "True"]
+  if on_rows:
+    out.append("Strides to adapt against the paper (Jensen et al. 2020: about 30 / 40 / 50): "
+               + ", ".join(f"{g(r['ratio'])}x {g(r['strides_to_adapt_mean'])} "
+                           f"[{g(r['strides_to_adapt_ci_low'])}, {g(r['strides_to_adapt_ci_high'])}]"
+                           + (f" (paper ~{paper[round(float(r['ratio']), 1)]})"
+                              if round(float(r['ratio']), 1) in paper else "") for r in on_rows)
+               + ".")
+    out.append("")
+  out += ["### The paper's claims, tested over seeds", "",
+          f"`claims.json` of the same run (`mjx_mouse/analysis/claims.py`): estimate [95 % bootstrap CI "
+          "over seeds], the test's p value per test and Holm-adjusted over all tests; holds: p < 0.05.",
+          "", "| claim | ratio | statistic | estimate [95 % CI] | n | test | p | p (Holm) | holds |",
+          "|---|---|---|---|---|---|---|---|---|"]
+  for t in tests:
+    if t["claim"] == "period2":
+      continue
+    holds = {True: "yes", False: "**no**"}.get(t["holds"], "-")
+    out.append(f"| `{t['claim']}` | {t['ratio']} | {t['statistic']} | {g(t['estimate'])} "
+               f"[{g(t['ci_low'])}, {g(t['ci_high'])}] {t['unit']} | {t['n']} | {t['test']} | "
+               f"{g(t['p_value'])} | {g(t['p_holm'])} | {holds} |")
+  p2 = [t for t in tests if t["claim"] == "period2"]
+  if p2:
+    out += ["", "Period-2 gaits (lag-1 autocorrelation of the stride-by-stride DS below -0.5, "
+            "the lower of the two limbs), seeds with one of n [Clopper-Pearson 95 % CI]:", "",
+            "| ratio | cerebellum | baseline | split | post |", "|---|---|---|---|---|"]
+    by: dict = {}
+    for t in p2:
+      by.setdefault((t["ratio"], t["cerebellum"]), {})[t["period"]] = t
+    for (q, cb), per in by.items():
+      cell = lambda t: (f"{t['note'].split(' seeds')[0]} [{g(t['ci_low'], digits=2)}, "
+                        f"{g(t['ci_high'], digits=2)}]; r = {t['note'].split('= ')[-1]}" if t else "-")
+      out.append(f"| {g(q)} | {'on' if cb else 'off'} | {cell(per.get('baseline'))} | "
+                 f"{cell(per.get('split'))} | {cell(per.get('post'))} |")
+  return out + [""], run
+
+
+def reproducibility_section(d: Path) -> list[str]:
+  sys.path.insert(0, str(ROOT / "sweeps"))
+  import reproducibility as RP
+  s = json.loads((d / "reproducibility.json").read_text())
+  ev = s.get("events_vs_batch6", {})
+  x64 = s.get("x64_events_batch1_vs_batch6")
+  comp = ", ".join(f"`{k}` ({v} cells, {g(s['wall_s'].get(k), digits=4)} s)"
+                   for k, v in s["compositions"].items())
+  out = ["## Batch composition against seed spread", "",
+         f"Source: `{d}` (`sweeps/reproducibility.py`), commit `{s['commit']}`, device "
+         f"{s['device']} ({s['backend']}), host {s['host']} ({s['cpus']} CPUs), jax "
+         f"{s['jax_version']}, created {s['created']}, {g(s['total_wall_s'], digits=4)} s in all.",
+         "", f"Compositions: {comp}. The same cell (ratio, cerebellum, seed) in different batches "
+         "and chunks. *batch range*: the largest, over the seeds, of one cell's range (max - min) "
+         "over the compositions that ran it; *seed 1*: the cell in every composition; *seed SD* "
+         "and *CI half-width*: over the seeds of `experiment` (the experiment's own sweep). "
+         "*inside*: batch range <= CI half-width.", "",
+         RP.markdown(s), ""]
+  if ev:
+    out.append(f"Events: {ev['diverged']} of {ev['cells_compared']} seed-1 cells have a touchdown "
+               "that differs from the same cell in `batch6` by more than a timestep; the earliest "
+               f"at t = {g(ev['earliest_s'], digits=4)} s, the median at "
+               f"{g(ev['median_s'], digits=4)} s (split at {g(s['t_split_s'])} s)."
+               + (f" In float64 (`[sim] x64 = true`), batch 1 against batch 6: {x64['diverged']} "
+                  f"of {x64['cells_compared']} cells differ." if x64 else ""))
+    out.append("")
+  return out
+
+
+def main(argv=None) -> int:
+  ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+  ap.add_argument("experiment")
+  ap.add_argument("--reproducibility", default=None)
+  ap.add_argument("--out", default=str(ROOT / "docs" / "results.md"))
+  a = ap.parse_args(argv)
+  exp, run = experiment_section(Path(a.experiment))
+  lines = ["# Results", "",
+           "<!-- generated by docs/generate.py from output files; do not edit by hand -->", "",
+           f"Generated by `python docs/generate.py {a.experiment}"
+           + (f" --reproducibility {a.reproducibility}" if a.reproducibility else "")
+           + f"` at commit `{_commit()}` on {platform.node()} ({platform.machine()}), "
+           f"{time.strftime('%Y-%m-%d %H:%M %z')}. Regenerate it after a new run; the numbers below "
+           "are read from the files named in each section.", ""]
+  lines += exp
+  if a.reproducibility:
+    lines += reproducibility_section(Path(a.reproducibility))
+  Path(a.out).write_text("\n".join(lines).rstrip() + "\n")
+  print(f"wrote {a.out}")
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
