@@ -36,9 +36,26 @@ def test_debounced_events_are_back_dated():
   np.testing.assert_allclose(np.asarray(state.lo_t[0, :2]), [30 * DT, 50 * DT], atol=1e-7)
   np.testing.assert_allclose(np.asarray(state.td_x[0, :2]), [0.010, 0.040], atol=1e-7)
   np.testing.assert_allclose(np.asarray(state.lo_x[0, :2]), [0.030, 0.050], atol=1e-7)
-  # confirmed once the evidence reaches 3 steps (the bounce cost one step back)
-  assert np.flatnonzero(np.asarray(td)[:, 0]).tolist() == [14, 42]
+  # confirmed once contact has persisted 3 consecutive steps (after the bounce: 13, 14, 15)
+  assert np.flatnonzero(np.asarray(td)[:, 0]).tolist() == [15, 42]
   assert not bool(state.overflow)
+
+
+def test_online_events_match_offline_detection_and_ignore_the_debounce():
+  """Bounces and scuffs of 0.25-4 ms around each event (0.25 ms steps); debounces of 5 to 20 ms
+  date every event at its first contact change, as gait.detect_events does offline."""
+  import test_gait_events as tge
+  rng = np.random.default_rng(3)
+  c1, td, lo = tge._scuffed_gait(rng, n_strides=6)
+  c = np.stack([c1, np.zeros_like(c1)], 1)
+  x = np.zeros(c.shape)
+  for n in (20, 32, 40, 60, 80):  # 5 to 20 ms in steps of 0.25 ms (times below in steps)
+    state, _ = _record(c, x, n_debounce=n, k=16)
+    np.testing.assert_array_equal(np.asarray(state.td_t[0, :len(td)]), td.astype(np.float32) * DT)
+    np.testing.assert_array_equal(np.asarray(state.lo_t[0, :len(lo)]), lo.astype(np.float32) * DT)
+    ev = gait.detect_events(c, n)
+    np.testing.assert_array_equal(ev.touchdown[0], td)
+    np.testing.assert_array_equal(ev.liftoff[0], lo)
 
 
 def test_buffer_overflow_is_flagged():

@@ -1,8 +1,9 @@
 """Gait events and tied-belt gait summary from decimated traces (NumPy, outside jit).
 
 Definitions (shared/reference/cpg_cerebellum_gait.md §5):
-- touchdown (TD) / liftoff (LO): onset / end of a toe-belt contact run, after runs shorter than
-  ``min_run`` seconds (contact bounces, toe scuffs in swing) are merged into their neighbours;
+- touchdown (TD) / liftoff (LO): the first contact change of a transition that ends in a contact
+  run (TD) or a run without contact (LO) of at least ``min_run`` seconds; shorter runs inside
+  the transition (contact bounces, toe scuffs) do not move the date;
 - stride: from one TD of a leg to its next TD; stride frequency = 1 / mean stride duration;
 - duty factor: stance time / stride duration;
 - relative phase: 2 pi (TD_right - TD_left) / stride_left, for the first right TD after each
@@ -27,35 +28,115 @@ class Events(NamedTuple):
   liftoff: list[np.ndarray]    # per leg, sample indices (LO[i] ends the stance begun at TD[i])
 
 
+def contact_runs(contact: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+  """Runs of equal values of a 1-D bool trace: (start indices, lengths, values)."""
+  c = np.asarray(contact, bool)
+  if c.size == 0:
+    return np.zeros(0, int), np.zeros(0, int), np.zeros(0, bool)
+  edges = np.flatnonzero(np.diff(c.astype(np.int8))) + 1
+  starts = np.concatenate([[0], edges])
+  lengths = np.diff(np.concatenate([starts, [c.size]]))
+  return starts, lengths, c[starts]
+
+
+def _transitions(contact: np.ndarray, min_samples: int) -> tuple[np.ndarray, np.ndarray]:
+  """Indices and new values of the debounced contact's changes (1-D bool trace).
+
+  A run persists when it lasts at least ``min_samples`` samples (the first run, the trace's
+  initial state, always does). The debounced contact changes where two consecutive persistent
+  runs differ, and the change is dated at the end of the earlier one, i.e. at the first raw
+  change of the transition: the runs shorter than ``min_samples`` between them (bounces, scuffs)
+  are part of it. Two persistent runs of the same value with short runs between are one run.
+  """
+  starts, lengths, values = contact_runs(contact)
+  if starts.size == 0:
+    return np.zeros(0, int), np.zeros(0, bool)
+  keep = lengths >= max(1, min_samples)
+  keep[0] = True
+  p = np.flatnonzero(keep)
+  change = values[p[1:]] != values[p[:-1]]
+  at = (starts[p[:-1]] + lengths[p[:-1]])[change]
+  return at, values[p[1:]][change]
+
+
 def debounce(contact: np.ndarray, min_samples: int) -> np.ndarray:
-  """Removes contact or swing runs shorter than ``min_samples`` (1-D bool), shortest first."""
-  c = np.asarray(contact, bool).copy()
-  if min_samples <= 1 or c.size == 0:
-    return c
-  while True:
-    edges = np.flatnonzero(np.diff(c.astype(np.int8))) + 1
-    starts = np.concatenate([[0], edges])
-    ends = np.concatenate([edges, [c.size]])
-    lengths = ends - starts
-    inner = np.arange(len(starts))[1:-1] if len(starts) > 2 else np.array([], int)
-    short = [i for i in inner if lengths[i] < min_samples]
-    if not short:
-      return c
-    i = min(short, key=lambda k: lengths[k])
-    c[starts[i]:ends[i]] = ~c[starts[i]]
+  """The debounced 1-D contact trace (see :func:`_transitions`): the initial state, then a change
+  at the first raw change of every transition that ends in a run of ``min_samples`` or more."""
+  c = np.asarray(contact, bool)
+  if c.size == 0:
+    return c.copy()
+  at, new = _transitions(c, min_samples)
+  out = np.empty_like(c)
+  bounds = np.concatenate([[0], at, [c.size]])
+  vals = np.concatenate([[c[0]], new])
+  for a, b, v in zip(bounds[:-1], bounds[1:], vals):
+    out[a:b] = v
+  return out
 
 
 def detect_events(contact: np.ndarray, min_samples: int) -> Events:
-  """TD/LO indices per leg from a (T, 2) contact trace; each TD is paired with its LO."""
+  """TD/LO indices per leg from a (T, 2) contact trace; each TD is paired with its LO.
+
+  Same rule as the online recorder (``core/recorder.py``): an event is dated at the first
+  contact change of a transition that ends in a run of at least ``min_samples`` samples, so
+  the dates do not depend on ``min_samples`` while the bounces and scuffs are shorter than it
+  and the stance and swing runs longer.
+  """
   tds, los = [], []
   for leg in range(contact.shape[1]):
-    c = debounce(contact[:, leg], min_samples).astype(np.int8)
-    d = np.diff(c)
-    td = np.flatnonzero(d == 1) + 1
-    lo = np.flatnonzero(d == -1) + 1
+    at, new = _transitions(contact[:, leg], min_samples)
+    td, lo = at[new], at[~new]
     lo = np.array([lo[lo > t][0] if np.any(lo > t) else -1 for t in td], int)
     tds.append(td); los.append(lo)
   return Events(tds, los)
+
+
+def flickers(time: np.ndarray, contact: np.ndarray, t_start: float = 0.5,
+             min_run: float = 0.008) -> tuple[np.ndarray, np.ndarray]:
+  """Brief contact changes per leg in a (T, 2) raw contact trace from ``t_start`` on.
+
+  Returns (short, stances) (2,) each: the runs of contact or of no contact shorter than
+  ``min_run`` s, and the contact runs at least that long, the first and last (cut-off) runs
+  left out; the rule of ``shared/checks/contact_flicker.py``. A clean gait has short = 0.
+  """
+  time = np.asarray(time)
+  dt = float(np.median(np.diff(time)))
+  keep = time >= t_start
+  short, stances = np.zeros(2, int), np.zeros(2, int)
+  for leg in range(contact.shape[1]):
+    _, lengths, values = contact_runs(np.asarray(contact)[keep, leg] > 0.5)
+    lengths, values = lengths[1:-1] * dt, values[1:-1]
+    brief = lengths < min_run - 1e-9
+    short[leg] = int(brief.sum())
+    stances[leg] = int((values & ~brief).sum())
+  return short, stances
+
+
+def swing_clearance(time: np.ndarray, contact: np.ndarray, toe_z: np.ndarray, radius: float,
+                    t_start: float = 2.0, min_run: float = 0.01) -> list[np.ndarray]:
+  """Minimum toe height above the belt surface (m) in the middle half of each swing, per leg.
+
+  Swings run from a liftoff to the next touchdown (:func:`detect_events`); the height is the
+  toe sphere's lowest point, ``toe_z - radius`` (belt top at z = 0). Only swings that start at
+  or after ``t_start`` and end inside the trace count.
+  """
+  time = np.asarray(time)
+  dt = float(time[1] - time[0])
+  n = max(1, int(round(min_run / dt)))
+  out = []
+  for leg in range(contact.shape[1]):
+    at, new = _transitions(np.asarray(contact)[:, leg] > 0.5, n)
+    td, lo = at[new], at[~new]
+    vals = []
+    for l in lo:
+      nxt = td[td > l]
+      if time[l] < t_start or not nxt.size:
+        continue
+      a, b = l + (nxt[0] - l) // 4, l + 3 * (nxt[0] - l) // 4
+      if b > a:
+        vals.append(float(np.min(toe_z[a:b, leg]) - radius))
+    out.append(np.array(vals))
+  return out
 
 
 def tied_summary(time: np.ndarray, contact: np.ndarray, toe_x: np.ndarray,

@@ -1,9 +1,14 @@
 """Online gait-event recorder with fixed-size per-stride buffers (runs inside the scan).
 
-Contacts are debounced causally: a counter rises on each step at which the raw toe contact
-disagrees with the debounced one and falls on each step it agrees; a change counts once the
-counter reaches ``n_debounce`` steps, and the event is dated back to the step at which the
-counter left zero (the toe positions are those of that step). Memory is fixed by ``max_strides`` and does
+Contacts are debounced causally, with the same rule as the offline
+:func:`mjx_mouse.analysis.gait.detect_events`: a contact run (or a run without contact) persists
+when it lasts ``n_debounce`` consecutive steps; a change of the debounced contact is confirmed
+when a run of the other state persists, and the event is dated back to the first step that
+disagreed with the debounced contact since its own last persistent run (the toe positions are
+those of that step). Runs shorter than ``n_debounce`` between the two (a bounce at touchdown,
+a scuff after liftoff) belong to the transition, so the date is the first contact change of a
+transition that persists, whatever ``n_debounce`` is, as long as every such run is shorter
+than it and the stance and swing runs are longer. Memory is fixed by ``max_strides`` and does
 not grow with the number of steps; events past the buffer end are dropped and flagged.
 
 Per leg and stride k (k-th touchdown of that leg): touchdown time and toe x (own and other
@@ -23,9 +28,11 @@ NAN = float("nan")
 
 class RecorderState(NamedTuple):
   contact: jax.Array      # (2,) bool, debounced contact
-  pending: jax.Array      # (2,) int32, steps the raw contact has disagreed with it
-  pending_t: jax.Array    # (2,) s, time the disagreement began
-  pending_x: jax.Array    # (2, 2) m, toe x (own, other) when it began
+  pending: jax.Array      # (2,) int32, consecutive steps the raw contact has disagreed with it
+  agree: jax.Array        # (2,) int32, consecutive steps it has agreed (saturates at n_debounce)
+  armed: jax.Array        # (2,) bool, a disagreement began since the last persistent agreement
+  pending_t: jax.Array    # (2,) s, time of that first disagreement
+  pending_x: jax.Array    # (2, 2) m, toe x (own, other) at that time
   last_td: jax.Array      # (2,) s, time of the latest touchdown (-inf before any)
   last_lo: jax.Array      # (2,) s, time of the latest liftoff (-inf before any)
   n_td: jax.Array         # (2,) int32 touchdowns recorded (may exceed the buffer)
@@ -46,7 +53,8 @@ def init(max_strides: int, dtype=jnp.float32) -> RecorderState:
   nan = jnp.full((2, max_strides), NAN, dtype)
   z2 = jnp.zeros(2, jnp.int32)
   never = jnp.full(2, -jnp.inf, dtype)
-  return RecorderState(contact=jnp.zeros(2, bool), pending=z2, pending_t=jnp.zeros(2, dtype),
+  return RecorderState(contact=jnp.zeros(2, bool), pending=z2, agree=z2,
+                       armed=jnp.zeros(2, bool), pending_t=jnp.zeros(2, dtype),
                        pending_x=jnp.zeros((2, 2), dtype), last_td=never, last_lo=never, n_td=z2, n_lo=z2, td_t=nan, td_x=nan,
                        td_x_other=nan, lo_t=nan, lo_x=nan, ds=nan, e_t=nan, y=nan,
                        overflow=jnp.asarray(False))
@@ -69,18 +77,24 @@ def step(state: RecorderState, raw_contact: jax.Array, t: jax.Array, toe_x: jax.
   """
   differs = raw_contact != state.contact
   x_pair = jnp.stack([toe_x, toe_x[::-1]], -1)  # (leg, own/other)
-  starting = differs & (state.pending == 0)
+  # A persistent agreeing run ends the transition: the next disagreement starts a new one.
+  agree = jnp.where(differs, 0, jnp.minimum(state.agree + 1, n_debounce))
+  armed = state.armed & (agree < n_debounce)
+  starting = differs & ~armed
   pending_t = jnp.where(starting, t, state.pending_t)
   pending_x = jnp.where(starting[:, None], x_pair, state.pending_x)
-  # Integrating debounce: agreeing steps count the evidence down instead of resetting it, so
-  # a bounce inside a touchdown keeps the first contact as the event time.
-  pending = jnp.where(differs, state.pending + 1, jnp.maximum(state.pending - 1, 0))
+  armed = armed | differs
+  pending = jnp.where(differs, state.pending + 1, 0)
   flip = pending >= n_debounce
   contact = jnp.where(flip, ~state.contact, state.contact)
+  # The new state has persisted n_debounce steps: that is its first persistent run.
   pending = jnp.where(flip, 0, pending)
+  agree = jnp.where(flip, n_debounce, agree)
+  armed = armed & ~flip
   td = flip & contact
   lo = flip & ~contact
-  s = state._replace(contact=contact, pending=pending, pending_t=pending_t, pending_x=pending_x)
+  s = state._replace(contact=contact, pending=pending, agree=agree, armed=armed,
+                     pending_t=pending_t, pending_x=pending_x)
   # Touchdowns open stride n_td; liftoffs close the stance of the latest touchdown.
   s = s._replace(td_t=_write(s.td_t, s.n_td, td, pending_t),
                  td_x=_write(s.td_x, s.n_td, td, pending_x[:, 0]),
