@@ -85,3 +85,49 @@ def test_phase_reset_fires_once_on_downward_crossing_in_window(default):
   assert float(phase[-1, 0]) == 0.0                            # outside the window again
   _, (_, fired_off) = _run(p, [4.0, 1.0], t=5e-3, hip=hip, reset=False)
   assert not np.any(np.asarray(fired_off))
+
+
+def test_stance_hold_waits_at_the_window_end_until_the_hip_extends(default):
+  """With stance_hold the phase stops at the window's end while the hip stays flexed, resets on
+  the level hip < threshold (also when it was already extended on entering the window), and
+  without it the phase runs on through the wrap."""
+  p = default[0].cpg._replace(k_phi=jnp.float32(0.0), omega=jnp.float32(10.0),
+                              hip_threshold=jnp.float32(0.2), reset_phase=jnp.float32(0.0),
+                              reset_window=jnp.array([4.0, 6.0]), stance_hold=jnp.asarray(True))
+  dt = 1e-3
+  n = 400
+  hip = np.full((n, 2), 0.5, np.float32)
+  hip[300:, 0] = 0.1   # leg 0: hip extends at step 300, long after reaching the window end
+  hip[:, 1] = 0.1      # leg 1: hip extended all along (never a downward crossing)
+  state, (phase, fired) = _run(p, [5.0, 3.5], t=n * dt, dt=dt, hip=jnp.asarray(hip), reset=True)
+  phase, fired = np.asarray(phase), np.asarray(fired)
+  # leg 0 reaches 6.0 after 100 steps and waits there until the hip extends
+  np.testing.assert_allclose(phase[150:300, 0], 6.0, atol=1e-6)
+  assert np.flatnonzero(fired[:, 0]).tolist() == [300]
+  # leg 1 resets as soon as it enters the window (3.5 + 10 rad/s * 0.05 s = 4.0)
+  first = int(np.flatnonzero(fired[:, 1])[0])
+  assert abs(3.5 + 10.0 * (first + 1) * dt - 4.0) <= 10.0 * dt
+  # without the hold: the edge-triggered reset never fires for leg 1 and leg 0 wraps
+  q = p._replace(stance_hold=jnp.asarray(False))
+  _, (phase_q, fired_q) = _run(q, [5.0, 3.5], t=n * dt, dt=dt, hip=jnp.asarray(hip), reset=True)
+  assert not np.any(np.asarray(fired_q)[:, 1])
+  assert float(np.asarray(phase_q)[200, 0]) < 1.0  # 5.0 + 2.0 rad wrapped past 2 pi
+  # with the reflex off there is no hold either
+  _, (phase_off, fired_off) = _run(p, [5.0, 3.5], t=n * dt, dt=dt, hip=jnp.asarray(hip), reset=False)
+  assert not np.any(np.asarray(fired_off)) and float(np.asarray(phase_off)[200, 0]) < 1.0
+
+
+def test_stance_hold_needs_a_window_below_two_pi(tmp_path):
+  from mjx_mouse.core import params as P
+  from mjx_mouse.core.model import MODELS_DIR
+  text = (MODELS_DIR / "controller.toml").read_text()
+  import re
+  text = re.sub(r"^stance_hold = .*\n", "", text, flags=re.M)
+  text = re.sub(r"^reset_window = .*$", "reset_window = [4.0, 6.2832]\nstance_hold = true", text,
+                flags=re.M)
+  f = tmp_path / "c.toml"
+  f.write_text(text)
+  names = ("PMA", "CF", "SM", "POP", "RF", "TA", "SOL", "LG")
+  import pytest
+  with pytest.raises(ValueError, match="stance_hold needs"):
+    P.load_controller(f, names)

@@ -9,7 +9,11 @@ cpg_cerebellum_gait.md §2-3). Two phase oscillators, one per hindlimb (index 0 
 Phase reset (hip reflex): when a leg's hip angle crosses ``hip_threshold`` downwards (hip
 extension at the end of stance) while the leg's phase is inside its reset window, the phase
 jumps to ``reset_phase``. The crossing is edge-triggered, so the reset fires at most once per
-extension. Pulses ``F, E1, E2, E3`` of unit height are active on ``[onset, onset + duration]``
+extension. With ``stance_hold`` the reset can also lengthen a cycle: the phase may not leave the
+window ``[lo, hi]`` without a reset (it waits at ``hi``, so the stance, E3, is prolonged until
+the hip is extended), and the reset fires on the level ``hip < hip_threshold`` inside the
+window (a hip already extended on entering the window resets at once); ``reset_phase`` lies
+outside the window, so it still fires at most once per cycle. Pulses ``F, E1, E2, E3`` of unit height are active on ``[onset, onset + duration]``
 (mod 2 pi); the motor command is ``u_m = sum_j w[m, j] pulse_j``. The cerebellar correction
 ``y`` (rad, per leg) lengthens the F pulse and delays the E1 onset by the same amount.
 """
@@ -35,6 +39,7 @@ class CpgParams(NamedTuple):
   reset_phase: jax.Array    # () rad, phase after a reset (flexion onset)
   reset_window: jax.Array   # (2,) rad, [lo, hi): phases in which a reset may fire
   edge_width: jax.Array     # () rad, sigmoid edge width of the smooth pulses (0 = rectangular)
+  stance_hold: jax.Array    # () bool, hold the phase at the window's end until the reset fires
 
 
 class CpgState(NamedTuple):
@@ -106,12 +111,20 @@ def step(params: CpgParams, state: CpgState, hip: jax.Array, dt: float,
 
   Args:
     hip: current hip angles (2,) in rad (+ = flexion).
-    reset_enabled: scalar bool, False disables the reflex (for tests and ablations).
+    reset_enabled: scalar bool, False disables the reflex (for tests and ablations); with the
+      reflex off there is no stance hold either.
   """
-  phase = jnp.mod(state.phase + dt * phase_velocity(params, state.phase), TWO_PI)
-  crossed = (state.hip_prev >= params.hip_threshold) & (hip < params.hip_threshold)
   lo, hi = params.reset_window[0], params.reset_window[1]
-  in_window = (phase >= lo) & (phase < hi)
-  fire = crossed & in_window & jnp.asarray(reset_enabled)
+  hold = jnp.asarray(params.stance_hold) & jnp.asarray(reset_enabled)
+  moved = state.phase + dt * phase_velocity(params, state.phase)  # not yet wrapped
+  # Stance hold: a leg inside the window stops at its end until its reset fires.
+  waiting = hold & (state.phase >= lo) & (state.phase <= hi) & (moved >= hi)
+  moved = jnp.where(waiting, hi, moved)
+  phase = jnp.mod(moved, TWO_PI)
+  below = hip < params.hip_threshold
+  crossed = (state.hip_prev >= params.hip_threshold) & below
+  trigger = jnp.where(hold, below, crossed)
+  in_window = (phase >= lo) & jnp.where(hold, phase <= hi, phase < hi)
+  fire = trigger & in_window & jnp.asarray(reset_enabled)
   phase = jnp.where(fire, params.reset_phase, phase)
   return CpgState(phase=phase, hip_prev=hip, reset=fire)

@@ -53,7 +53,14 @@ def load_controller(path: str | Path, muscle_names: tuple[str, ...]
       omega=_f32(c["omega"]), k_phi=_f32(c["k_phi"]), onset=_f32(c["onset"]),
       duration=_f32(c["duration"]), weights=_f32(weights), hip_threshold=_f32(c["hip_threshold"]),
       reset_phase=_f32(c["reset_phase"]), reset_window=_f32(c["reset_window"]),
-      edge_width=_f32(c["edge_width"]))
+      edge_width=_f32(c["edge_width"]),
+      stance_hold=jnp.asarray(bool(c.get("stance_hold", False))))
+  lo, hi = (float(v) for v in c["reset_window"])
+  if params.stance_hold and not (0.0 <= lo < hi < 2 * math.pi
+                                 and not lo <= float(c["reset_phase"]) <= hi):
+    raise ValueError(f"{path}: stance_hold needs 0 <= reset_window[0] < reset_window[1] < 2 pi "
+                     f"and reset_phase outside the window; got reset_window = [{lo}, {hi}], "
+                     f"reset_phase = {c['reset_phase']}")
   cb = raw.get("cerebellum", {})
   cparams = cerebellum.CerebellumParams(alpha=_f32(cb.get("alpha", 0.0)),
                                         enabled=jnp.asarray(bool(cb.get("enabled", False))),
