@@ -265,11 +265,10 @@ def main(argv=None):
     print(f"round {r_i}: start {base_score:.2f} -> best {rows[0]['score']:.2f}", flush=True)
     for r in rows[:3]:
       print(json.dumps({k: round(v, 2) for k, v in r["parts"].items()}), flush=True)
-  out = {"args": vars(args), "device": str(jax.devices()[0]), "wall_s": time.time() - t_all,
-         "conditions": [label for label, _ in conds], "rows": [best],
-         "rounds": history}
-  Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-  Path(args.out).write_text(json.dumps(out, indent=1, default=float))
+    out = {"args": vars(args), "device": str(jax.devices()[0]), "wall_s": time.time() - t_all,
+           "conditions": [label for label, _ in conds], "rows": [best], "rounds": history}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=1, default=float))  # after every round
   print(f"best score {best['score']:.3f} (round {best['round']}); wrote {args.out}")
 
 
