@@ -60,7 +60,7 @@ def main():
   if "gaits" in row:
     stamp += "# search gaits: " + "; ".join(f"{k}: f={v['stride_frequency_hz']:.2f} Hz" for k, v in row["gaits"].items()
                               if k.startswith("tied")) + "\n"
-  text = text.replace("\n[cpg]", "\n" + stamp + "\n[cpg]", 1) if "# search:" not in text else text
+  text = re.sub(r"\n\n+\[cpg\]", "\n\n" + stamp.replace("\\", "\\\\") + "\n[cpg]", text, count=1)
   Path(a.controller_toml).write_text(text)
 
 
