@@ -19,6 +19,7 @@ import argparse
 import functools
 import json
 import math
+import os
 import platform
 import subprocess
 import time
@@ -62,6 +63,16 @@ def simulate(conds, duration, t_split, out: Path) -> dict:
     (d / "finite.json").write_text(json.dumps({"finite": bool(finite[i])}))
   return {"device": str(jax.devices()[0]), "sim_wall_s": round(wall, 1), "batch": len(conds),
           "timestep_s": hl.timestep, "debounce_s": cfg.debounce_s}
+
+
+def cpu_name() -> str:
+  try:
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+      if line.startswith("model name"):
+        return line.split(":", 1)[1].strip()
+  except OSError:
+    pass
+  return platform.processor() or platform.machine()
 
 
 def toe_radius() -> float:
@@ -155,7 +166,7 @@ def main(argv=None):
   if args.from_runs is None:
     meta = simulate(conds, args.duration, args.t_split, out)
     meta.update(duration_s=args.duration, settle_s=args.settle, t_split_s=args.t_split,
-                host=platform.node(), cpu=platform.processor() or platform.machine(),
+                host=platform.node(), cpu=f"{cpu_name()}, {os.cpu_count()} cores",
                 commit=subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                                       capture_output=True, text=True).stdout.strip(),
                 dirty=bool(subprocess.run(["git", "status", "--porcelain", "models", "mjx_mouse"],

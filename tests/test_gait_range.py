@@ -1,0 +1,130 @@
+"""Issue 14 on simulated gaits: a clean swing, debounce-independent events, entrainment 3-15 m/min.
+
+Uses the session's tied trials at 6, 9 and 12 m/min (conftest) and one more batch at 3 and
+15 m/min tied and a 6:12 m/min split (fast belt right from 1 s).
+"""
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from conftest import GAIT_SPEEDS, SETTLE
+from mjx_mouse.analysis import gait
+from mjx_mouse.core import params as P, protocol, recorder, rollout as R
+
+RANGE = (("tied", 3.0), ("tied", 15.0), ("split", 12.0))  # split: 6 m/min slow, 12 fast
+
+
+@pytest.fixture(scope="session")
+def range_trials(hindlimb, default):
+  params, sim = default
+  plist = []
+  for kind, v in RANGE:
+    pr = protocol.tied(v / 60) if kind == "tied" else protocol.split_belt(0.1, v / 6.0, 1.0, 1e3)
+    plist.append(params._replace(protocol=pr))
+  cfg = R.SimConfig.from_table(sim, duration=5.0, record_every=int(round(1e-3 / hindlimb.timestep)))
+  state, trace = jax.jit(jax.vmap(functools.partial(R.rollout, hindlimb, cfg)))(P.stack(plist))
+  return np.asarray(state.finite), jax.tree.map(np.asarray, trace)
+
+
+def _all(gait_trials, range_trials):
+  """(name, time, contact, toe, phase, n_resets) of every trial."""
+  out = []
+  for trials, names in ((gait_trials, [f"tied {v:g}" for v in GAIT_SPEEDS]),
+                        (range_trials, [f"{k} {v:g}" for k, v in RANGE])):
+    fin, tr = trials
+    for i, name in enumerate(names):
+      assert fin[i], name
+      out.append((name, tr.time[i], tr.contact[i], tr.toe[i], tr.phase[i], tr.n_resets[i]))
+  return out
+
+
+def test_no_contact_run_shorter_than_8_ms(gait_trials, range_trials):
+  """The contact_flicker.py rule: no stance or swing run < 8 ms after the first 0.5 s."""
+  for name, t, c, *_ in _all(gait_trials, range_trials):
+    short, stances = gait.flickers(t, c, t_start=0.5, min_run=0.008)
+    assert short.tolist() == [0, 0], name
+    assert min(stances) >= 8, name
+
+
+def test_flexion_starts_before_the_toe_leaves_and_the_swing_clears_the_belt(
+    hindlimb, gait_trials, range_trials):
+  radius = float(hindlimb.mj_model.geom_size[hindlimb.mj_model.geom("toe_l").id, 0])
+  for name, t, c, toe, phase, _ in _all(gait_trials, range_trials):
+    clr = gait.swing_clearance(t, c, toe[..., 2], radius, t_start=SETTLE)
+    for leg in range(2):
+      assert clr[leg].size >= 3 and clr[leg].min() > 1e-3, (name, leg, clr[leg])  # > 1 mm
+      # liftoffs after the settle; the F onset (phase back to 0) precedes each by >= 5 ms
+      at, new = gait._transitions(c[:, leg], 10)
+      onsets = np.flatnonzero(np.diff(phase[:, leg]) < -math.pi) + 1
+      los = at[~new][t[at[~new]] >= SETTLE]
+      assert los.size >= 3, name
+      for lo in los:
+        before = onsets[onsets <= lo]
+        assert before.size and 5e-3 <= t[lo] - t[before[-1]] <= 0.05, (name, leg, t[lo])
+
+
+def test_event_dates_do_not_move_with_the_debounce_on_real_traces(gait_trials, range_trials):
+  """Offline and online detection, debounce 5 to 20 ms: the same dates (1 ms traces)."""
+  for name, t, c, *_ in _all(gait_trials, range_trials):
+    ref = gait.detect_events(c, 5)
+    for n in (8, 10, 15, 20):
+      ev = gait.detect_events(c, n)
+      for leg in range(2):
+        np.testing.assert_array_equal(ev.touchdown[leg], ref.touchdown[leg], err_msg=name)
+        np.testing.assert_array_equal(ev.liftoff[leg], ref.liftoff[leg], err_msg=name)
+    # the online recorder fed the same 1 ms contacts (a step = a sample)
+    for n in (5, 20):
+      def body(s, inp):
+        i, cc = inp
+        return recorder.step(s, cc, i, jnp.zeros(2), n)[0], None
+      xs = (jnp.arange(len(t), dtype=jnp.float32), jnp.asarray(c, bool))
+      st, _ = jax.lax.scan(body, recorder.init(64), xs)
+      for leg in range(2):
+        td = ref.touchdown[leg]
+        td = td[td >= n]  # the recorder starts from "no contact"; skip a stance at the start
+        got = np.asarray(st.td_t[leg])
+        got = got[np.isfinite(got)]
+        np.testing.assert_array_equal(got[-len(td):], td.astype(np.float32), err_msg=name)
+
+
+def test_entrainment_over_the_range(gait_trials, range_trials):
+  """One reset per stride at every tied speed 3-15 m/min; frequency rises, stance shortens."""
+  rows = {}
+  for name, t, c, toe, _, nr in _all(gait_trials, range_trials):
+    if not name.startswith("tied"):
+      continue
+    ev = gait.detect_events(c, 10)
+    rows[float(name.split()[1])] = (t, ev, nr)
+  f, stance = {}, {}
+  for v, (t, ev, nr) in sorted(rows.items()):
+    per_leg_f, per_leg_st = [], []
+    for leg in range(2):
+      td, lo = ev.touchdown[leg], ev.liftoff[leg]
+      keep = t[td] >= SETTLE
+      td, lo = td[keep], lo[keep]
+      assert len(td) >= 4, v
+      resets = nr[td[-1], leg] - nr[td[0], leg]
+      assert 0.9 <= resets / (len(td) - 1) <= 1.1, (v, leg, resets, len(td))
+      per_leg_f.append(1 / np.mean(np.diff(t[td])))
+      per_leg_st.append(np.mean(t[lo[:-1]] - t[td[:-1]]))
+    f[v], stance[v] = np.mean(per_leg_f), np.mean(per_leg_st)
+  speeds = sorted(f)
+  assert speeds == [3.0, 6.0, 9.0, 12.0, 15.0]
+  assert all(f[a] < f[b] for a, b in zip(speeds, speeds[1:])), f
+  assert all(stance[a] > stance[b] for a, b in zip(speeds, speeds[1:])), stance
+  # at 3 m/min the hold lengthens the cycle below the CPG's own omega / 2 pi = 3.02 Hz
+  assert f[3.0] < 19.0 / (2 * math.pi)
+
+
+def test_split_belts_keep_one_to_one_stepping(range_trials):
+  fin, tr = range_trials
+  i = [k for k, _ in RANGE].index("split")
+  t, c = tr.time[i], tr.contact[i]
+  ev = gait.detect_events(c, 10)
+  n = [int(np.sum(t[ev.touchdown[leg]] >= 2.0)) for leg in range(2)]
+  assert abs(n[0] - n[1]) <= 1 and min(n) >= 8, n
