@@ -69,14 +69,20 @@ def test_flexion_starts_before_the_toe_leaves_and_the_swing_clears_the_belt(
 
 
 def test_event_dates_do_not_move_with_the_debounce_on_real_traces(gait_trials, range_trials):
-  """Offline and online detection, debounce 5 to 20 ms: the same dates (1 ms traces)."""
+  """Offline and online detection, debounce 5 to 20 ms: the same dates (1 ms traces). Events in
+  the last 25 ms are left out: a run cut off by the end of the trace may be too short to
+  persist for the longer debounces."""
   for name, t, c, *_ in _all(gait_trials, range_trials):
+    end = len(t) - 25
+    early = lambda a: a[(a >= 0) & (a < end)]
     ref = gait.detect_events(c, 5)
+    for leg in range(2):
+      assert len(early(ref.touchdown[leg])) >= 10, name
     for n in (8, 10, 15, 20):
       ev = gait.detect_events(c, n)
       for leg in range(2):
-        np.testing.assert_array_equal(ev.touchdown[leg], ref.touchdown[leg], err_msg=name)
-        np.testing.assert_array_equal(ev.liftoff[leg], ref.liftoff[leg], err_msg=name)
+        np.testing.assert_array_equal(early(ev.touchdown[leg]), early(ref.touchdown[leg]), err_msg=name)
+        np.testing.assert_array_equal(early(ev.liftoff[leg]), early(ref.liftoff[leg]), err_msg=name)
     # the online recorder fed the same 1 ms contacts (a step = a sample)
     for n in (5, 20):
       def body(s, inp):
@@ -85,11 +91,15 @@ def test_event_dates_do_not_move_with_the_debounce_on_real_traces(gait_trials, r
       xs = (jnp.arange(len(t), dtype=jnp.float32), jnp.asarray(c, bool))
       st, _ = jax.lax.scan(body, recorder.init(64), xs)
       for leg in range(2):
-        td = ref.touchdown[leg]
-        td = td[td >= n]  # the recorder starts from "no contact"; skip a stance at the start
+        td = early(ref.touchdown[leg])
         got = np.asarray(st.td_t[leg])
-        got = got[np.isfinite(got)]
+        got = got[np.isfinite(got) & (got < end)]
+        # the recorder starts from "no contact": a stance at the start is one more touchdown
         np.testing.assert_array_equal(got[-len(td):], td.astype(np.float32), err_msg=name)
+        lo = early(ref.liftoff[leg])
+        got = np.asarray(st.lo_t[leg])
+        got = got[np.isfinite(got) & (got < end)]
+        np.testing.assert_array_equal(got[-len(lo):], lo.astype(np.float32), err_msg=name)
 
 
 def test_entrainment_over_the_range(gait_trials, range_trials):
