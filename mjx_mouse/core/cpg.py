@@ -9,7 +9,11 @@ cpg_cerebellum_gait.md §2-3). Two phase oscillators, one per hindlimb (index 0 
 Phase reset (hip reflex): when a leg's hip angle crosses ``hip_threshold`` downwards (hip
 extension at the end of stance) while the leg's phase is inside its reset window, the phase
 jumps to ``reset_phase``. The crossing is edge-triggered, so the reset fires at most once per
-extension. Pulses ``F, E1, E2, E3`` of unit height are active on ``[onset, onset + duration]``
+extension. With ``stance_hold`` the reset can also lengthen a cycle: the phase may not leave the
+window ``[lo, hi]`` without a reset (it waits at ``hi``, so the stance, E3, is prolonged until
+the hip is extended), and the reset fires on the level ``hip < hip_threshold`` inside the
+window (a hip already extended on entering the window resets at once); ``reset_phase`` lies
+outside the window, so it still fires at most once per cycle. Pulses ``F, E1, E2, E3`` of unit height are active on ``[onset, onset + duration]``
 (mod 2 pi); the motor command is ``u_m = sum_j w[m, j] pulse_j``. The cerebellar correction
 ``y`` (rad, per leg) lengthens the F pulse and delays the E1 onset by the same amount.
 """
@@ -35,6 +39,7 @@ class CpgParams(NamedTuple):
   reset_phase: jax.Array    # () rad, phase after a reset (flexion onset)
   reset_window: jax.Array   # (2,) rad, [lo, hi): phases in which a reset may fire
   edge_width: jax.Array     # () rad, sigmoid edge width of the smooth pulses (0 = rectangular)
+  stance_hold: jax.Array    # () bool, hold the phase at the window's end until the reset fires
 
 
 class LegOffsets(NamedTuple):
@@ -132,21 +137,32 @@ def step(params: CpgParams, state: CpgState, hip: jax.Array, dt: float,
 
   Args:
     hip: current hip angles (2,) in rad (+ = flexion).
-    reset_enabled: scalar bool, False disables the reflex (for tests and ablations).
+    reset_enabled: scalar bool, False disables the reflex (for tests and ablations); with the
+      reflex off there is no stance hold either.
   """
   vel = phase_velocity(params, state.phase)
-  moved = jnp.mod(state.phase + dt * vel, TWO_PI)
-  thr = params.hip_threshold
-  crossed = (state.hip_prev >= thr) & (hip < thr)
   lo, hi = params.reset_window[0], params.reset_window[1]
-  in_window = (moved >= lo) & (moved < hi)
-  fire = crossed & in_window & jnp.asarray(reset_enabled)
+  thr = params.hip_threshold
+  hold = jnp.asarray(params.stance_hold) & jnp.asarray(reset_enabled)
+  moved = state.phase + dt * vel  # not yet wrapped
+  # Stance hold: a leg inside the window stops at its end until its reset fires.
+  waiting = hold & (state.phase >= lo) & (state.phase <= hi) & (moved >= hi)
+  moved = jnp.where(waiting, hi, moved)
+  advance = jnp.where(waiting, moved - state.phase, dt * vel)
+  moved = jnp.mod(moved, TWO_PI)
+  below = hip < thr
+  crossed = (state.hip_prev >= thr) & below
+  trigger = jnp.where(hold, below, crossed)
+  in_window = (moved >= lo) & jnp.where(hold, moved <= hi, moved < hi)
+  fire = trigger & in_window & jnp.asarray(reset_enabled)
   if interpolate:
+    # a crossing is dated inside the step; a level trigger of the stance hold restarts at
+    # reset_phase itself
     drop = jnp.where(crossed, state.hip_prev - hip, 1.0)  # > 0 where crossed
-    after = jnp.clip((thr - hip) / drop, 0.0, 1.0)      # fraction of the step after the crossing
+    after = jnp.where(crossed, jnp.clip((thr - hip) / drop, 0.0, 1.0), 0.0)
     target = jnp.mod(params.reset_phase + vel * dt * after, TWO_PI)
   else:
     target = params.reset_phase
   phase = jnp.where(fire, target, moved)
-  advance = jnp.where(fire, jnp.mod(phase - state.phase, TWO_PI), dt * vel)
+  advance = jnp.where(fire, jnp.mod(phase - state.phase, TWO_PI), advance)
   return CpgState(phase=phase, hip_prev=hip, reset=fire, cycles=state.cycles + advance)

@@ -59,7 +59,14 @@ def load_controller(path: str | Path, muscle_names: tuple[str, ...]
       omega=_f32(c["omega"]), k_phi=_f32(c["k_phi"]), onset=_f32(c["onset"]),
       duration=_f32(c["duration"]), weights=_f32(weights), hip_threshold=_f32(c["hip_threshold"]),
       reset_phase=_f32(c["reset_phase"]), reset_window=_f32(c["reset_window"]),
-      edge_width=_f32(c["edge_width"]))
+      edge_width=_f32(c["edge_width"]),
+      stance_hold=jnp.asarray(bool(c.get("stance_hold", False))))
+  lo, hi = (float(v) for v in c["reset_window"])
+  if params.stance_hold and not (0.0 <= lo < hi < 2 * math.pi
+                                 and not lo <= float(c["reset_phase"]) <= hi):
+    raise ValueError(f"{path}: stance_hold needs 0 <= reset_window[0] < reset_window[1] < 2 pi "
+                     f"and reset_phase outside the window; got reset_window = [{lo}, {hi}], "
+                     f"reset_phase = {c['reset_phase']}")
   cb = raw.get("cerebellum", {})
   cparams = cerebellum.CerebellumParams(alpha=_f32(cb.get("alpha", 0.0)),
                                         enabled=jnp.asarray(bool(cb.get("enabled", False))),
@@ -170,6 +177,7 @@ def controller_text(params, muscle_names, header: list[str], tuned: dict, sim) -
   for k in ("omega", "k_phi", "onset", "duration", "hip_threshold", "reset_phase",
             "reset_window", "edge_width"):
     lines.append(f"{k} = {_fmt(getattr(c, k))}")
+  lines.append(f"stance_hold = {str(bool(c.stance_hold)).lower()}")
   lines += ["", "[weights]", "# muscle = [F, E1, E2, E3]"]
   for n, row in zip(muscle_names, np.asarray(c.weights)):
     lines.append(f"{n} = {_fmt(row)}")
