@@ -1,6 +1,6 @@
 """The gait over the belt-speed range: runs, speed table, docs/gait_range.md (issue 14).
 
-Runs the default model and controller (``models/``) at the tied belt speeds ``--speeds`` and
+Runs the default model with the issue-14 controller (``models/controller_issue14.toml``) at the tied belt speeds ``--speeds`` and
 the split belts ``--splits`` (SLOW:FAST m/min, fast belt right, split from ``--t-split`` s) in
 one vmapped batch, exactly as ``mjx-mouse run`` does one trial (same SimConfig from the
 controller's [sim] table, 1 ms traces), writes each run's ``trace.npz`` (the ``mjx-mouse run``
@@ -41,9 +41,11 @@ def simulate(conds, duration, t_split, out: Path) -> dict:
   from mjx_mouse.cli import enable_compilation_cache
   enable_compilation_cache()
   from mjx_mouse.core import model, params as P, protocol, rollout as R
+  from mjx_mouse.paths import MODELS_DIR
 
   hl = model.load()
-  base, sim = P.default_params()
+  # the issue-14 controller (models/controller_issue14.toml: why it is not the default)
+  base, sim = P.default_params(controller_file=MODELS_DIR / "controller_issue14.toml")
   ps = []
   for slow, fast in conds:
     pr = (protocol.tied(slow * M_PER_MIN) if fast is None else

@@ -12,14 +12,32 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from conftest import GAIT_SPEEDS, SETTLE
+from conftest import GAIT_DURATION, GAIT_SPEEDS, SETTLE, _batched_trials
 from mjx_mouse.analysis import gait
 from mjx_mouse.core import params as P, protocol, recorder, rollout as R
+from mjx_mouse.paths import MODELS_DIR
+
+# The issue-14 controller (not the default: models/controller_issue14.toml says why).
+ISSUE14 = MODELS_DIR / "controller_issue14.toml"
+
+
+@pytest.fixture(scope="module")
+def default():
+  """The issue-14 controller's params and [sim] table (shadows conftest's default)."""
+  return P.default_params(controller_file=ISSUE14)
+
+
+@pytest.fixture(scope="module")
+def gait_trials(hindlimb, default):
+  """Tied trials at 6, 9 and 12 m/min with the issue-14 controller, 1 ms traces."""
+  params, sim = default
+  return _batched_trials(hindlimb, params, sim, GAIT_SPEEDS, GAIT_DURATION,
+                         int(round(1e-3 / hindlimb.timestep)))
 
 RANGE = (("tied", 3.0), ("tied", 15.0), ("split", 12.0))  # split: 6 m/min slow, 12 fast
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def range_trials(hindlimb, default):
   params, sim = default
   plist = []
