@@ -125,7 +125,7 @@ def experiment_section(d: Path) -> tuple[list[str], dict]:
     if t["claim"] == "period2":
       continue
     holds = {True: "yes", False: "**no**"}.get(t["holds"], "-")
-    out.append(f"| `{t['claim']}` | {t['ratio']} | {t['statistic']} | {g(t['estimate'])} "
+    out.append(f"| `{t['claim']}` | {t['ratio']} | {t['statistic'].replace('|', chr(92) + '|')} | {g(t['estimate'])} "
                f"[{g(t['ci_low'])}, {g(t['ci_high'])}] {t['unit']} | {t['n']} | {t['test']} | "
                f"{g(t['p_value'])} | {g(t['p_holm'])} | {holds} |")
   p2 = [t for t in tests if t["claim"] == "period2"]

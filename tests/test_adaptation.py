@@ -26,6 +26,8 @@ def test_exponential_recovered_and_sat_model_with_e_max_inf_is_the_same():
     (np.r_[0.05, np.full(39, 0.01)], "sub_stride"),                    # a step, not a decay
     (0.03 - 1e-4 * np.arange(69.0), "beyond_window"),                  # tau >> the 69 strides
     (np.full(5, 0.03), "too_few_strides"),
+    (0.02 + 0.01 * np.exp(-np.arange(60.0) / 3) + 0.004 * (-1.0) ** np.arange(60),
+     "zigzag"),                                                        # a period-2 gait
 ])
 def test_no_time_constant_is_nan_with_its_reason(series, code):
   f = G.adaptation_fits(series, e_max=0.01)

@@ -219,16 +219,18 @@ def strides_within(e: np.ndarray, tol: float = ADAPT_TOL_S, run: int = ADAPT_RUN
 # covariance is singular); 3 nothing decays (|A| or |e_0 - c| below TAU_MIN_AMPLITUDE_S); 4 a
 # parameter ended at a bound of the fit (tau at TAU_BOUNDS: a step, or no decay at all); 5 tau
 # longer than the fitted window (less than 63 % of the decay is seen, so tau is not measured);
-# 6 tau below one stride (a step between two strides: the strides cannot resolve a decay).
+# 6 tau below one stride (a step between two strides: the strides cannot resolve a decay); 7 the
+# residuals zig-zag (their lag-1 autocorrelation below PERIOD2_R1: a period-2 gait that the
+# curve does not describe, e.g. a transient of its first strides).
 TAU_CODES = ("ok", "too_few_strides", "fit_failed", "no_decay", "at_bound", "beyond_window",
-             "sub_stride")
+             "sub_stride", "zigzag")
 TAU_BOUNDS = (0.05, 1e4)      # strides, bounds of tau in both fits
 TAU_MIN_AMPLITUDE_S = 1e-3    # s, a decay smaller than this is "nothing decays"
 TAU_MIN_STRIDES = 8
 _AT_BOUND_REL = 0.01          # within 1 % of a bound counts as "at the bound"
 
 
-def _tau_code(tau: float, amplitude: float, n: int, at_bound: bool) -> int:
+def _tau_code(tau: float, amplitude: float, n: int, at_bound: bool, resid_r1: float) -> int:
   if abs(amplitude) < TAU_MIN_AMPLITUDE_S:
     return TAU_CODES.index("no_decay")
   if at_bound or tau <= TAU_BOUNDS[0] * (1 + _AT_BOUND_REL) or tau >= TAU_BOUNDS[1] / (1 + _AT_BOUND_REL):
@@ -237,6 +239,8 @@ def _tau_code(tau: float, amplitude: float, n: int, at_bound: bool) -> int:
     return TAU_CODES.index("beyond_window")
   if tau < 1.0:
     return TAU_CODES.index("sub_stride")
+  if resid_r1 < PERIOD2_R1:
+    return TAU_CODES.index("zigzag")
   return 0
 
 
@@ -274,7 +278,8 @@ def _fit(model, n, e, p0, lo, hi):
     if np.linalg.cond(jtj) < 1e12:
       cov = np.linalg.inv(jtj) * (2 * r.cost / dof)
   at_bound = bool(np.any(np.abs(np.asarray(r.active_mask)) > 0))
-  return r.x, (cov, at_bound), True
+  r1 = lag1_autocorrelation(r.fun)  # NaN (no test) for residuals at rounding
+  return r.x, (cov, at_bound, r1 if math.isfinite(r1) else 0.0), True
 
 
 def adaptation_fits(e: np.ndarray, e_max: float = math.inf,
@@ -310,7 +315,7 @@ def adaptation_fits(e: np.ndarray, e_max: float = math.inf,
     out["tau_adapt_code"] = float(TAU_CODES.index("fit_failed"))
   else:
     tau = math.exp(p[2])
-    code = _tau_code(tau, p[1], len(e), info[1])
+    code = _tau_code(tau, p[1], len(e), info[1], info[2])
     out["tau_adapt_code"] = float(code)
     out["tau_adapt_strides"] = tau if code == 0 else nan
   # the saturated rule: (c, d0, log tau)
@@ -320,7 +325,7 @@ def adaptation_fits(e: np.ndarray, e_max: float = math.inf,
     out["tau_sat_code"] = float(TAU_CODES.index("fit_failed"))
     return out
   tau = math.exp(p[2])
-  code = _tau_code(tau, p[1], len(e), info[1])
+  code = _tau_code(tau, p[1], len(e), info[1], info[2])
   if code == 0 and info[0] is None:
     code = TAU_CODES.index("fit_failed")
   out["tau_sat_code"] = float(code)
