@@ -15,7 +15,8 @@ Compositions (every cell is one (ratio, cerebellum, seed) of the experiment; see
   the sweep engine's memory-budget chunking, one chunk of all its cells), or the same run here.
 - with ``--x64``: ``x64_batch1`` and ``x64_batch6``, the seed-1 cells in float64 (``[sim] x64``).
 
-Writes ``OUT/reproducibility.csv`` (one row per composition and cell: every metric, status, the
+Each composition is saved to ``OUT/compositions/NAME.npz`` when it is done; ``--resume`` reads
+those back instead of running them again. Writes ``OUT/reproducibility.csv`` (one row per composition and cell: every metric, status, the
 first touchdown time, s, at which the cell's events leave those of ``batch6`` by more than a
 timestep) and ``OUT/reproducibility.json`` (the table per metric and condition: the largest
 range over compositions of one cell, the SD and the 95 % CI half-width over seeds in
@@ -99,6 +100,8 @@ def main(argv=None) -> int:
   ap.add_argument("--chunk", type=int, default=8)
   ap.add_argument("--batch", type=int, default=64)
   ap.add_argument("--x64", action="store_true")
+  ap.add_argument("--resume", action="store_true", help="read back the compositions already "
+                  "saved in OUT/compositions (a killed run) instead of running them again")
   a = ap.parse_args(argv)
   from mjx_mouse import experiment as X
   from mjx_mouse.config import bounds as B
@@ -144,30 +147,59 @@ def main(argv=None) -> int:
   results: dict[str, dict] = {}
   times = {}
 
+  saved = out / "compositions"
+  saved.mkdir(exist_ok=True)
+
   def record(name, keys, res, wall):
     results[name] = dict(zip(keys, res))
     times[name] = round(wall, 1)
     print(f"{name}: {len(keys)} cells in {wall:.0f} s", flush=True)
+    tmp = saved / f"{name}.partial.npz"  # kept, so that --resume skips it after a kill
+    np.savez(tmp, keys=np.array(keys, float), wall=wall, status=np.array([r["status"] for r in res]),
+             td=np.stack([r["td"] for r in res]),
+             **{f"m_{m}": np.array([r[m] for r in res], float) for m in METRICS})
+    tmp.replace(saved / f"{name}.npz")
 
-  res = []
-  t0 = time.time()
-  for k in seed1:
-    r, _ = run_batch(fn, [params[k]], duration)
-    res += r
-  record("batch1", seed1, res, time.time() - t0)
-  r, w = run_batch(fn, [params[k] for k in seed1], duration)
-  record("batch6", seed1, r, w)
+  def cached(name, keys) -> bool:
+    """With --resume: the composition's saved results, if they hold exactly these cells."""
+    f = saved / f"{name}.npz"
+    if not (a.resume and f.is_file()):
+      return False
+    with np.load(f) as z:
+      got = [(float(q), bool(on), int(sd)) for q, on, sd in z["keys"]]
+      if got != list(keys):
+        return False
+      res = [{"status": str(z["status"][i]), "td": z["td"][i],
+              **{m: float(z[f"m_{m}"][i]) for m in METRICS}} for i in range(len(got))]
+      results[name] = dict(zip(got, res))
+      times[name] = round(float(z["wall"]), 1)
+    print(f"{name}: {len(keys)} cells read back from {f}", flush=True)
+    return True
+
+  if not cached("batch1", seed1):
+    res = []
+    t0 = time.time()
+    for k in seed1:
+      r, _ = run_batch(fn, [params[k]], duration)
+      res += r
+    record("batch1", seed1, res, time.time() - t0)
+  if not cached(f"batch{len(seed1)}", seed1):
+    r, w = run_batch(fn, [params[k] for k in seed1], duration)
+    record(f"batch{len(seed1)}", seed1, r, w)
   keys = cells + filler
-  r, w = run_batch(fn, [params[k] for k in keys], duration)
-  record(f"batch{len(keys)}", keys, r, w)
+  if not cached(f"batch{len(keys)}", keys):
+    r, w = run_batch(fn, [params[k] for k in keys], duration)
+    record(f"batch{len(keys)}", keys, r, w)
   # the sweep engine, chunks of a.chunk cells, seeds 1..chunk_seeds
   ccfg = dict(cfg, runs=dict(cfg["runs"], seeds=a.chunk_seeds))
   sc = X.sweep_config(ccfg, out / f"chunk{a.chunk}")
   import shutil
-  shutil.rmtree(out / f"chunk{a.chunk}" / "sweep", ignore_errors=True)
-  t0 = time.time()
-  ds = S.load(S.run(sc, progress=False, pl=S.plan(sc, chunk=a.chunk)))
-  record(f"chunk{a.chunk}", *_from_dataset(ds), time.time() - t0)
+  ckeys = [(float(q), on, s_) for q, on in conds for s_ in range(1, a.chunk_seeds + 1)]
+  if not cached(f"chunk{a.chunk}", ckeys):
+    shutil.rmtree(out / f"chunk{a.chunk}" / "sweep", ignore_errors=True)
+    t0 = time.time()
+    ds = S.load(S.run(sc, progress=False, pl=S.plan(sc, chunk=a.chunk)))
+    record(f"chunk{a.chunk}", *_from_dataset(ds), time.time() - t0)
   # the experiment's own sweep
   exp_ds = None
   if a.experiment:
@@ -193,19 +225,22 @@ def main(argv=None) -> int:
     with S.precision(s64):
       fn64 = jax.jit(jax.vmap(functools.partial(R.rollout, pl64["hindlimb"], pl64["sim"])))
       p64 = {key(i): S.cell_params(s64, pl64["base"], i) for i in S.cells(s64)}
-      res, t0 = [], time.time()
-      for k in seed1:
-        r, _ = run_batch(fn64, [p64[k]], duration)
-        res += r
-      record("x64_batch1", seed1, res, time.time() - t0)
-      r, w = run_batch(fn64, [p64[k] for k in seed1], duration)
-      record("x64_batch6", seed1, r, w)
+      if not cached("x64_batch1", seed1):
+        res, t0 = [], time.time()
+        for k in seed1:
+          r, _ = run_batch(fn64, [p64[k]], duration)
+          res += r
+        record("x64_batch1", seed1, res, time.time() - t0)
+      if not cached(f"x64_batch{len(seed1)}", seed1):
+        r, w = run_batch(fn64, [p64[k] for k in seed1], duration)
+        record(f"x64_batch{len(seed1)}", seed1, r, w)
   # --- the table --------------------------------------------------------------------------
   dt = hl.timestep
-  ref = results["batch6"]
+  refn, refn64 = f"batch{len(seed1)}", f"x64_batch{len(seed1)}"
+  ref = results[refn]
   rows = []
   for name, res in results.items():
-    other = results["x64_batch6"] if name.startswith("x64") else ref
+    other = results[refn64] if name.startswith("x64") else ref
     for k, r in res.items():
       div = math.nan
       if k in other:
@@ -251,11 +286,12 @@ def main(argv=None) -> int:
           "inside_ci_half": (bool(max(ranges) <= half) if ranges and math.isfinite(half)
                              else None),
           "x64_batch_range": (abs(results["x64_batch1"][(q, on, 1)][m]
-                                  - results["x64_batch6"][(q, on, 1)][m])
+                                  - results[refn64][(q, on, 1)][m])
                               if "x64_batch1" in results else math.nan),
           "defined": " ".join(defined)})
-  # events of the seed-1 cells against batch6 (float32), x64_batch1 against x64_batch6
-  cmp = [r for r in rows if r["seed"] == 1 and r["composition"] not in ("batch6", "x64_batch6")
+  # events of the seed-1 cells against batch6 (float32), x64_batch1 against x64_batch6 (6 =
+  # the conditions of the config)
+  cmp = [r for r in rows if r["seed"] == 1 and r["composition"] not in (refn, refn64)
          and not r["composition"].startswith("x64")]
   div = np.array([r["first_divergence_s"] for r in cmp], float)
   div64 = np.array([r["first_divergence_s"] for r in rows if r["composition"] == "x64_batch1"],
@@ -267,6 +303,7 @@ def main(argv=None) -> int:
       "host": platform.node(), "cpus": __import__("os").cpu_count(), "commit": _commit(),
       "jax_version": jax.__version__, "timestep_s": dt,
       "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+      "reference": refn,
       "events_vs_batch6": {
           "cells_compared": len(cmp), "diverged": int(np.isfinite(div).sum()),
           "earliest_s": float(np.nanmin(div)) if np.isfinite(div).any() else math.nan,

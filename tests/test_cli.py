@@ -123,7 +123,7 @@ def _cases():
   add("experiment", "seeds-zero", lambda f: ["experiment", "--seeds", "0"],
       "--seeds = 0: must be an integer >= 1 and <= 65536")
   add("experiment", "seeds-config", lambda f: ["experiment", "--config",
-      f.paper("cerebellum = [false, true]", "cerebellum = [false, true]\nseeds = 2.5")],
+      f.paper("seeds = 8", "seeds = 2.5")],
       "runs.seeds = 2.5: must be an int")
   add("experiment", "individual-sd", lambda f: ["experiment", "--config",
       f.paper("[cerebellum]", "[individuals]\nsd = 0.5\n[cerebellum]")],

@@ -30,6 +30,9 @@ def _paper_with(**edits):
 def test_paper_config_is_valid():
   cfg = X.load_config(PAPER)
   assert cfg["runs"]["ratio"] == [1.5, 1.7, 2.0] and cfg["runs"]["cerebellum"] == [False, True]
+  assert X.seeds_of(cfg) == list(range(1, 9))  # >= 8 individuals by default
+  del cfg["runs"]["seeds"]
+  assert X.seeds_of(cfg) == list(range(1, X.DEFAULT_SEEDS + 1)) and X.DEFAULT_SEEDS >= 8
 
 
 @pytest.mark.parametrize("old, new, needle", [
@@ -42,7 +45,7 @@ def test_paper_config_is_valid():
     ("y_max = 1.0", "y_max = 1.0\nbeta = 2", "cerebellum.beta = 2: unknown key"),
     ("signed_ds = true", "signed_ds = 1", "cerebellum.signed_ds = 1: must be a bool"),
     ("e_max = 0.01", "e_max = -0.01", "cerebellum.e_max = -0.01: must be > 0 s"),
-    ("cerebellum = [false, true]", "cerebellum = [false, true]\nseeds = 0", "runs.seeds = 0: must be an integer >= 1"),
+    ("seeds = 8", "seeds = 0", "runs.seeds = 0: must be an integer >= 1"),
     ("[cerebellum]", "[individuals]\nsd = -0.1\n[cerebellum]", "individuals.sd = -0.1: must be >= 0"),
     ("[cerebellum]", "[sim]\nx64 = \"yes\"\n[cerebellum]", "sim.x64 = 'yes': must be a bool"),
 ])
