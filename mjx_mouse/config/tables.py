@@ -91,7 +91,10 @@ def resolve_controller(raw: dict, path: str | Path) -> None:
   try:
     SP.resolve(SP.RunSpec(controller=SP.ControllerSpec(file=str(f))))
   except ConfigError as e:
-    raise ConfigError(f"controller.file = {given!r}: {e}") from None
+    msg = str(e)
+    if msg.startswith("controller.file = "):  # the resolver names the absolute path: name it once
+      msg = msg.split(": ", 1)[1]
+    raise ConfigError(f"controller.file = {given!r}: {msg}") from None
   raw["controller"]["file"] = str(f)
 
 
