@@ -162,6 +162,22 @@ def reproducibility_section(d: Path) -> list[str]:
          "and *CI half-width*: over the seeds of `experiment` (the experiment's own sweep). "
          "*inside*: batch range <= CI half-width.", "",
          RP.markdown(s), ""]
+  rows = [r for r in s["table"] if r["inside_ci_half"] is not None]
+  inside = sum(bool(r["inside_ci_half"]) for r in rows)
+  ratios = sorted(r["range_over_sd"] for r in rows if isinstance(r["range_over_sd"], float)
+                  and math.isfinite(r["range_over_sd"]))
+  if rows:
+    med = ratios[len(ratios) // 2] if ratios else float("nan")
+    out.append(f"Summary: the batch range is inside the seed CI half-width for {inside} of "
+               f"{len(rows)} (metric, condition) pairs; batch range / seed SD: median "
+               f"{g(med)}, largest {g(ratios[-1] if ratios else float('nan'))}.")
+    out.append("")
+  classes = _identical_compositions(d / "reproducibility.csv")
+  if classes:
+    out.append("Compositions that agree exactly (every metric and status of every cell they "
+               "share): " + "; ".join(" = ".join(f"`{n}`" for n in c) + (
+                   f" ({k} cell comparisons)" if len(c) > 1 else "") for c, k in classes) + ".")
+    out.append("")
   if ev:
     out.append(f"Events: {ev['diverged']} of {ev['cells_compared']} seed-1 cells have a touchdown "
                "that differs from the same cell in `batch6` by more than a timestep; the earliest "
@@ -171,6 +187,33 @@ def reproducibility_section(d: Path) -> list[str]:
                   f"of {x64['cells_compared']} cells differ." if x64 else ""))
     out.append("")
   return out
+
+
+def _identical_compositions(path: Path) -> list[tuple[list[str], int]]:
+  """Groups of compositions that agree on every metric and status of every cell they share
+  (pairs joined transitively), with the number of cells compared inside each group."""
+  if not path.is_file():
+    return []
+  skip = {"composition", "first_divergence_s"}
+  by: dict = {}
+  for r in csv.DictReader(open(path, newline="")):
+    by.setdefault(r["composition"], {})[(r["ratio"], r["cerebellum"], r["seed"])] = tuple(
+        (k, v) for k, v in sorted(r.items()) if k not in skip)
+  names = list(by)
+  parent = {n: n for n in names}
+  find = lambda n: n if parent[n] == n else find(parent[n])
+  shared = {}
+  for i, x in enumerate(names):
+    for y in names[i + 1:]:
+      common = set(by[x]) & set(by[y])
+      if common and all(by[x][k] == by[y][k] for k in common):
+        parent[find(y)] = find(x)
+        shared[(x, y)] = len(common)
+  groups: dict = {}
+  for n in names:
+    groups.setdefault(find(n), []).append(n)
+  return [(g_, sum(v for (x, y), v in shared.items() if x in g_ and y in g_))
+          for g_ in groups.values()]
 
 
 def main(argv=None) -> int:
