@@ -78,7 +78,7 @@ def experiment_section(d: Path) -> tuple[list[str], dict]:
       + f", jax {attrs.get('jax_version', mach.get('jax_version', '?'))}, mujoco "
       f"{attrs.get('mujoco_version', '?')}, created {attrs.get('created', '?')}. Run time "
       f"**{g(run.get('wall_s'), digits=4)} s** (the sweep, compile included)"
-      + (f", {g(mach.get('total_wall_s'), digits=4)} s for the whole command" if mach.get("total_wall_s") else "")
+      + (f", {g(mach.get('total_wall_s'), digits=4)} s until its results were read back (figures and CSVs not included)" if mach.get("total_wall_s") else "")
       + (f"; 1-min load average {g(mach.get('load_start'))} at the start, {g(mach.get('load_end'))} "
          f"at the end (a shared machine: expect faster runs alone)" if "load_start" in mach else "")
       + ".",
