@@ -14,6 +14,7 @@ import argparse
 import csv
 import json
 import math
+import os
 import platform
 import subprocess
 import sys
@@ -63,14 +64,17 @@ def experiment_section(d: Path) -> tuple[list[str], dict]:
   attrs = {}
   nc = d / "sweep" / "dataset.nc"
   if nc.is_file():
-    attrs = dict(xr.open_dataset(nc, engine="scipy").attrs)
+    attrs = {k: v for k, v in xr.open_dataset(nc, engine="scipy").attrs.items()
+             if k not in ("config", "run_spec")}
+  elif (d / "dataset_attrs.json").is_file():  # an archived copy (--archive)
+    attrs = json.loads((d / "dataset_attrs.json").read_text())
   mach = run.get("machine", {})
   cfg = run["config"]
   pr = cfg["protocol"]
   seeds = run.get("seeds", [])
   sd = cfg.get("individuals", {}).get("sd", 0.0)
   out = [
-      "## Split-belt experiment over seeds",
+      "## Split-belt experiment over seeds" + (f" (parameter jitter sd = {sd:g})" if sd else ""),
       "",
       f"Source: `{d}` (`mjx-mouse experiment`), commit `{run.get('git_commit') or attrs.get('git_commit', '?')}`, "
       f"device {run.get('device') or attrs.get('device', '?')}"
@@ -78,7 +82,7 @@ def experiment_section(d: Path) -> tuple[list[str], dict]:
       + f", jax {attrs.get('jax_version', mach.get('jax_version', '?'))}, mujoco "
       f"{attrs.get('mujoco_version', '?')}, created {attrs.get('created', '?')}. Run time "
       f"**{g(run.get('wall_s'), digits=4)} s** (the sweep, compile included)"
-      + (f", {g(mach.get('total_wall_s'), digits=4)} s for the whole command" if mach.get("total_wall_s") else "")
+      + (f", {g(mach.get('total_wall_s'), digits=4)} s until its results were read back (figures and CSVs not included)" if mach.get("total_wall_s") else "")
       + (f"; 1-min load average {g(mach.get('load_start'))} at the start, {g(mach.get('load_end'))} "
          f"at the end (a shared machine: expect faster runs alone)" if "load_start" in mach else "")
       + ".",
@@ -125,7 +129,7 @@ def experiment_section(d: Path) -> tuple[list[str], dict]:
     if t["claim"] == "period2":
       continue
     holds = {True: "yes", False: "**no**"}.get(t["holds"], "-")
-    out.append(f"| `{t['claim']}` | {t['ratio']} | {t['statistic']} | {g(t['estimate'])} "
+    out.append(f"| `{t['claim']}` | {t['ratio']} | {t['statistic'].replace('|', chr(92) + '|')} | {g(t['estimate'])} "
                f"[{g(t['ci_low'])}, {g(t['ci_high'])}] {t['unit']} | {t['n']} | {t['test']} | "
                f"{g(t['p_value'])} | {g(t['p_holm'])} | {holds} |")
   p2 = [t for t in tests if t["claim"] == "period2"]
@@ -141,7 +145,24 @@ def experiment_section(d: Path) -> tuple[list[str], dict]:
                         f"{g(t['ci_high'], digits=2)}]; r = {t['note'].split('= ')[-1]}" if t else "-")
       out.append(f"| {g(q)} | {'on' if cb else 'off'} | {cell(per.get('baseline'))} | "
                  f"{cell(per.get('split'))} | {cell(per.get('post'))} |")
-  return out + [""], run
+  return out + [""], run, attrs
+
+
+ARCHIVED = ("summary.csv", "runs.csv", "claims.csv", "claims.json", "run.json", "learning.png",
+            "reproducibility.csv", "reproducibility.json")
+
+
+def archive(src: Path, dest: Path, attrs: dict | None = None) -> Path:
+  """Copies the small source files of a section (:data:`ARCHIVED`, and the dataset's
+  attributes as dataset_attrs.json) to ``dest``, so that the page's sources stay with it."""
+  import shutil
+  dest.mkdir(parents=True, exist_ok=True)
+  for name in ARCHIVED:
+    if (src / name).is_file() and (src / name).resolve() != (dest / name).resolve():
+      shutil.copy2(src / name, dest / name)
+  if attrs:
+    (dest / "dataset_attrs.json").write_text(json.dumps(attrs, indent=1, default=str) + "\n")
+  return dest
 
 
 def reproducibility_section(d: Path) -> list[str]:
@@ -162,6 +183,22 @@ def reproducibility_section(d: Path) -> list[str]:
          "and *CI half-width*: over the seeds of `experiment` (the experiment's own sweep). "
          "*inside*: batch range <= CI half-width.", "",
          RP.markdown(s), ""]
+  rows = [r for r in s["table"] if r["inside_ci_half"] is not None]
+  inside = sum(bool(r["inside_ci_half"]) for r in rows)
+  ratios = sorted(r["range_over_sd"] for r in rows if isinstance(r["range_over_sd"], float)
+                  and math.isfinite(r["range_over_sd"]))
+  if rows:
+    med = ratios[len(ratios) // 2] if ratios else float("nan")
+    out.append(f"Summary: the batch range is inside the seed CI half-width for {inside} of "
+               f"{len(rows)} (metric, condition) pairs; batch range / seed SD: median "
+               f"{g(med)}, largest {g(ratios[-1] if ratios else float('nan'))}.")
+    out.append("")
+  classes = _identical_compositions(d / "reproducibility.csv")
+  if classes:
+    out.append("Compositions that agree exactly (every metric and status of every cell they "
+               "share): " + "; ".join(" = ".join(f"`{n}`" for n in c) + (
+                   f" ({k} cell comparisons)" if len(c) > 1 else "") for c, k in classes) + ".")
+    out.append("")
   if ev:
     out.append(f"Events: {ev['diverged']} of {ev['cells_compared']} seed-1 cells have a touchdown "
                "that differs from the same cell in `batch6` by more than a timestep; the earliest "
@@ -173,23 +210,74 @@ def reproducibility_section(d: Path) -> list[str]:
   return out
 
 
+def _identical_compositions(path: Path) -> list[tuple[list[str], int]]:
+  """Groups of compositions that agree on every metric and status of every cell they share
+  (pairs joined transitively), with the number of cells compared inside each group."""
+  if not path.is_file():
+    return []
+  skip = {"composition", "first_divergence_s"}
+  by: dict = {}
+  for r in csv.DictReader(open(path, newline="")):
+    by.setdefault(r["composition"], {})[(r["ratio"], r["cerebellum"], r["seed"])] = tuple(
+        (k, v) for k, v in sorted(r.items()) if k not in skip)
+  names = list(by)
+  parent = {n: n for n in names}
+  find = lambda n: n if parent[n] == n else find(parent[n])
+  shared = {}
+  for i, x in enumerate(names):
+    for y in names[i + 1:]:
+      common = set(by[x]) & set(by[y])
+      if common and all(by[x][k] == by[y][k] for k in common):
+        parent[find(y)] = find(x)
+        shared[(x, y)] = len(common)
+  groups: dict = {}
+  for n in names:
+    groups.setdefault(find(n), []).append(n)
+  return [(g_, sum(v for (x, y), v in shared.items() if x in g_ and y in g_))
+          for g_ in groups.values()]
+
+
+def _rel(p: Path) -> str:
+  try:
+    return str(p.resolve().relative_to(ROOT))
+  except ValueError:
+    return str(p)
+
+
 def main(argv=None) -> int:
   ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-  ap.add_argument("experiment")
+  ap.add_argument("experiment", nargs="+", help="experiment output directories (one section each)")
   ap.add_argument("--reproducibility", default=None)
   ap.add_argument("--out", default=str(ROOT / "docs" / "results.md"))
+  ap.add_argument("--archive", default=None, help="copy each section's source files (summary, "
+                  "runs, claims, run.json, reproducibility tables) to ARCHIVE/<name>/")
   a = ap.parse_args(argv)
-  exp, run = experiment_section(Path(a.experiment))
   lines = ["# Results", "",
            "<!-- generated by docs/generate.py from output files; do not edit by hand -->", "",
-           f"Generated by `python docs/generate.py {a.experiment}"
+           f"Generated by `python docs/generate.py {' '.join(a.experiment)}"
            + (f" --reproducibility {a.reproducibility}" if a.reproducibility else "")
            + f"` at commit `{_commit()}` on {platform.node()} ({platform.machine()}), "
            f"{time.strftime('%Y-%m-%d %H:%M %z')}. Regenerate it after a new run; the numbers below "
            "are read from the files named in each section.", ""]
-  lines += exp
+  for d in a.experiment:
+    sec, _, attrs = experiment_section(Path(d))
+    if a.archive:
+      dest = archive(Path(d), Path(a.archive) / Path(d).name, attrs)
+      sec.insert(2, f"Files: a copy of the run's summary, runs, claims and run.json is kept in "
+                    f"`{_rel(dest)}`.")
+      sec.insert(3, "")
+      if (dest / "learning.png").is_file():
+        rel = os.path.relpath(dest / "learning.png", Path(a.out).resolve().parent)
+        sec.insert(4, f"![e_t and y_fast per stride: mean over seeds, 95 % CI band]({rel})")
+        sec.insert(5, "")
+    lines += sec
   if a.reproducibility:
-    lines += reproducibility_section(Path(a.reproducibility))
+    sec = reproducibility_section(Path(a.reproducibility))
+    if a.archive:
+      dest = archive(Path(a.reproducibility), Path(a.archive) / Path(a.reproducibility).name)
+      sec.insert(2, f"Files: a copy of reproducibility.csv / .json is kept in `{_rel(dest)}`.")
+      sec.insert(3, "")
+    lines += sec
   Path(a.out).write_text("\n".join(lines).rstrip() + "\n")
   print(f"wrote {a.out}")
   return 0

@@ -90,8 +90,11 @@ def resolve_controller(raw: dict, path: str | Path) -> None:
   check(f.is_file(), "controller.file", given, "no such file")
   try:
     SP.resolve(SP.RunSpec(controller=SP.ControllerSpec(file=str(f))))
-  except ConfigError as e:  # "controller.file = '/abs/path': not a valid controller file (...)"
-    raise ConfigError(f"controller.file = {given!r}: {str(e).partition(': ')[2]}") from None
+  except ConfigError as e:
+    msg = str(e)
+    if msg.startswith("controller.file = "):  # the resolver names the absolute path: name it once
+      msg = msg.split(": ", 1)[1]
+    raise ConfigError(f"controller.file = {given!r}: {msg}") from None
   raw["controller"]["file"] = str(f)
 
 
