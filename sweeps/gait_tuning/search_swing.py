@@ -212,6 +212,8 @@ def score(rows: dict, speeds, splits) -> tuple[float, dict]:
   pen = 0.0
   for slow, fast in splits:
     g = rows[f"split_{slow:g}_{fast:g}"]
+    # 1:1 stepping is what the experiment needs (search_range gives 10 for its loss: 40 more)
+    pen += 40.0 * (abs(g["n_td"][0] - g["n_td"][1]) > 1)
     e0, e1 = g["split_early_s"], g["split_late_s"]
     if not (np.isfinite(e0) and np.isfinite(e1)) or e0 <= 0.005:
       pen += 20.0
