@@ -28,6 +28,7 @@ def main():
   ap.add_argument("controller_toml")
   ap.add_argument("--note", default="")
   ap.add_argument("--pick", default=None, help="ROUND:RANK of a search_range.py JSON (default: best)")
+  ap.add_argument("--out", default=None, help="write here instead of over controller_toml")
   a = ap.parse_args()
   d = json.loads(Path(a.search_json).read_text())
   if a.pick:
@@ -49,8 +50,10 @@ def main():
                   f"reset_window = {fmt([lo, hi])}  # rad; reset allowed from lo; with the hold the "
                   "phase waits at hi until the hip is extended", text, flags=re.M)
     text = re.sub(r"^stance_hold = .*\n", "", text, flags=re.M)
-    text = re.sub(r"^(reset_window = .*)$", r"\1\nstance_hold = true                  # docs/parameters.md",
-                  text, flags=re.M)
+    # search_range.py candidates always have the hold; search_swing.py ones say
+    if c.get("stance_hold", True):
+      text = re.sub(r"^(reset_window = .*)$", r"\1\nstance_hold = true                  # docs/parameters.md",
+                    text, flags=re.M)
   for n, w in zip(names, c["weights"]):
     text = re.sub(rf"^{n}\s*= \[.*\]$", f"{n:<3} = {fmt(w)}", text, flags=re.M)
   text = re.sub(r"^# search( gaits)?: .*$\n?", "", text, flags=re.M)
@@ -61,7 +64,7 @@ def main():
     stamp += "# search gaits: " + "; ".join(f"{k}: f={v['stride_frequency_hz']:.2f} Hz" for k, v in row["gaits"].items()
                               if k.startswith("tied")) + "\n"
   text = re.sub(r"\n\n+\[cpg\]", "\n\n" + stamp.replace("\\", "\\\\") + "\n[cpg]", text, count=1)
-  Path(a.controller_toml).write_text(text)
+  Path(a.out or a.controller_toml).write_text(text)
 
 
 if __name__ == "__main__":
