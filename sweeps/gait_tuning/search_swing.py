@@ -449,6 +449,7 @@ def main(argv=None):
   ap.add_argument("--screen", type=int, default=0, help="experiment screen of the K best")
   ap.add_argument("--screen-split", type=int, default=0,
                   help="also screen the K best by the split-asymmetry part")
+  ap.add_argument("--no-base", action="store_true", help="do not screen the start file")
   ap.add_argument("--screen-only", default=None, help="a result JSON: screen its --picks")
   ap.add_argument("--picks", nargs="*", default=[], help="ROUND:RANK or 'base'")
   ap.add_argument("--screen-seeds", type=int, default=1)
@@ -499,8 +500,8 @@ def main(argv=None):
         seen.add(key)
         picks.append((n, r))
         n_added += 1
-    names = ["base"] + [n for n, _ in picks]
-    cands = [base_cand] + [r["candidate"] for _, r in picks]
+    names = ([] if a.no_base else ["base"]) + [n for n, _ in picks]
+    cands = ([] if a.no_base else [base_cand]) + [r["candidate"] for _, r in picks]
     res["screen_" + str(a.screen_seeds)] = screen(base, cands, names, a)
     out_path.write_text(json.dumps(res, indent=1, default=float))
   print(f"best score {res['rows'][0]['score']:.3f}; wrote {out_path}")
