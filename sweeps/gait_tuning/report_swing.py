@@ -125,8 +125,10 @@ def screens(paths: list[Path]) -> str:
       pr = sc["protocol"]
       out.append(f"\n`{path.relative_to(ROOT)}` ({key}): {sc['seeds']} seed(s) per condition, "
                  f"split {pr['t_split_s']:g}-{pr['t_post_s']:g} s, end {pr['duration_s']:g} s, "
-                 f"{sc['wall_s']:.0f} s on {sc['device']}. Seed means; the shared check's "
-                 "failures on them.\n")
+                 f"{sc['wall_s']:.0f} s on {sc['device']}; learning rule "
+                 + ", ".join(f"{k} {v}" for k, v in sc.get("learning", {}).items()
+                             if k in ("alpha", "e_max"))
+                 + ". Seed means; the shared check's failures on them.\n")
       out += ["| candidate | no-cerebellum e_t early / late (ms), 1.5 / 1.7 / 2.0x | late e_t with "
               "(ms) | strides to adapt | after-effect (ms) | shared check fails |",
               "|---|---|---|---|---|---|"]
