@@ -66,20 +66,21 @@ class Variant:
     return cls(name=name, **kw)
 
 
-def run_spec(duration: float, v: Variant = Variant()) -> SP.RunSpec:
+def run_spec(duration: float, v: Variant = Variant(), backend: str = "jax") -> SP.RunSpec:
   """The benchmark's closed loop: 6 m/min, a 1.5x split from 10 % of ``duration`` on, the
-  cerebellum learning, with the variant's model and simulation settings."""
+  cerebellum learning, with the variant's model and simulation settings, on MJX's ``backend``."""
   return SP.RunSpec(
       protocol=SP.ProtocolSpec(base_speed_m_per_min=6.0, duration_s=duration, ratio=1.5,
                                t_split_s=0.1 * duration, t_post_s=duration),
       model=SP.ModelSpec(timestep_s=v.timestep, solver_iterations=v.iterations,
-                         ls_iterations=v.ls_iterations),
+                         ls_iterations=v.ls_iterations, backend=backend),
       learning=SP.LearningSpec(enabled=True),
       sim=SP.SimSpec(scan_unroll=v.unroll, muscle_substeps=v.muscle_substeps))
 
 
-def load_hindlimb(v: Variant) -> model.Hindlimb:
-  return SP.load_model(run_spec(1.0, v).model)
+def load_hindlimb(v: Variant, backend: str = "jax", worlds: int = 1) -> model.Hindlimb:
+  """The variant's model on ``backend``, for vmapped calls of ``worlds`` worlds."""
+  return model.with_worlds(SP.load_model(run_spec(1.0, v, backend).model), worlds)
 
 
 def _batch(base: P.Params, b: int) -> P.Params:
@@ -111,29 +112,33 @@ def _time(fn, args, repeats: int):
   return best, out
 
 
-def _measure(kind: str, v: "Variant", b: int, n: int, fn, args, repeats: int):
+def _measure(kind: str, v: "Variant", b: int, n: int, fn, args, repeats: int,
+             backend: str = "jax"):
   """Compiles ``jax.jit(fn)`` for ``args`` and times it; returns (table row without
-  ``finite``, the output)."""
+  ``finite``, the output). With Warp, ``compile_s`` is XLA's compilation only: Warp builds
+  its kernels at the first (warm-up) call, which is not timed."""
   t0 = time.perf_counter()
   compiled = jax.jit(fn).lower(*args).compile()
   t_compile = time.perf_counter() - t0
   t_run, out = _time(compiled, args, repeats)
-  return {"kind": kind, "variant": v.name, "batch": b, "steps": n, "compile_s": t_compile,
-          "run_s": t_run, "steps_per_s": b * n / t_run,
+  return {"kind": kind, "variant": v.name, "backend": backend, "batch": b, "steps": n,
+          "compile_s": t_compile, "run_s": t_run, "steps_per_s": b * n / t_run,
           "bytes_per_sim": _memory(compiled, b)}, out
 
 
-def _closed_setup(b: int, duration: float, v: Variant):
+def _closed_setup(b: int, duration: float, v: Variant, backend: str = "jax"):
   """Model, static config, step count and a batch of ``b`` parameter sets (1.5x split)."""
-  hl, cfg, base, _ = SP.resolve(run_spec(duration, v))
+  hl, cfg, base, _ = SP.resolve(run_spec(duration, v, backend))
+  hl = model.with_worlds(hl, b)
   return hl, cfg, cfg.n_steps(hl.timestep), _batch(base, b)
 
 
-def closed_loop(b: int, duration: float, v: Variant = Variant(), repeats: int = 1) -> dict:
+def closed_loop(b: int, duration: float, v: Variant = Variant(), repeats: int = 1,
+                backend: str = "jax") -> dict:
   """Closed-loop rollout of ``b`` worlds for ``duration`` s of simulated time."""
-  hl, cfg, n, batch = _closed_setup(b, duration, v)
+  hl, cfg, n, batch = _closed_setup(b, duration, v, backend)
   row, (state, _) = _measure("closed", v, b, n, jax.vmap(functools.partial(R.rollout, hl, cfg)),
-                             (batch,), repeats)
+                             (batch,), repeats, backend)
   return {**row, "finite": int(np.sum(np.asarray(state.finite)))}
 
 
@@ -145,9 +150,10 @@ def open_loop_torque(hl: model.Hindlimb, t):
   return jnp.zeros(hl.mj_model.nv).at[hl.joint_dof.reshape(-1)].set(tau.reshape(-1))
 
 
-def bare_mjx(b: int, duration: float, v: Variant = Variant(), repeats: int = 1) -> dict:
+def bare_mjx(b: int, duration: float, v: Variant = Variant(), repeats: int = 1,
+             backend: str = "jax") -> dict:
   """``mjx.step`` alone (same model, contacts and belt drive), open-loop torques."""
-  hl = load_hindlimb(v)
+  hl = load_hindlimb(v, backend, worlds=b)
   n = int(round(duration / hl.timestep))
   speed = jnp.array([0.1, 0.15])
 
@@ -162,17 +168,19 @@ def bare_mjx(b: int, duration: float, v: Variant = Variant(), repeats: int = 1) 
     d, _ = jax.lax.scan(one, d, jnp.arange(n), unroll=v.unroll)
     return d.qpos
 
-  row, qpos = _measure("bare", v, b, n, jax.vmap(run), (jnp.linspace(0.0, 0.3, b),), repeats)
+  row, qpos = _measure("bare", v, b, n, jax.vmap(run), (jnp.linspace(0.0, 0.3, b),), repeats,
+                       backend)
   return {**row, "finite": int(np.sum(np.all(np.isfinite(np.asarray(qpos)), -1)))}
 
 
-def replay_mjx(b: int, duration: float, v: Variant = Variant(), repeats: int = 1) -> dict:
+def replay_mjx(b: int, duration: float, v: Variant = Variant(), repeats: int = 1,
+               backend: str = "jax") -> dict:
   """Bare ``mjx.step`` replaying the closed loop's own applied torques and belt speeds: the
   physics of exactly the closed-loop trajectories without the controller (the fair ceiling).
 
   The closed loop runs once (untimed) to record the torques, (b, steps, nv) floats in memory.
   """
-  hl, cfg, n, batch = _closed_setup(b, duration, v)
+  hl, cfg, n, batch = _closed_setup(b, duration, v, backend)
 
   def record(p):
     def one(s, _):
@@ -192,7 +200,7 @@ def replay_mjx(b: int, duration: float, v: Variant = Variant(), repeats: int = 1
     d, _ = jax.lax.scan(one, model.initial_data(hl), (jnp.arange(n), qfrc), unroll=v.unroll)
     return d.qpos
 
-  row, qpos = _measure("replay", v, b, n, jax.vmap(run), (batch, qfrc), repeats)
+  row, qpos = _measure("replay", v, b, n, jax.vmap(run), (batch, qfrc), repeats, backend)
   qpos = np.asarray(qpos)
   joints = hl.joint_qpos.reshape(-1)  # belts are re-centred: compare the joints
   return {**row, "finite": int(np.sum(np.all(np.isfinite(qpos), -1))),
@@ -226,7 +234,8 @@ def mujoco_c(b: int, duration: float, nthread: int | None = None, repeats: int =
     mr.rollout(m, datas, init, ctrl, control_spec=cspec, state=state, persistent_pool=True)
 
   best, _ = _time(go, (), repeats)  # the warm-up starts the thread pool
-  return {"kind": "mujoco_c", "variant": f"{nthread} threads", "batch": b, "steps": n,
+  return {"kind": "mujoco_c", "variant": f"{nthread} threads", "backend": "c", "batch": b,
+          "steps": n,
           "compile_s": 0.0, "run_s": best, "steps_per_s": b * n / best,
           "bytes_per_sim": float("nan"), "finite": int(np.sum(np.all(np.isfinite(state[:, -1]), -1)))}
 
@@ -240,16 +249,17 @@ def environment() -> dict:
           "timestep_s": model.load().timestep}
 
 
-COLUMNS = ("kind", "variant", "batch", "steps", "compile_s", "run_s", "steps_per_s",
+COLUMNS = ("kind", "variant", "backend", "batch", "steps", "compile_s", "run_s", "steps_per_s",
            "bytes_per_sim", "finite")
 
 
 def format_table(rows: list[dict]) -> str:
-  head = (f"{'kind':>9} {'variant':>12} {'batch':>7} {'steps':>6} {'compile s':>9} "
+  head = (f"{'kind':>9} {'variant':>12} {'backend':>7} {'batch':>7} {'steps':>6} {'compile s':>9} "
           f"{'run s':>8} {'steps/s':>10} {'KiB/sim':>8} {'finite':>7}")
   lines = [head]
   for r in rows:
-    lines.append(f"{r['kind']:>9} {r['variant']:>12} {r['batch']:7d} {r['steps']:6d} "
+    lines.append(f"{r['kind']:>9} {r['variant']:>12} {r.get('backend', 'jax'):>7} "
+                 f"{r['batch']:7d} {r['steps']:6d} "
                  f"{r['compile_s']:9.1f} {r['run_s']:8.3f} {r['steps_per_s']:10.3g} "
                  f"{r['bytes_per_sim'] / 1024:8.1f} {r['finite']:7d}")
   return "\n".join(lines)
@@ -272,13 +282,16 @@ def plot(rows: list[dict], env: dict, stem: Path) -> Path:
   import matplotlib.pyplot as plt
   fig, ax = plt.subplots(figsize=(6, 4))
   for kind, style in (("closed", "o-"), ("replay", "d-."), ("bare", "s--"), ("mujoco_c", "^:")):
-    rs = sorted((r for r in rows if r["kind"] == kind and
-                 (r["variant"] == "default" or kind == "mujoco_c")), key=lambda r: r["batch"])
-    if rs:
-      ax.plot([r["batch"] for r in rs], [r["steps_per_s"] for r in rs], style,
-              label={"closed": "closed loop (MJX)", "bare": "bare MJX, open-loop torques",
-                     "replay": "bare MJX replaying the closed loop's torques",
-                     "mujoco_c": f"MuJoCo C, {env['host_cpus']} CPU threads"}[kind])
+    for backend in sorted({r.get("backend", "jax") for r in rows}):
+      rs = sorted((r for r in rows if r["kind"] == kind and r.get("backend", "jax") == backend
+                   and (r["variant"] == "default" or kind == "mujoco_c")), key=lambda r: r["batch"])
+      if rs:
+        label = {"closed": "closed loop (MJX)", "bare": "bare MJX, open-loop torques",
+                 "replay": "bare MJX replaying the closed loop's torques",
+                 "mujoco_c": f"MuJoCo C, {env['host_cpus']} CPU threads"}[kind]
+        ax.plot([r["batch"] for r in rs], [r["steps_per_s"] for r in rs], style,
+                label=label + (" [Warp]" if backend == "warp" else ""),
+                markerfacecolor="none" if backend == "warp" else None)
   ax.set_xscale("log", base=2)
   ax.set_yscale("log")
   ax.set_xlabel("batch size (simulations)")

@@ -39,6 +39,13 @@ def enable_compilation_cache() -> None:
   jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
 
 
+def _backend(name: str, value: str) -> str:
+  """An MJX backend name that can run here (warp: warp-lang installed), else a one-line
+  UsageError naming the option (the run specification's check, before any compilation)."""
+  from mjx_mouse.config import spec as SP
+  return SP.check_backend(name, value)
+
+
 def _existing(name: str, value: str | None) -> str | None:
   if value is not None and not Path(value).is_file():
     raise UsageError(f"{name} = {value!r}: no such file")
@@ -68,6 +75,7 @@ def cmd_run(args) -> int:
   if args.timestep is not None:
     B.check("timestep_s", args.timestep, "--timestep")
   _parameter_files(args.controller, args.muscles)
+  _backend("--backend", args.backend)
   out = check_dir("--out", args.out)
 
   enable_compilation_cache()
@@ -82,7 +90,7 @@ def cmd_run(args) -> int:
   from mjx_mouse.core import muscles, rollout as R
 
   spec = SP.RunSpec(protocol=SP.ProtocolSpec.tied(speed, duration),
-                    model=SP.ModelSpec(timestep_s=args.timestep),
+                    model=SP.ModelSpec(timestep_s=args.timestep, backend=args.backend),
                     controller=SP.ControllerSpec(file=args.controller, muscles=args.muscles,
                                                  reset_enabled=not args.no_reset),
                     sim=SP.SimSpec(record_every_s=1e-3))  # 1 ms traces
@@ -94,7 +102,7 @@ def cmd_run(args) -> int:
   status = S.run_status(bool(state.finite), jax.tree.map(np.asarray, state.recorder), duration)
   summary = gait.summary_from_trace(trace, bool(state.finite), t_start=settle)
   summary.update({"status": status, "belt_speed_m_per_min": speed, "duration_s": duration,
-                  "timestep_s": hl.timestep, "wall_time_s": round(wall, 2)})
+                  "timestep_s": hl.timestep, "backend": hl.backend, "wall_time_s": round(wall, 2)})
   out.mkdir(parents=True, exist_ok=True)
   np.savez_compressed(out / "trace.npz", **{k: np.asarray(v) for k, v in trace._asdict().items()})
   _, names = muscles.load_params(spec.files()[2])
@@ -260,6 +268,7 @@ def cmd_bench(args) -> int:
   B.check("duration_s", args.duration, "--duration")
   B.check("repeats", args.repeats, "--repeats")
   kinds = args.kinds
+  backends = [_backend("--backend", b) for b in args.backend]
   from mjx_mouse import bench as BN
   variants = [BN.Variant()]
   for text in args.variant:
@@ -292,15 +301,16 @@ def cmd_bench(args) -> int:
     add(BN.mujoco_c(args.cpu_batch, args.duration, repeats=args.repeats))
   for v in variants:
     for b in (args.batches if v.name == "default" else [args.variant_batch]):
-      if "bare" in kinds:
-        add(BN.bare_mjx(b, args.duration, v, args.repeats))
-      if "replay" in kinds:
-        add(BN.replay_mjx(b, args.duration, v, args.repeats))
-      if "closed" in kinds:
-        add(BN.closed_loop(b, args.duration, v, args.repeats))
+      for be in backends:
+        if "bare" in kinds:
+          add(BN.bare_mjx(b, args.duration, v, args.repeats, be))
+        if "replay" in kinds:
+          add(BN.replay_mjx(b, args.duration, v, args.repeats, be))
+        if "closed" in kinds:
+          add(BN.closed_loop(b, args.duration, v, args.repeats, be))
   if args.memory_check and "closed" in kinds:
     for d in (args.duration, 4 * args.duration):
-      r = BN.closed_loop(args.variant_batch, d, BN.Variant(name=f"mem {d:g}s"), 1)
+      r = BN.closed_loop(args.variant_batch, d, BN.Variant(name=f"mem {d:g}s"), 1, backends[0])
       add(r)
   print("\n" + BN.format_table(rows))
   BN.write(rows, env, out)
@@ -459,6 +469,8 @@ def build_parser() -> argparse.ArgumentParser:
   r.add_argument("--muscles", default=None, help="muscle parameter file, TOML (default: "
                  "models/muscles.toml)")
   r.add_argument("--no-reset", action="store_true", help="disable the hip-reflex phase reset")
+  r.add_argument("--backend", default="jax", help="MJX physics backend: jax or warp (needs "
+                 "the warp extra, pip install 'mjx-mouse[warp]')")
   r.add_argument("--out", default="runs/run", help="output directory")
   r.add_argument("--json", action="store_true", help="print the summary as one JSON object")
   r.set_defaults(func=cmd_run)
@@ -508,6 +520,9 @@ def build_parser() -> argparse.ArgumentParser:
   b.add_argument("--kinds", nargs="+", default=["closed", "replay", "bare", "mujoco_c"],
                  choices=["closed", "replay", "bare", "mujoco_c"], help="what to time")
   b.add_argument("--cpu-batch", type=int, default=64, help="worlds for the MuJoCo C baseline")
+  b.add_argument("--backend", nargs="+", default=["jax"], metavar="BACKEND",
+                 help="MJX backends to time, each at every batch: jax, warp, or both (jax "
+                 "warp: the two on the same device, one table)")
   b.add_argument("--variant", action="append", default=[], metavar="NAME:K=V,...",
                  help="extra settings to time at --variant-batch, e.g. "
                  "it2:iterations=2,ls_iterations=4 (keys: iterations, ls_iterations, "

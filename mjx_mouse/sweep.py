@@ -55,7 +55,7 @@ STRIDE_VARS = gait.STRIDE_FIELDS
 _TABLES = {"sweep": {"name": str, "output": str, "chunk_memory_mb": float},
            "protocol": PROTOCOL_SCHEMA, "fixed": None, "axes": None,
            "sim": {"timestep_s": float, "muscle_substeps": int, "scan_unroll": int,
-                   "x64": bool},
+                   "x64": bool, "backend": str},  # backend: MJX's, "jax" (default) or "warp"
            "controller": {"file": str}, "individuals": {"sd": float}}
 _SIM_OPTIONAL = {f"sim.{k}" for k in _TABLES["sim"]}
 MAX_TIMESTEP_S = B.BOUNDS["timestep_s"].hi  # s; above it contacts and muscles are not resolved
@@ -118,6 +118,10 @@ def load_config(path: str | Path) -> dict:
   for k in ("timestep_s", "muscle_substeps", "scan_unroll"):
     if k in sim:
       B.check(k, sim[k], f"sim.{k}", ConfigError)
+  if "backend" in sim:
+    SP.check_backend("sim.backend", sim["backend"])
+    _check(not (sim["backend"] != "jax" and sim.get("x64", False)), "sim.x64", True,
+           f"float64 runs on the JAX backend only (sim.backend = {sim['backend']!r})")
   if "sd" in raw.get("individuals", {}):
     B.check("individual_sd", raw["individuals"]["sd"], "individuals.sd", ConfigError)
   B.check("chunk_memory_mb", raw["sweep"].get("chunk_memory_mb", 1024.0), "sweep.chunk_memory_mb",
@@ -140,13 +144,15 @@ def load_config(path: str | Path) -> dict:
 
 def base_spec(cfg: dict) -> SP.RunSpec:
   """The run specification every cell starts from: the config's protocol (ratio 1 until an
-  axis sets it), ``[sim]`` (``x64 = true``: the float64 reference mode), ``[controller]``,
-  ``[fixed]`` and ``[individuals] sd`` (the parameter jitter of each seed)."""
+  axis sets it), ``[sim]`` (``x64 = true``: the float64 reference mode; ``backend``: MJX's
+  implementation, ``"jax"`` or ``"warp"``), ``[controller]``, ``[fixed]`` and
+  ``[individuals] sd`` (the parameter jitter of each seed)."""
   raw = cfg["raw"]
   sim = dict(raw.get("sim", {}))
   return SP.RunSpec(
       protocol=protocol_spec(raw["protocol"]),
-      model=SP.ModelSpec(timestep_s=sim.pop("timestep_s", None), x64=sim.pop("x64", False)),
+      model=SP.ModelSpec(timestep_s=sim.pop("timestep_s", None), x64=sim.pop("x64", False),
+                         backend=sim.pop("backend", "jax")),
       controller=SP.ControllerSpec(file=raw.get("controller", {}).get("file")),
       sim=SP.SimSpec(**sim), fixed=tuple(raw.get("fixed", {}).items()),
       individual_sd=float(raw.get("individuals", {}).get("sd", 0.0)))
@@ -234,6 +240,10 @@ def _plan(cfg: dict, chunk_size: int | None) -> dict:
     _check(isinstance(chunk_size, int) and chunk_size >= 1 and chunk_size % n_dev == 0,
            "chunk", chunk_size, f"must be a positive multiple of the {n_dev} device(s)")
     chunk = chunk_size
+  if hl.backend == "warp":  # Warp's shared contact buffer sized for one chunk
+    _check(n_dev == 1, "sim.backend", "warp", f"runs on one device only (here {n_dev}: "
+           "untested with sharding); use 'jax' or make one device visible")
+    hl = model.with_worlds(hl, chunk)
   return {"n_cells": n_cells, "chunk": chunk, "n_chunks": math.ceil(n_cells / chunk),
           "bytes_per_cell": per_cell, "devices": n_dev, "hindlimb": hl, "base": base,
           "sim": cfg_sim, "steps": cfg_sim.n_steps(hl.timestep)}

@@ -42,19 +42,19 @@ _SCHEMA = {
     "sim": {"duration_s": float, "settle_s": float, "belt_speed_m_per_min": float,
             "speed_ratio": float, "fast_side": str, "truncate_s": float, "checkpoint": bool,
             "solver_iterations": int, "contact_temperature_m": float,
-            "order_temperature_m": float},
+            "order_temperature_m": float, "backend": str},
     "free": None, "perturb": None, "targets": None, "weights": None, "scales": None,
 }
 _OPTIONAL = {"tune.start_spread", "tune.seed", "tune.mode", "tune.precision", "tune.optimizer",
              "tune.backtrack",
              "sim.fast_side",
              "sim.speed_ratio", "sim.truncate_s", "sim.checkpoint", "sim.solver_iterations",
-             "sim.contact_temperature_m", "sim.order_temperature_m"}
+             "sim.contact_temperature_m", "sim.order_temperature_m", "sim.backend"}
 DEFAULTS = {"tune": {"start_spread": 0.0, "seed": 0, "mode": "reverse", "precision": "float64",
                      "optimizer": "adam", "backtrack": False},
             "sim": {"fast_side": "right", "speed_ratio": 1.0, "truncate_s": 0.0,
                     "checkpoint": True, "contact_temperature_m": 2e-5,
-                    "order_temperature_m": 1e-3}}
+                    "order_temperature_m": 1e-3, "backend": "jax"}}
 SYMMETRY_TERMS = ("e_t_s",)
 
 
@@ -130,6 +130,8 @@ def load_config(path: str | Path) -> dict:
     _check(t["mode"] == "forward" or s["solver_iterations"] == 1, "sim.solver_iterations",
            s["solver_iterations"], "reverse mode needs 1 (lax.while_loop is not reverse-"
            "differentiable, mujoco issue #2259); use tune.mode = 'forward' for more")
+  _check(s["backend"] == "jax", "sim.backend", s["backend"], "gradient tuning runs on the JAX "
+         "backend only ('jax'): gradients are taken through MJX's JAX step, not Warp's")
   if t["objective"] == "symmetry":
     _check(s["speed_ratio"] > 1, "sim.speed_ratio", s["speed_ratio"],
            "the symmetry objective needs a split belt (> 1)")

@@ -27,7 +27,9 @@ from mjx_mouse.config.errors import ConfigError
 from mjx_mouse.paths import MODELS_DIR
 
 FAST_SIDES = ("left", "right")
-BACKENDS = ("jax",)
+# MJX's implementations (= core.model.BACKENDS): "jax" (default, float32 or x64) or "warp"
+# (MJX's Warp backend, float32; needs the optional extra, ``pip install 'mjx-mouse[warp]'``)
+BACKENDS = ("jax", "warp")
 SEED_PHASE_SD = 0.3  # rad, SD of the initial-phase jitter of a seed ("an individual")
 # Parameters an individual's optional jitter scales (``RunSpec.individual_sd``): each element by
 # its own factor N(1, individual_sd), drawn in this order from the seed's own stream
@@ -71,6 +73,18 @@ def _flag(key: str, v, optional=False):
     _fail(key, v, "must be true or false")
 
 
+def check_backend(key: str, v) -> str:
+  """``v`` if it names an MJX backend that can run here, else a one-line ConfigError naming
+  ``key`` (``warp`` needs warp-lang installed; checked without compiling anything)."""
+  _choice(key, v, BACKENDS)
+  if v == "warp":
+    from mjx_mouse.core import model
+    if not model.warp_installed():
+      _fail(key, v, "needs warp-lang, which is not installed here: pip install "
+            "'mjx-mouse[warp]' (or use 'jax')")
+  return v
+
+
 def _file(key: str, v):
   if v is not None and not Path(v).is_file():
     _fail(key, str(v), "no such file")
@@ -84,7 +98,7 @@ class ModelSpec:
   solver_iterations: int | None = None  # None = the file's
   ls_iterations: int | None = None      # None = the file's
   x64: bool = False                     # float64 model arrays (inside jax.enable_x64)
-  backend: str = "jax"                  # MJX implementation
+  backend: str = "jax"                  # MJX implementation (BACKENDS)
 
   def __post_init__(self):
     _file("model.file", self.file)
@@ -92,7 +106,10 @@ class ModelSpec:
     _bound("solver_iterations", "model.solver_iterations", self.solver_iterations)
     _bound("solver_iterations", "model.ls_iterations", self.ls_iterations)
     _flag("model.x64", self.x64)
-    _choice("model.backend", self.backend, BACKENDS)
+    check_backend("model.backend", self.backend)
+    if self.x64 and self.backend != "jax":
+      _fail("model.x64", self.x64, f"float64 runs on the JAX backend only (model.backend = "
+            f"{self.backend!r})")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -340,7 +357,7 @@ def load_model(m: ModelSpec):
   """The Hindlimb of a model spec (cached: one per spec, so jitted functions are reused)."""
   from mjx_mouse.core import model
   return model.load(m.file, timestep=m.timestep_s, iterations=m.solver_iterations,
-                    ls_iterations=m.ls_iterations, x64=m.x64)
+                    ls_iterations=m.ls_iterations, x64=m.x64, backend=m.backend)
 
 
 def resolve(spec: RunSpec) -> Resolved:

@@ -45,6 +45,11 @@ class Hindlimb:
   toe_site: np.ndarray     # (2,) site ids
   contact_index: np.ndarray  # (2,) index of each toe<->belt pair contact in data.contact
   init_qpos: np.ndarray    # (nq,) initial pose (keyframe "init" if present, else qpos0)
+  toe_geom: np.ndarray     # (2,) toe sphere geom ids
+  belt_geom: np.ndarray    # (2,) belt box geom ids
+  toe_gap: np.ndarray      # (2,) m, belt half height + toe radius: distance = z_toe - z_belt - gap
+  backend: str = "jax"     # MJX implementation: "jax" or "warp" (static: changing it recompiles)
+  worlds: int = 1          # warp only: worlds one vmapped call may hold (sizes its contact buffer)
 
   def __hash__(self):
     return id(self)
@@ -57,12 +62,57 @@ class Hindlimb:
     return float(self.mj_model.opt.timestep)
 
 
+BACKENDS = ("jax", "warp")
+# Warp's per-world overflow bits (mujoco_warp OverflowType) that mean constraints were dropped:
+# NEFC, NJMAX_NNZ, BROADPHASE, NARROWPHASE, CCD, NVMAX. ITERATIONS / LS_ITERATIONS (the solver
+# used its capped iterations, as MJX's JAX solver does silently) are not errors.
+_WARP_DROPPED = (1 << 0) | (1 << 1) | (1 << 2) | (1 << 3) | (1 << 4) | (1 << 7)
+
+
+def warp_installed() -> bool:
+  """Whether MJX's Warp backend can be used here (warp-lang importable, as MJX saw it)."""
+  from mujoco.mjx import warp as mjx_warp  # already imported (and reported) by ``mujoco.mjx``
+  return bool(getattr(mjx_warp, "WARP_INSTALLED", False)) and mjx_warp.mujoco_warp is not None
+
+
+def check_backend(backend, name: str = "backend") -> str:
+  """Returns ``backend`` if it names a usable MJX implementation, else raises a one-line
+  ValueError naming ``name``, the value and what is allowed (nothing is compiled)."""
+  if not (isinstance(backend, str) and backend in BACKENDS):
+    raise ValueError(f"{name} = {backend!r}: must be one of {', '.join(map(repr, BACKENDS))}")
+  if backend == "warp" and not warp_installed():
+    raise ValueError(f"{name} = 'warp': needs warp-lang, which is not installed here; "
+                     "pip install 'mjx-mouse[warp]' (or use 'jax')")
+  return backend
+
+
+def _quiet_warp(mx):
+  """Warp's module-load timings and its kernels' overflow warnings go to stdout; silence
+  both (``mjx-mouse run --json`` prints one JSON object there). Overflows that drop contacts
+  are still detected, per world, by :func:`physics_ok`."""
+  import warp
+  warp.config.log_level = warp.LOG_WARNING
+  o = mx.opt
+  return mx.replace(opt=o.replace(_impl=o._impl.replace(warn_overflow=0)))
+
+
 def load(path: str | Path | None = None, timestep: float | None = None,
-         impl: str = "jax", iterations: int | None = None,
-         ls_iterations: int | None = None, x64: bool = False) -> Hindlimb:
+         backend: str = "jax", iterations: int | None = None,
+         ls_iterations: int | None = None, x64: bool = False, worlds: int = 1) -> Hindlimb:
   """Loads ``models/hindlimb.xml`` (or ``path``); ``timestep`` (s) and the constraint solver's
   ``iterations`` / ``ls_iterations`` override the file's (None = the file's). With ``x64`` the
-  MJX model arrays are float64 (call inside ``jax.enable_x64(True)``)."""
+  MJX model arrays are float64 (call inside ``jax.enable_x64(True)``; JAX backend only).
+
+  ``backend`` is MJX's implementation, ``"jax"`` (default) or ``"warp"`` (needs the optional
+  ``warp`` extra; float32). Warp keeps the contacts of all worlds of a vmapped call in one
+  buffer, sized here for ``worlds`` worlds (see :func:`with_worlds`); a world whose contacts
+  did not fit is flagged non-finite by the rollout, never silently simulated without them.
+  """
+  check_backend(backend)
+  if not (isinstance(worlds, int) and worlds >= 1):
+    raise ValueError(f"worlds = {worlds!r}: must be an integer >= 1")
+  if x64 and backend != "jax":
+    raise ValueError(f"x64 = True: float64 runs on the JAX backend only (backend = {backend!r})")
   path = Path(path) if path is not None else MODELS_DIR / "hindlimb.xml"
   if not path.exists():
     raise FileNotFoundError(f"model file {path} does not exist")
@@ -87,10 +137,23 @@ def load(path: str | Path | None = None, timestep: float | None = None,
   ci = np.array([pair_names.index(f"toe_belt_{leg}") for leg in LEGS])
   key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "init")
   qpos0 = np.array(m.key_qpos[key]) if key >= 0 else np.array(m.qpos0)
-  mx = mjx.put_model(m, impl=impl)
+  tg = np.array([m.geom(f"toe_{leg}").id for leg in LEGS])
+  bg = np.array([m.geom(f"belt_{leg}").id for leg in LEGS])
+  gap = m.geom_size[bg, 2] + m.geom_size[tg, 0]  # box half height + sphere radius
+  mx = mjx.put_model(m, impl=backend)
+  if backend == "warp":
+    mx = _quiet_warp(mx)
   if x64:
     mx = cast(mx, jnp.float64)
-  return Hindlimb(m, mx, jq, jd, jr, bq, bd, toe, ci, qpos0)
+  return Hindlimb(m, mx, jq, jd, jr, bq, bd, toe, ci, qpos0, tg, bg, gap, backend, worlds)
+
+
+def with_worlds(hl: Hindlimb, worlds: int) -> Hindlimb:
+  """The same model for vmapped calls of up to ``worlds`` worlds (Warp's shared contact
+  buffer; the JAX backend's contacts are per world, so this changes nothing there)."""
+  if not (isinstance(worlds, int) and worlds >= 1):
+    raise ValueError(f"worlds = {worlds!r}: must be an integer >= 1")
+  return hl if worlds == hl.worlds else dataclasses.replace(hl, worlds=worlds)
 
 
 def cast(tree, dtype):
@@ -122,9 +185,40 @@ def joint_angles(hl: Hindlimb, qpos: jax.Array) -> jax.Array:
   return qpos[hl.joint_qpos]
 
 
+def toe_distance(hl: Hindlimb, d: mjx.Data) -> jax.Array:
+  """(2,) m: signed distance of each toe sphere from its belt's top face (negative =
+  penetrating), for both data layouts.
+
+  JAX: the toe<->belt pair contacts (``d._impl.contact``, one per pair, in pair order, reported
+  at any distance). Warp keeps the contacts of every world of a vmapped call in one shared
+  buffer, only those within the margin and in no fixed order, so a world cannot pick out its
+  own; there it is the sphere-box distance from the geom positions (the belts only slide along
+  x and the toes stay above their belt's top face), equal to Warp's own contact distance
+  (``tests/test_backend.py``).
+  """
+  if hl.backend == "warp":
+    return d.geom_xpos[hl.toe_geom, 2] - d.geom_xpos[hl.belt_geom, 2] - hl.toe_gap
+  return d._impl.contact.dist[hl.contact_index]
+
+
 def toe_contact(hl: Hindlimb, d: mjx.Data, threshold: float) -> jax.Array:
   """(2,) bool: toe within ``threshold`` (m) of its belt surface (negative = penetrating)."""
-  return d._impl.contact.dist[hl.contact_index] < threshold
+  return toe_distance(hl, d) < threshold
+
+
+def physics_ok(hl: Hindlimb, d: mjx.Data) -> jax.Array:
+  """() bool: no constraint was dropped in the last step. Always true on JAX (fixed-size
+  per-world contacts); on Warp false when this world's contacts or constraints overflowed
+  their buffers (``worlds`` too small for the vmapped batch)."""
+  if hl.backend == "warp":
+    return (d._impl.overflow & _WARP_DROPPED) == 0
+  return jnp.asarray(True)
+
+
+def select_data(ok: jax.Array, new: mjx.Data, old: mjx.Data) -> mjx.Data:
+  """``new`` where ``ok`` else ``old``, per world, for both data layouts (Warp's shared
+  contact buffer is not per world: it is taken from ``new``)."""
+  return new.where(~ok, old)
 
 
 def toe_position(hl: Hindlimb, d: mjx.Data) -> jax.Array:
@@ -141,6 +235,9 @@ def drive_belts(hl: Hindlimb, d: mjx.Data, speed: jax.Array) -> mjx.Data:
 
 def initial_data(hl: Hindlimb) -> mjx.Data:
   """mjx.Data at the initial pose with positions computed."""
-  d = mjx.make_data(hl.mjx_model)
+  if hl.backend == "warp":  # Warp's make_data takes the MjModel; contacts of all worlds
+    d = mjx.make_data(hl.mj_model, impl="warp", naconmax=hl.mj_model.npair * hl.worlds)
+  else:
+    d = mjx.make_data(hl.mjx_model)
   d = d.replace(qpos=jnp.asarray(hl.init_qpos, d.qpos.dtype))
   return mjx.forward(hl.mjx_model, d)

@@ -33,7 +33,8 @@ import jax.numpy as jnp
 
 from mjx_mouse.core import cerebellum, cpg, muscles, protocol, recorder
 from mjx_mouse.core.model import (Hindlimb, cast, clearance_offset, drive_belts, initial_data,
-                                  joint_angles, mjx, toe_contact, toe_position)
+                                  joint_angles, mjx, physics_ok, select_data, toe_contact,
+                                  toe_position)
 from mjx_mouse.core.params import Params
 
 RESETS = ("hard", "interpolated")
@@ -188,13 +189,14 @@ def step(hl: Hindlimb, cfg: SimConfig, params: Params, state: State) -> tuple[St
       tau.reshape(-1).astype(d.qfrc_applied.dtype))
   d = drive_belts(hl, d.replace(qfrc_applied=qfrc), belt_speed(params, t).astype(d.qvel.dtype))
   d = mjx.step(hl.mjx_model, d)
-  ok = _all_finite((d.qpos, d.qvel, ms))
+  ok = _all_finite((d.qpos, d.qvel, ms)) & physics_ok(hl, d)
   # A diverged world is frozen at its last finite state and flagged; it never spreads NaN.
   # The recorder is left out of the select: it only ever sees finite (pre-step) data, and
   # selecting its stride buffers every step would copy them every step.
   keep = lambda a, b: jax.tree.map(lambda x, y: jnp.where(ok, x, y), a, b)
-  d, ms, cs, cb, force = keep((d, ms, cs, cb, force),
-                              (state.data, state.muscle, state.cpg, state.cerebellum, state.force))
+  d = select_data(ok, d, state.data)  # Warp's data is not selected leaf by leaf
+  ms, cs, cb, force = keep((ms, cs, cb, force),
+                           (state.muscle, state.cpg, state.cerebellum, state.force))
   new = State(data=d, muscle=ms, cpg=cs, step=state.step + 1, finite=state.finite & ok,
               n_resets=state.n_resets + jnp.where(ok, cs.reset, False).astype(jnp.int32),
               contact=jnp.where(ok, contact, state.contact), cerebellum=cb, recorder=rec,
