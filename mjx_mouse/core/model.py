@@ -186,18 +186,20 @@ def joint_angles(hl: Hindlimb, qpos: jax.Array) -> jax.Array:
 
 
 def toe_distance(hl: Hindlimb, d: mjx.Data) -> jax.Array:
-  """(2,) m: signed distance of each toe sphere from its belt's top face (negative =
-  penetrating), for both data layouts.
+  """(2,) m: each toe<->belt pair's contact distance as MJX reports it, for both data layouts:
+  the signed sphere-box distance while the toe penetrates its belt (negative), else 1.0 (no
+  contact: MJX's JAX sphere-box collision reports every separated pair so, whatever the
+  margin, and the pairs' margin is 0, within which Warp reports its contacts).
 
-  JAX: the toe<->belt pair contacts (``d._impl.contact``, one per pair, in pair order, reported
-  at any distance). Warp keeps the contacts of every world of a vmapped call in one shared
-  buffer, only those within the margin and in no fixed order, so a world cannot pick out its
-  own; there it is the sphere-box distance from the geom positions (the belts only slide along
-  x and the toes stay above their belt's top face), equal to Warp's own contact distance
-  (``tests/test_backend.py``).
+  JAX: the pair contacts (``d._impl.contact``, one per pair, in pair order). Warp keeps the
+  contacts of every world of a vmapped call in one shared buffer, in no fixed order, so a world
+  cannot pick out its own; there it is the same sphere-box distance from the geom positions
+  (the belts only slide along x and the toes stay above their belt's top face), equal to both
+  backends' own contact distances (``tests/test_backend.py``).
   """
   if hl.backend == "warp":
-    return d.geom_xpos[hl.toe_geom, 2] - d.geom_xpos[hl.belt_geom, 2] - hl.toe_gap
+    gap = d.geom_xpos[hl.toe_geom, 2] - d.geom_xpos[hl.belt_geom, 2] - hl.toe_gap
+    return jnp.where(gap < 0.0, gap, 1.0)
   return d._impl.contact.dist[hl.contact_index]
 
 
