@@ -86,12 +86,14 @@ def check_backend(backend, name: str = "backend") -> str:
   return backend
 
 
-def _quiet_warp(mx):
-  """Warp's module-load timings and its kernels' overflow warnings go to stdout; silence
-  both (``mjx-mouse run --json`` prints one JSON object there). Overflows that drop contacts
-  are still detected, per world, by :func:`physics_ok`."""
+def _put_warp(m: mujoco.MjModel):
+  """``mjx.put_model(m, impl="warp")`` without Warp's messages on stdout (``mjx-mouse run
+  --json`` prints one JSON object there): its start-up banner and module-load timings (log
+  level, set before Warp initialises) and its kernels' overflow warnings (``warn_overflow``;
+  overflows that drop contacts are still detected, per world, by :func:`physics_ok`)."""
   import warp
   warp.config.log_level = warp.LOG_WARNING
+  mx = mjx.put_model(m, impl="warp")
   o = mx.opt
   return mx.replace(opt=o.replace(_impl=o._impl.replace(warn_overflow=0)))
 
@@ -140,9 +142,7 @@ def load(path: str | Path | None = None, timestep: float | None = None,
   tg = np.array([m.geom(f"toe_{leg}").id for leg in LEGS])
   bg = np.array([m.geom(f"belt_{leg}").id for leg in LEGS])
   gap = m.geom_size[bg, 2] + m.geom_size[tg, 0]  # box half height + sphere radius
-  mx = mjx.put_model(m, impl=backend)
-  if backend == "warp":
-    mx = _quiet_warp(mx)
+  mx = _put_warp(m) if backend == "warp" else mjx.put_model(m, impl=backend)
   if x64:
     mx = cast(mx, jnp.float64)
   return Hindlimb(m, mx, jq, jd, jr, bq, bd, toe, ci, qpos0, tg, bg, gap, backend, worlds)
