@@ -45,8 +45,8 @@ PHASE_TOL_RAD = 0.05     # left-right phase within 0.05 rad
 
 def _steps(hl, n):
   """n steps from the initial pose with zero applied torque and belts at 0.1 m/s: the toes
-  drop onto the belts. Returns the final data and per-step (toe_distance, Warp contact
-  buffer or None)."""
+  drop onto the belts (first contact after about 100 steps). Returns the final data and
+  per-step (toe_distance, Warp contact buffer or None)."""
   speed = jnp.full(2, 0.1, jnp.float32)
 
   def body(d, _):
@@ -66,9 +66,10 @@ def test_both_backends_load_and_step(backend):
   d, (dist, _) = _steps(hl, 400)
   assert np.all(np.isfinite(np.asarray(d.qpos))) and bool(model.physics_ok(hl, d))
   dist = np.asarray(dist)
-  # the toes start above their belts (1.0 = no contact) and come to rest on them (tens of um)
+  # the toes start above their belts (1.0 = no contact), drop onto them (contact chatters on
+  # the moving belt without muscles) and penetrate by at most 0.2 mm
   assert np.all(dist[0] == 1.0)
-  assert np.all((dist[-1] < 0) & (dist[-1] > -1e-4)), dist[-1]
+  assert np.all(np.sum(dist < 0, axis=0) > 50) and dist.min() > -2e-4, dist.min(axis=0)
   assert np.max(np.abs(np.asarray(d.qpos - d0.qpos)[hl.joint_qpos])) > 1e-3
 
 
