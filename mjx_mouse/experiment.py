@@ -20,7 +20,7 @@ import numpy as np
 from mjx_mouse.analysis import gait
 from mjx_mouse.config import bounds as B
 from mjx_mouse.config.errors import ConfigError  # noqa: F401 (experiment.ConfigError)
-from mjx_mouse.config.spec import FAST_SIDES
+from mjx_mouse.config.spec import FAST_SIDES, check_sim_backend
 from mjx_mouse.config.tables import (PROTOCOL_SCHEMA, check, check_protocol,  # noqa: F401
                                      check_tables, read_toml, resolve_controller, to_toml)
 from mjx_mouse.paths import SWEEPS_DIR
@@ -36,9 +36,11 @@ _SCHEMA = {
     "cerebellum": {"alpha": float, "y_max": float, "signed_ds": bool, "e_max": float},
     "controller": {"file": str},  # optional: a controller TOML instead of models/controller.toml
     "individuals": {"sd": float},  # optional: parameter jitter of each seed (RunSpec.individual_sd)
-    "sim": {"x64": bool},          # optional: the float64 reference mode
+    "sim": {"x64": bool,           # optional: the float64 reference mode
+            "backend": str},       # optional: MJX's backend, "jax" (default) or "warp"
 }
-_OPTIONAL = {"cerebellum.e_max", "controller.file", "runs.seeds", "individuals.sd", "sim.x64"}
+_OPTIONAL = {"cerebellum.e_max", "controller.file", "runs.seeds", "individuals.sd", "sim.x64",
+             "sim.backend"}
 DEFAULT_SEEDS = 8  # individuals per condition when neither --seeds nor [runs] seeds says
 
 
@@ -70,6 +72,7 @@ def load_config(path: str | Path) -> dict:
     B.check("seeds", r["seeds"], "runs.seeds", ConfigError)
   if "sd" in raw.get("individuals", {}):
     B.check("individual_sd", raw["individuals"]["sd"], "individuals.sd", ConfigError)
+  check_sim_backend(raw.get("sim", {}))  # the sweep's check (its [sim] table is passed on)
   return raw
 
 

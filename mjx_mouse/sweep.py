@@ -118,10 +118,7 @@ def load_config(path: str | Path) -> dict:
   for k in ("timestep_s", "muscle_substeps", "scan_unroll"):
     if k in sim:
       B.check(k, sim[k], f"sim.{k}", ConfigError)
-  if "backend" in sim:
-    SP.check_backend("sim.backend", sim["backend"])
-    _check(not (sim["backend"] != "jax" and sim.get("x64", False)), "sim.x64", True,
-           f"float64 runs on the JAX backend only (sim.backend = {sim['backend']!r})")
+  SP.check_sim_backend(sim)
   if "sd" in raw.get("individuals", {}):
     B.check("individual_sd", raw["individuals"]["sd"], "individuals.sd", ConfigError)
   B.check("chunk_memory_mb", raw["sweep"].get("chunk_memory_mb", 1024.0), "sweep.chunk_memory_mb",

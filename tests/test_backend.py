@@ -9,6 +9,7 @@ batch: launch overhead) and builds its kernels once (about 1 min, cached in ~/.c
 
 import dataclasses
 import functools
+import json
 import os
 import subprocess
 import sys
@@ -20,6 +21,8 @@ import pytest
 
 from mjx_mouse import cli, experiment as X, sweep as S, tune as TU
 from mjx_mouse.analysis import gait
+from mjx_mouse.config import spec as SP
+from mjx_mouse.config.errors import ConfigError
 from mjx_mouse.core import model, params as P, rollout as R
 from mjx_mouse.core.model import mjx
 from mjx_mouse.paths import SWEEPS_DIR
@@ -175,22 +178,37 @@ def test_bad_backend_names_are_refused(bad):
   assert msg == f"backend = {bad!r}: must be one of 'jax', 'warp'"
 
 
-@pytest.mark.parametrize("argv", [["run", "--backend", "mjx"],
-                                  ["bench", "--backend", "jax", "mjx"]])
-def test_cli_refuses_bad_backend(argv, capsys):
-  assert cli.main(argv) == 2
-  err = capsys.readouterr().err.strip()
-  assert err == f"mjx-mouse {argv[0]}: error: --backend = 'mjx': must be one of 'jax', 'warp'"
+def test_spec_and_core_list_the_same_backends():
+  assert SP.BACKENDS == model.BACKENDS == ("jax", "warp")
 
 
-def test_missing_warp_is_one_line_before_compiling(monkeypatch, capsys):
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_resolve_passes_the_backend_to_the_model(backend):
+  """``model.backend`` of the run specification is what ``resolve`` loads (one model per spec)."""
+  spec = SP.RunSpec(model=SP.ModelSpec(backend=backend))
+  hl = SP.resolve(spec).hindlimb
+  assert hl.backend == backend and hl.mjx_model.impl.value == backend and hl.worlds == 1
+  assert SP.RunSpec.from_dict(json.loads(json.dumps(spec.to_dict()))).model.backend == backend
+  assert model.with_worlds(hl, 8).worlds == 8 and model.with_worlds(hl, 1) is hl
+
+
+def test_missing_warp_is_one_line_before_compiling(monkeypatch, capsys, tmp_path):
   monkeypatch.setattr(model, "warp_installed", lambda: False)
   with pytest.raises(ValueError, match=r"^backend = 'warp': needs warp-lang, which is not "
                      r"installed here; pip install 'mjx-mouse\[warp\]' \(or use 'jax'\)$"):
     model.load(backend="warp")
-  assert cli.main(["run", "--backend", "warp"]) == 2
-  err = capsys.readouterr().err
-  assert err.count("\n") == 1 and "--backend = 'warp': needs warp-lang" in err
+  with pytest.raises(ConfigError, match=r"^model.backend = 'warp': needs warp-lang, which is "
+                     r"not installed here; pip install 'mjx-mouse\[warp\]' \(or use 'jax'\)$"):
+    SP.ModelSpec(backend="warp")
+  for argv in (["run", "--backend", "warp"], ["bench", "--backend", "jax", "warp"]):
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"mjx-mouse {argv[0]}: error: --backend = 'warp': needs " \
+        "warp-lang" in err, err
+  from test_sweep import _config
+  path = _config(tmp_path, **{"[fixed]": '[sim]\nbackend = "warp"\n[fixed]'})
+  assert cli.main(["sweep", str(path)]) == 2
+  assert "mjx-mouse sweep: error: sim.backend = 'warp': needs warp-lang" in capsys.readouterr().err
 
 
 def test_missing_warp_in_a_fresh_process(tmp_path):
@@ -207,14 +225,45 @@ def test_missing_warp_in_a_fresh_process(tmp_path):
 
 def test_sweep_sim_backend_is_checked(tmp_path):
   from test_sweep import _config
-  for value, needle in (('"mjx"', "sim.backend = 'mjx': must be one of 'jax', 'warp'"),
-                        ("1", "sim.backend = 1: must be a str")):
+  for value, needle in (('"mjx"', "sim.backend = 'mjx': one of ['jax', 'warp']"),
+                        ("1", "sim.backend = 1: must be a str"),
+                        ('"warp"\nx64 = true', "sim.x64 = True: float64 runs on the JAX backend "
+                         "only (sim.backend = 'warp')")):
     path = _config(tmp_path, **{"[fixed]": f"[sim]\nbackend = {value}\n[fixed]"})
     with pytest.raises(X.ConfigError) as e:
       S.load_config(path)
     assert needle in str(e.value)
+  with pytest.raises(ConfigError, match=r"^model.x64 = True: float64 runs on the JAX backend"):
+    SP.ModelSpec(backend="warp", x64=True)
   path = _config(tmp_path, **{"[fixed]": '[sim]\nbackend = "jax"\n[fixed]'})
-  assert S.simulation(S.load_config(path))[0].backend == "jax"
+  cfg = S.load_config(path)
+  assert cfg["spec"].model.backend == "jax" and S.simulation(cfg)[0].backend == "jax"
+
+
+@needs_warp
+def test_sweep_sim_backend_warp_reaches_the_model(tmp_path):
+  """``[sim] backend = "warp"`` is the cells' ModelSpec.backend, and the plan sizes Warp's
+  contact buffer for one chunk (nothing is compiled)."""
+  from test_sweep import _config
+  path = _config(tmp_path, **{"[fixed]": '[sim]\nbackend = "warp"\n[fixed]'})
+  cfg = S.load_config(path)
+  assert cfg["spec"].model.backend == "warp"
+  pl = S.plan(cfg)
+  assert pl["hindlimb"].backend == "warp" and pl["hindlimb"].worlds == pl["chunk"]
+
+
+def test_experiment_sim_backend_is_checked(tmp_path):
+  text = (SWEEPS_DIR / "paper.toml").read_text()
+  assert "[sim]" not in text
+  for value, needle in (('"mjx"', "sim.backend = 'mjx': one of ['jax', 'warp']"),
+                        ('"warp"\nx64 = true', "sim.x64 = True: float64 runs on the JAX")):
+    path = tmp_path / "paper.toml"
+    path.write_text(text + f"\n[sim]\nbackend = {value}\n")
+    with pytest.raises(X.ConfigError) as e:
+      X.load_config(path)
+    assert needle in str(e.value)
+  path.write_text(text + '\n[sim]\nbackend = "jax"\n')
+  assert X.load_config(path)["sim"]["backend"] == "jax"
 
 
 def test_gradient_tuning_refuses_warp(tmp_path):

@@ -102,6 +102,7 @@ def _cases():
       "--out = '")
   add("run", "read-only", lambda f: ["run", "--out", str(f.readonly)], "not writable")
   add("run", "unknown-option", lambda f: ["run", "--speed", "6"], "unrecognized arguments: --speed")
+  add("run", "backend", lambda f: ["run", "--backend", "mjx"], "--backend = 'mjx': one of ['jax', 'warp']")
   # experiment
   add("experiment", "missing", lambda f: ["experiment", "--config", f.missing], "config = '")
   add("experiment", "invalid-toml", lambda f: ["experiment", "--config", str(f.invalid)],
@@ -128,6 +129,8 @@ def _cases():
   add("experiment", "individual-sd", lambda f: ["experiment", "--config",
       f.paper("[cerebellum]", "[individuals]\nsd = 0.5\n[cerebellum]")],
       "individuals.sd = 0.5: must be >= 0 and <= 0.2")
+  add("experiment", "backend", lambda f: ["experiment", "--config",
+      f.paper("[cerebellum]", '[sim]\nbackend = "mjx"\n[cerebellum]')], "sim.backend = 'mjx': one of ['jax', 'warp']")
   add("experiment", "file-in-way", lambda f: ["experiment", "--out", str(f.blocked)], "--out = '")
   add("experiment", "read-only", lambda f: ["experiment", "--out", str(f.readonly)],
       "not writable")
@@ -146,6 +149,11 @@ def _cases():
       '"cerebellum.enabled" = true\n"cerebellum.alpha" = inf')], "cerebellum.alpha = inf")
   add("sweep", "range", lambda f: ["sweep", f.sweep("[fixed]", "[sim]\ntimestep_s = 0.01\n[fixed]")],
       "sim.timestep_s = 0.01: must be > 0 and <= 0.002 s")
+  add("sweep", "backend", lambda f: ["sweep", f.sweep("[fixed]", '[sim]\nbackend = "mjx"\n[fixed]')],
+      "sim.backend = 'mjx': one of ['jax', 'warp']")
+  add("sweep", "backend-x64", lambda f: ["sweep", f.sweep("[fixed]",
+      '[sim]\nbackend = "warp"\nx64 = true\n[fixed]')],
+      "sim.x64 = True: float64 runs on the JAX backend only (sim.backend = 'warp')")
   add("sweep", "file-in-way", lambda f: ["sweep", f.sweep(f'output = "{f.d / "sweep_out"}"',
       f'output = "{f.blocked}"')], "sweep.output = '")
   add("sweep", "file-in-way-dry-run", lambda f: ["sweep", "--dry-run", f.sweep(
@@ -167,6 +175,8 @@ def _cases():
       "sim.duration_s = inf")
   add("tune", "range", lambda f: ["tune", f.tune("starts = 2", "starts = 100")],
       "tune.starts = 100: must be an integer >= 1 and <= 64")
+  add("tune", "backend", lambda f: ["tune", f.tune("[sim]\n", '[sim]\nbackend = "warp"\n')],
+      "sim.backend = 'warp': gradient tuning runs on the JAX backend only")
   add("tune", "file-in-way", lambda f: ["tune", f.tune(), "--out", str(f.blocked)], "--out = '")
   add("tune", "read-only-config-output", lambda f: ["tune", f.tune(
       'output = "runs/tune_gait"', f'output = "{f.readonly}"')], "tune.output = '")
@@ -183,6 +193,8 @@ def _cases():
       "--variant dt:timestep = 0.01: must be > 0 and <= 0.002 s")
   add("bench", "unknown-key", lambda f: ["bench", "--variant", "x:speed=2"],
       "--variant = 'x:speed=2': variant 'x:speed=2': unknown setting 'speed'")
+  add("bench", "backend", lambda f: ["bench", "--backend", "jax", "mjx"],
+      "--backend = 'mjx': one of ['jax', 'warp']")
   add("bench", "file-in-way", lambda f: ["bench", "--out", str(f.blocked)], "--out = '")
   add("bench", "read-only", lambda f: ["bench", "--out", str(f.readonly)], "not writable")
   # render
@@ -241,6 +253,8 @@ def test_each_subcommand_has_the_bad_input_kinds():
                     "read-only"],
           "render": ["negative", "zero", "nan", "inf", "range", "missing", "file-in-way",
                      "read-only"]}
+  for cmd in ("run", "experiment", "sweep", "tune", "bench"):  # MJX backend (issue 18)
+    need[cmd].append("backend")
   for cmd, kinds in need.items():
     for k in kinds:
       assert f"{cmd}-{k}" in ids

@@ -80,9 +80,19 @@ def check_backend(key: str, v) -> str:
   if v == "warp":
     from mjx_mouse.core import model
     if not model.warp_installed():
-      _fail(key, v, "needs warp-lang, which is not installed here: pip install "
+      _fail(key, v, "needs warp-lang, which is not installed here; pip install "
             "'mjx-mouse[warp]' (or use 'jax')")
   return v
+
+
+def check_sim_backend(sim: dict) -> None:
+  """``[sim] backend`` of a sweep or experiment TOML (mapped to :attr:`ModelSpec.backend`):
+  not "warp" with ``x64 = true``, then :func:`check_backend`; ConfigErrors name ``sim.*``."""
+  if "backend" in sim:
+    if sim.get("x64", False) and sim["backend"] != "jax":
+      _fail("sim.x64", sim["x64"], f"float64 runs on the JAX backend only (sim.backend = "
+            f"{sim['backend']!r})")
+    check_backend("sim.backend", sim["backend"])
 
 
 def _file(key: str, v):
@@ -106,10 +116,10 @@ class ModelSpec:
     _bound("solver_iterations", "model.solver_iterations", self.solver_iterations)
     _bound("solver_iterations", "model.ls_iterations", self.ls_iterations)
     _flag("model.x64", self.x64)
-    check_backend("model.backend", self.backend)
     if self.x64 and self.backend != "jax":
       _fail("model.x64", self.x64, f"float64 runs on the JAX backend only (model.backend = "
             f"{self.backend!r})")
+    check_backend("model.backend", self.backend)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -345,7 +355,9 @@ def apply_individual(params, seed: int, sd: float):
 
 
 class Resolved(NamedTuple):
-  """What the core runs: ``jax.jit(partial(rollout.rollout, hindlimb, sim))(params)``."""
+  """What the core runs: ``jax.jit(partial(rollout.rollout, hindlimb, sim))(params)``. With
+  ``model.backend = "warp"`` the hindlimb's contact buffer holds one world: a vmapped batch of
+  N worlds runs ``core.model.with_worlds(hindlimb, N)`` (as ``bench`` and ``sweep.plan`` do)."""
   hindlimb: Any   # core.model.Hindlimb
   sim: Any        # core.rollout.SimConfig
   params: Any     # core.params.Params
