@@ -3,8 +3,9 @@ must not change behaviour (issue 13), or two devices.
 
   python benchmarks/compare_results.py OLD NEW
 
-OLD and NEW are experiment output directories (summary.csv, strides.csv) or sweep outputs
-(dataset.nc, or its directory). Prints one line per file with the number of values compared,
+OLD and NEW are experiment output directories (summary.csv, strides.csv), `mjx-mouse run`
+outputs (summary.json and trace.npz: every array of the trace, and the summary's numbers except
+``wall_time_s``) or sweep outputs (dataset.nc, or its directory). Prints one line per file with the number of values compared,
 the number that differ and the largest difference; exit status 1 if any value differs.
 """
 
@@ -72,6 +73,35 @@ def compare_dataset(a: Path, b: Path) -> list[tuple]:
   return out
 
 
+RUN_SUMMARY_SKIP = ("wall_time_s",)  # the machine's time, not a result
+
+
+def compare_run(a: Path, b: Path) -> list[tuple]:
+  """``mjx-mouse run`` outputs: each array of trace.npz, then the summary's numbers."""
+  out = []
+  with np.load(a / "trace.npz") as za, np.load(b / "trace.npz") as zb:
+    for name in sorted(set(za.files) | set(zb.files)):
+      if name not in za.files or name not in zb.files:
+        out.append((f"trace.{name}", 0, 1, float("inf")))
+        continue
+      x, y = np.asarray(za[name], float), np.asarray(zb[name], float)
+      if x.shape != y.shape:
+        out.append((f"trace.{name}", x.size, x.size, float("inf")))
+        continue
+      same = (x == y) | (np.isnan(x) & np.isnan(y))
+      diff = np.where(same, 0.0, np.abs(np.nan_to_num(x - y, nan=np.inf)))
+      out.append((f"trace.{name}", x.size, int((~same).sum()), float(diff.max()) if diff.size else 0.0))
+  import json
+  sa, sb = (json.loads((p / "summary.json").read_text()) for p in (a, b))
+  keys = [k for k in sa if isinstance(sa[k], (int, float)) and k not in RUN_SUMMARY_SKIP]
+  bad = [k for k in keys if not (sa[k] == sb.get(k) or (isinstance(sb.get(k), float)
+                                                      and np.isnan(sa[k]) and np.isnan(sb[k])))]
+  worst = max((abs(sa[k] - sb[k]) if isinstance(sb.get(k), (int, float)) else float("inf")
+               for k in bad), default=0.0)
+  out.append(("summary.json", len(keys), len(bad), worst))
+  return out
+
+
 def main(argv=None) -> int:
   a, b = (Path(x) for x in (argv or sys.argv[1:]))
   rows = []
@@ -83,6 +113,8 @@ def main(argv=None) -> int:
                                             ["ratio", "cerebellum", "seed"])))
     rows.append(("strides.csv", *compare_csv(a / "strides.csv", b / "strides.csv",
                                              ["ratio", "cerebellum", "seed", "limb", "stride"])))
+  elif (a / "trace.npz").is_file():
+    rows += compare_run(a, b)
   else:
     rows += compare_dataset(a, b)
   for name, n, bad, worst in rows:
