@@ -1,14 +1,22 @@
-"""``mjx-mouse tune CONFIG``: gradient-based tuning of controller parameters with optax.
+"""``mjx-mouse tune CONFIG``: tuning of controller parameters towards gait targets.
 
-A config (``sweeps/tune_gait.toml``, ``sweeps/tune_symmetry.toml``) names the free parameters by
-dotted name (``params.leaf_names``; the per-leg knobs ``knob.y``, ``knob.flexion_duration``,
-``knob.e1_onset`` are names of ``cerebellum.y0``, ``knobs.flexion_duration``, ``knobs.e1_onset``)
-with bounds; each is optimised in an unbounded space z
-through x = lo + (hi - lo) sigmoid(z). Adam with global-norm gradient clipping runs from several
-starts at once (vmap); the gradient is reverse mode (``jax.grad``, solver iterations 1) or forward
-mode (``jax.jacfwd``) in float64 or float32, as configured. A start whose loss or gradient turns
-non-finite is frozen and reported with the step; the best parameters so far are rewritten
-atomically after every improvement (``tuned.toml``, ``best.json``).
+A config (``sweeps/tune_gait.toml``, ``sweeps/tune_symmetry.toml``, ``sweeps/tuning/problems/``)
+names the free parameters by dotted name (``params.leaf_names``; the per-leg knobs ``knob.y``,
+``knob.flexion_duration``, ``knob.e1_onset`` are names of ``cerebellum.y0``,
+``knobs.flexion_duration``, ``knobs.e1_onset``) with bounds; each is optimised in an unbounded
+space z through x = lo + (hi - lo) sigmoid(z), from several starts at once (vmap).
+
+``tune.method`` (:data:`METHODS`):
+- ``gradient``: optax (Adam or clipped SGD) on ``jax.grad`` (reverse, solver iterations 1) or
+  ``jax.jacfwd`` (forward) of the loss, in float64 or float32;
+- ``smoothed``: the same optimiser on the gradient of the Gaussian-smoothed loss
+  (``optimizers.smoothed_value_and_grad``: ``smooth_samples`` perturbed gradients per step);
+- ``cma_es``: CMA-ES (evosax), ``population`` rollouts per generation and start, no gradient;
+- ``hybrid``: ``es_generations`` of CMA-ES, then ``steps`` gradient steps from each start's best.
+A start whose loss or gradient turns non-finite is frozen and reported with the step; the best
+parameters so far are rewritten atomically after every improvement (``tuned.toml``,
+``best.json``). An optional ``[success]`` table states when the targets count as reached; the
+tuned values are then judged in the ordinary rollout (``summary.json`` ``success``).
 """
 
 from __future__ import annotations
@@ -31,6 +39,8 @@ from mjx_mouse.config.output import atomic_write
 KNOBS = {"knob.y": "cerebellum.y0", "knob.flexion_duration": "knobs.flexion_duration",
          "knob.e1_onset": "knobs.e1_onset"}
 OBJECTIVES = ("gait", "symmetry")
+METHODS = ("gradient", "smoothed", "cma_es", "hybrid")
+GRADIENT_METHODS = ("gradient", "smoothed", "hybrid")
 # "sgd" after global-norm clipping is normalised gradient descent whenever the raw gradient
 # norm exceeds clip_norm (through the full gait rollout it is 1e5-1e6: docs/tuning.md).
 OPTIMIZERS = ("adam", "sgd")
@@ -38,24 +48,34 @@ OPTIMIZERS = ("adam", "sgd")
 _SCHEMA = {
     "tune": {"objective": str, "output": str, "steps": int, "learning_rate": float,
              "clip_norm": float, "starts": int, "start_spread": float, "seed": int,
-             "mode": str, "precision": str, "optimizer": str, "backtrack": bool},
+             "mode": str, "precision": str, "optimizer": str, "backtrack": bool,
+             "method": str, "population": int, "sigma": float, "smooth_samples": int,
+             "smooth_sigma": float, "es_generations": int},
     "sim": {"duration_s": float, "settle_s": float, "belt_speed_m_per_min": float,
+            "belt_speeds_m_per_min": list,
             "speed_ratio": float, "fast_side": str, "truncate_s": float, "checkpoint": bool,
             "solver_iterations": int, "contact_temperature_m": float,
             "order_temperature_m": float},
     "free": None, "perturb": None, "targets": None, "weights": None, "scales": None,
+    "success": None,
 }
 _OPTIONAL = {"tune.start_spread", "tune.seed", "tune.mode", "tune.precision", "tune.optimizer",
-             "tune.backtrack",
-             "sim.fast_side",
+             "tune.backtrack", "tune.method", "tune.population", "tune.sigma",
+             "tune.smooth_samples", "tune.smooth_sigma", "tune.es_generations",
+             "sim.fast_side", "sim.belt_speed_m_per_min", "sim.belt_speeds_m_per_min",
              "sim.speed_ratio", "sim.truncate_s", "sim.checkpoint", "sim.solver_iterations",
              "sim.contact_temperature_m", "sim.order_temperature_m"}
 DEFAULTS = {"tune": {"start_spread": 0.0, "seed": 0, "mode": "reverse", "precision": "float64",
-                     "optimizer": "adam", "backtrack": False},
+                     "optimizer": "adam", "backtrack": False, "method": "gradient",
+                     "population": 16, "sigma": 0.3, "smooth_samples": 8, "smooth_sigma": 0.1,
+                     "es_generations": 10},
             "sim": {"fast_side": "right", "speed_ratio": 1.0, "truncate_s": 0.0,
                     "checkpoint": True, "contact_temperature_m": 2e-5,
                     "order_temperature_m": 1e-3}}
 SYMMETRY_TERMS = ("e_t_s",)
+# [success] criteria: per gait term one of {abs = d} (|v - target| <= d), {rel = r}
+# (|v - target| <= r |target|) or {range = [lo, hi]}; stance toe speed as the ratio to the belt.
+SUCCESS_KINDS = ("abs", "rel", "range")
 
 
 def _num_list(key: str, v) -> np.ndarray:
@@ -114,10 +134,36 @@ def load_config(path: str | Path) -> dict:
     B.check(name, t[k], f"tune.{k}", ConfigError)
   _check(t["mode"] in ("reverse", "forward"), "tune.mode", t["mode"], "'reverse' or 'forward'")
   _check(t["optimizer"] in OPTIMIZERS, "tune.optimizer", t["optimizer"], f"one of {list(OPTIMIZERS)}")
+  _check(t["method"] in METHODS, "tune.method", t["method"], f"one of {list(METHODS)}")
+  for k, name in (("population", "population"), ("sigma", "es_sigma"),
+                  ("smooth_samples", "smooth_samples"), ("smooth_sigma", "smooth_sigma"),
+                  ("es_generations", "es_generations")):
+    B.check(name, t[k], f"tune.{k}", ConfigError)
+  if t["method"] in ("cma_es", "hybrid"):
+    from mjx_mouse import optimizers
+    _check(optimizers.has_evosax(), "tune.method", t["method"],
+           "needs the evosax package: pip install -e '.[tune]' (or use 'gradient' / 'smoothed')")
+  _check(t["method"] == "gradient" or t["mode"] == "reverse", "tune.mode", t["mode"],
+         f"tune.method = {t['method']!r} uses reverse mode (or no gradient); forward mode is "
+         "for tune.method = 'gradient'")
   _check(t["precision"] in ("float64", "float32"), "tune.precision", t["precision"],
          "'float64' or 'float32'")
+  one, many = "belt_speed_m_per_min" in s, "belt_speeds_m_per_min" in s
+  _check(one != many, "sim.belt_speed_m_per_min", s.get("belt_speed_m_per_min"),
+         "give exactly one of sim.belt_speed_m_per_min (one speed) and sim.belt_speeds_m_per_min "
+         "(a list: one controller tuned at several tied speeds at once)")
+  if many:
+    v = s["belt_speeds_m_per_min"]
+    _check(1 <= len(v) <= 16 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                     for x in v), "sim.belt_speeds_m_per_min", v,
+           "must be a list of 1 to 16 numbers")
+    B.check("belt_speed_m_per_min", v, "sim.belt_speeds_m_per_min", ConfigError)
+  else:
+    B.check("belt_speed_m_per_min", s["belt_speed_m_per_min"], "sim.belt_speed_m_per_min",
+            ConfigError)
+  s["speeds"] = [float(x) for x in (s["belt_speeds_m_per_min"] if many else
+                                    [s["belt_speed_m_per_min"]])]
   for k, name in (("duration_s", "duration_s"), ("settle_s", "time_s"),
-                  ("belt_speed_m_per_min", "belt_speed_m_per_min"),
                   ("speed_ratio", "speed_ratio"), ("truncate_s", "time_s"),
                   ("contact_temperature_m", "temperature_m"),
                   ("order_temperature_m", "temperature_m")):
@@ -133,6 +179,8 @@ def load_config(path: str | Path) -> dict:
   if t["objective"] == "symmetry":
     _check(s["speed_ratio"] > 1, "sim.speed_ratio", s["speed_ratio"],
            "the symmetry objective needs a split belt (> 1)")
+    _check(not many, "sim.belt_speeds_m_per_min", s.get("belt_speeds_m_per_min"),
+           "the symmetry objective takes one belt speed (sim.belt_speed_m_per_min)")
 
   shapes = param_shapes()
   _check(len(raw["free"]) > 0, "free", raw["free"], "at least one free parameter")
@@ -171,8 +219,11 @@ def load_config(path: str | Path) -> dict:
     for tab, d in (("targets", tg), ("weights", wt), ("scales", sc)):
       for k, v in d.items():
         _check(k in GAIT_TERMS, f"{tab}.{k}", v, f"unknown gait term; allowed: {list(GAIT_TERMS)}")
-        _check(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v),
-               f"{tab}.{k}", v, "must be a finite number")
+        num = lambda x: isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+        per_speed = (tab == "targets" and isinstance(v, list) and len(v) == len(s["speeds"])
+                     and all(num(x) for x in v))
+        _check(num(v) or per_speed, f"{tab}.{k}", v, "must be a finite number" + (
+            f" or a list of {len(s['speeds'])} (one per belt speed)" if tab == "targets" else ""))
     _check(any(wt.get(k, 0) > 0 for k in GAIT_TERMS), "weights", wt,
            "at least one positive weight")
     for k, v in wt.items():
@@ -180,8 +231,23 @@ def load_config(path: str | Path) -> dict:
       _check(v == 0 or k in tg, f"targets.{k}", None, "required (the term has a weight)")
     for k, v in sc.items():
       _check(v > 0, f"scales.{k}", v, "must be > 0")
+    for k, v in raw.get("success", {}).items():
+      key = f"success.{k}"
+      _check(k in GAIT_TERMS, key, v, f"unknown gait term; allowed: {list(GAIT_TERMS)}")
+      _check(k in tg or (isinstance(v, dict) and set(v) == {"range"}), key, v,
+             f"needs targets.{k} (or a {{range = [lo, hi]}} criterion)")
+      _check(isinstance(v, dict) and len(v) == 1 and next(iter(v)) in SUCCESS_KINDS, key, v,
+             "must be one of {abs = d}, {rel = r}, {range = [lo, hi]}")
+      kind, val = next(iter(v.items()))
+      if kind == "range":
+        _check(isinstance(val, list) and len(val) == 2 and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in val)
+            and val[0] < val[1], key, v, "range must be [lo, hi] with lo < hi")
+      else:
+        _check(isinstance(val, (int, float)) and not isinstance(val, bool) and val > 0, key, v,
+               f"{kind} must be a number > 0")
   else:
-    for tab in ("targets", "scales"):
+    for tab in ("targets", "scales", "success"):
       _check(tab not in raw, tab, raw.get(tab), "not used by the symmetry objective")
     wt = raw.get("weights", {})
     for k, v in wt.items():
@@ -219,9 +285,13 @@ def build(cfg: dict) -> dict:
   from mjx_mouse.core import params as P, rollout as R
   from mjx_mouse.analysis import objectives as O
 
+  import jax
+  from mjx_mouse.core import protocol
   t, s = cfg["raw"]["tune"], cfg["raw"]["sim"]
   dtype = jnp.float64 if t["precision"] == "float64" else jnp.float32
-  iterations = s.get("solver_iterations", 1 if t["mode"] == "reverse" else None)
+  # reverse-mode gradients need 1 solver iteration (mujoco #2259); CMA-ES uses the file's solver
+  reverse = t["mode"] == "reverse" and t["method"] in GRADIENT_METHODS
+  iterations = s.get("solver_iterations", 1 if reverse else None)
   # the one closed loop with its differentiable switches (y held at cerebellum.y0 = knob.y)
   hl, sim, base, _ = SP.resolve(run_spec(cfg).replace(
       model=SP.ModelSpec(solver_iterations=iterations, x64=dtype == jnp.float64),
@@ -233,6 +303,12 @@ def build(cfg: dict) -> dict:
   free = {n: {k: jnp.asarray(a, dtype) for k, a in f.items()} for n, f in cfg["free"].items()}
   settle = s["settle_s"]
   raw = cfg["raw"]
+  speeds = s["speeds"]
+  # one protocol per belt speed (leading axis K), the rollout vmapped over them
+  prots = jax.tree.map(lambda *a: jnp.stack(a).astype(dtype),
+                       *[protocol.tied(v * P.M_PER_MIN) for v in speeds])
+  targets = {k: jnp.asarray(v if isinstance(v, list) else [v] * len(speeds), dtype)
+             for k, v in raw.get("targets", {}).items()}
 
   def assemble(x: dict):
     """Params with the free values x (bounded space) applied."""
@@ -244,17 +320,24 @@ def build(cfg: dict) -> dict:
   def bounded(z: dict) -> dict:
     return {n: to_bounded(z[n], free[n]["lo"], free[n]["hi"]) for n in z}
 
-  def objective(out):
+  def objective(out, target):
     if t["objective"] == "gait":
-      return O.gait_loss(out, settle, raw["targets"], raw["weights"], raw.get("scales"), soft)
+      return O.gait_loss(out, settle, target, raw["weights"], raw.get("scales"), soft)
     w = raw.get("weights", {}).get("e_t_s", 1.0)
     return O.symmetry_loss(out, settle, fast, w, soft)
 
   def loss(z: dict):
-    state, out = R.rollout(hl, sim, assemble(bounded(z)))
-    value, terms = objective(out)
+    p = assemble(bounded(z))
+    if len(speeds) == 1:  # the split-belt protocol of run_spec (symmetry) stays as resolved
+      state, out = R.rollout(hl, sim, p)
+      value, terms = objective(out, {k: v[0] for k, v in targets.items()})
+      finite = state.finite
+    else:  # terms (K, ...) per speed; the loss is their mean
+      state, out = jax.vmap(lambda pr: R.rollout(hl, sim, p._replace(protocol=pr)))(prots)
+      values, terms = jax.vmap(objective)(out, targets)
+      value, finite = jnp.mean(values), jnp.all(state.finite)
     # a world that diverged (frozen by the rollout) must not look like a good solution
-    value = jnp.where(state.finite, value, jnp.nan)
+    value = jnp.where(finite, value, jnp.nan)
     return value, terms
 
   z0 = {n: to_unbounded(f["x0"], f["lo"], f["hi"]) for n, f in free.items()}
@@ -263,34 +346,30 @@ def build(cfg: dict) -> dict:
           "iterations": iterations}
 
 
-def run_spec(cfg: dict, duration: float | None = None):
-  """The run specification of a tune config's ``[sim]``: belts at ``belt_speed_m_per_min``
-  (split at ``speed_ratio`` from t = 0 to the end), learning off (y held at ``knob.y``)."""
+def run_spec(cfg: dict, duration: float | None = None, speed: float | None = None):
+  """The run specification of a tune config's ``[sim]``: belts at ``speed`` (default the first
+  of the config's belt speeds; split at ``speed_ratio`` from t = 0 to the end), learning off (y
+  held at ``knob.y``)."""
   from mjx_mouse.config import spec as SP
   s = cfg["raw"]["sim"]
   duration = duration or s["duration_s"]
   split = s["speed_ratio"] > 1
   return SP.RunSpec(
-      protocol=SP.ProtocolSpec(base_speed_m_per_min=s["belt_speed_m_per_min"],
+      protocol=SP.ProtocolSpec(base_speed_m_per_min=speed or s["speeds"][0],
                                duration_s=duration, ratio=s["speed_ratio"], t_split_s=0.0,
                                t_post_s=duration if split else 0.0, fast_side=s["fast_side"]),
       learning=SP.LearningSpec(enabled=False))
 
 
-def value_and_grad(setup: dict, mode: str):
-  """Batched (over starts) value_and_grad of the setup's loss: z -> ((loss, terms), grad)."""
-  import jax
-  loss = setup["loss"]
-  if mode == "reverse":
-    one = jax.value_and_grad(loss, has_aux=True)
-  else:
-    def one(z):
-      def f(z):
-        v, terms = loss(z)
-        return v, (v, terms)
-      g, (v, terms) = jax.jacfwd(f, has_aux=True)(z)
-      return (v, terms), g
-  return jax.jit(jax.vmap(one))
+def value_and_grad(setup: dict, mode: str, method: str = "gradient", samples: int = 8,
+                   sigma: float = 0.1):
+  """Batched (over starts) value and gradient of the setup's loss, as the method computes it:
+  (z, key) -> ((loss, terms), grad, point) (``optimizers``; ``point`` is the evaluated point the
+  loss belongs to: z itself, or the best smoothing sample)."""
+  from mjx_mouse import optimizers
+  if method == "smoothed":
+    return optimizers.smoothed_value_and_grad(setup["loss"], samples, sigma)
+  return optimizers.plain_value_and_grad(setup["loss"], mode)
 
 
 def starts(z0: dict, n: int, spread: float, seed: int) -> dict:
@@ -316,42 +395,256 @@ def first_nonfinite(loss: np.ndarray, grad: dict) -> np.ndarray:
 
 # --- Output ---------------------------------------------------------------------------------
 
-def hard_check(cfg: dict, x: dict, duration: float | None = None) -> dict:
-  """The free values x (bounded, {name: array}) in the ordinary ``rollout`` (float32, the file's
-  solver, smooth pulses, hard reset and contacts, event recorder on, cerebellum off so y stays
-  at ``knob.y``).
+GAIT_CHECK_KEYS = ("finite", "stride_frequency_hz", "duty_factor_left", "duty_factor_right",
+                   "relative_phase_rad", "phase_locking", "stance_toe_speed_ratio_left",
+                   "stance_toe_speed_ratio_right", "step_length_m", "n_strides",
+                   "resets_per_stride")
 
-  Returns the ``gait.tied_summary`` keys (gait) or the recorder's mean DS_s, DS_f and e_t over
-  the strides after the settle time (symmetry).
+
+def hard_check(cfg: dict, x: dict, duration: float | None = None) -> dict:
+  """The free values x (bounded, {name: array}) in the ordinary ``rollout``: :func:`hard_checks`
+  of one point. One belt speed: its summary dict; several: ``{"per_speed": [...], "finite"}``."""
+  out = hard_checks(cfg, {n: np.asarray(v)[None] for n, v in x.items()}, duration)[0]
+  return out
+
+
+def hard_checks(cfg: dict, xs: dict, duration: float | None = None) -> list[dict]:
+  """Points xs ({name: (N, ...)} bounded values) in the ordinary ``rollout`` (float32, the
+  file's solver, smooth pulses, hard reset and contacts, event recorder on, cerebellum off so y
+  stays at ``knob.y``), all N (x belt speeds) as one vmapped batch.
+
+  Returns per point the ``gait.tied_summary`` keys (gait; with several belt speeds
+  ``{"per_speed": [one dict per speed], "finite"}``) or the recorder's mean DS_s, DS_f and e_t
+  over the strides after the settle time (symmetry).
   """
   import functools
   import jax
   from mjx_mouse.config import spec as SP
-  from mjx_mouse.core import rollout as R
+  from mjx_mouse.core import params as P, rollout as R
   from mjx_mouse.analysis import gait
 
   s = cfg["raw"]["sim"]
   fast = SP.FAST_SIDES.index(s["fast_side"])
-  spec = run_spec(cfg, duration or max(4.0, s["duration_s"])).replace(
-      sim=SP.SimSpec(record_every=4, smooth_pulses=True),
-      fixed=tuple((KNOBS.get(n, n), np.asarray(v, np.float32).tolist()) for n, v in x.items()))
-  hl, cfg_sim, params, _ = SP.resolve(spec)
-  state, trace = jax.jit(functools.partial(R.rollout, hl, cfg_sim))(params)
+  n = len(next(iter(xs.values())))
   settle = s["settle_s"]
-  if cfg["raw"]["tune"]["objective"] == "gait":
-    out = gait.summary_from_trace(trace, bool(state.finite), t_start=max(1.0, settle))
-    return {k: out[k] for k in ("finite", "stride_frequency_hz", "duty_factor_left",
-                                "duty_factor_right", "relative_phase_rad", "phase_locking",
-                                "stance_toe_speed_ratio_left", "stance_toe_speed_ratio_right",
-                                "step_length_m", "n_strides", "resets_per_stride")}
-  rec = jax.tree.map(np.asarray, state.recorder)
-  st = gait.recorder_strides(rec, fast=fast)  # rows (slow, fast)
-  keep = np.isfinite(st["t_touchdown"]) & (st["t_touchdown"] >= max(1.0, settle))
-  ds = st["double_support"]
-  ds_s = float(np.nanmean(np.where(keep[0], ds[0], np.nan)))
-  ds_f = float(np.nanmean(np.where(keep[1], ds[1], np.nan)))
-  return {"finite": bool(state.finite), "ds_slow_s": ds_s, "ds_fast_s": ds_f,
-          "e_t_s": ds_s - ds_f, "n_strides": int(min(keep.sum(1)))}
+  runs = []
+  for speed in s["speeds"]:
+    spec = run_spec(cfg, duration or max(4.0, s["duration_s"]), speed).replace(
+        sim=SP.SimSpec(record_every=4, smooth_pulses=True))
+    hl, cfg_sim, base, _ = SP.resolve(spec)
+    batch = []
+    for i in range(n):
+      p = base
+      for name, v in xs.items():
+        p = P.replace(p, KNOBS.get(name, name), np.asarray(v[i], np.float32))
+      batch.append(p)
+    roll = jax.jit(jax.vmap(functools.partial(R.rollout, hl, cfg_sim)))
+    state, trace = roll(P.stack(batch))
+    runs.append(jax.tree.map(np.asarray, (state, trace)))
+  out = []
+  for i in range(n):
+    per = []
+    for state, trace in runs:
+      st_i, tr_i = jax.tree.map(lambda a: a[i], (state, trace))
+      if cfg["raw"]["tune"]["objective"] == "gait":
+        g = gait.summary_from_trace(tr_i, bool(st_i.finite), t_start=max(1.0, settle))
+        per.append({k: g[k] for k in GAIT_CHECK_KEYS})
+        continue
+      st = gait.recorder_strides(st_i.recorder, fast=fast)  # rows (slow, fast)
+      keep = np.isfinite(st["t_touchdown"]) & (st["t_touchdown"] >= max(1.0, settle))
+      ds = st["double_support"]
+      ds_s = float(np.nanmean(np.where(keep[0], ds[0], np.nan)))
+      ds_f = float(np.nanmean(np.where(keep[1], ds[1], np.nan)))
+      per.append({"finite": bool(st_i.finite), "ds_slow_s": ds_s, "ds_fast_s": ds_f,
+                  "e_t_s": ds_s - ds_f, "n_strides": int(min(keep.sum(1)))})
+    out.append(per[0] if len(per) == 1 else
+               {"per_speed": per, "finite": all(d["finite"] for d in per)})
+  return out
+
+
+def _term_values(check: dict, term: str) -> list[float]:
+  """The hard-check values of a gait term (per leg where the summary has two)."""
+  if term in ("duty_factor", "stance_toe_speed_ratio"):
+    return [check[f"{term}_left"], check[f"{term}_right"]]
+  return [check[term]]
+
+
+def success(cfg: dict, check: dict) -> dict:
+  """Judges a :func:`hard_checks` result against the config's ``[success]`` table.
+
+  Returns ``{"reached": bool, "terms": {term: {"values", "target", "ok"}}}`` (per belt speed
+  with several); ``reached`` is None when the config states no criteria."""
+  crit = cfg["raw"].get("success", {})
+  if not crit:
+    return {"reached": None, "terms": {}}
+  checks = check["per_speed"] if "per_speed" in check else [check]
+  tg = cfg["raw"].get("targets", {})
+  terms, reached = {}, bool(check["finite"])
+  for k, c in crit.items():
+    kind, val = next(iter(c.items()))
+    rows = []
+    for j, ch in enumerate(checks):
+      target = tg.get(k)
+      target = target[j] if isinstance(target, list) else target
+      vals = _term_values(ch, k)
+      if kind == "range":
+        ok = all(val[0] <= v <= val[1] for v in vals)
+      else:
+        d = val if kind == "abs" else val * abs(target)
+        err = [abs((v - target + math.pi) % (2 * math.pi) - math.pi) if k == "relative_phase_rad"
+               else abs(v - target) for v in vals]
+        ok = all(e <= d for e in err)  # NaN fails
+      rows.append({"values": vals, "target": target, "ok": bool(ok)})
+      reached &= bool(ok)
+    terms[k] = rows if len(rows) > 1 else rows[0]
+  return {"reached": reached, "terms": terms}
+
+
+class _Record:
+  """Host-side bookkeeping shared by the methods: the loss of every start per iteration, the
+  rollouts spent, non-finite events, and the best point so far (written atomically)."""
+
+  def __init__(self, cfg, setup, names, out, progress):
+    self.cfg, self.setup, self.names, self.out, self.progress = cfg, setup, names, out, progress
+    n = cfg["raw"]["tune"]["starts"]
+    self.best = {"loss": math.inf, "step": -1, "start": -1}
+    self.own_best = np.full(n, np.inf)          # per start: best loss so far
+    self.own_x: list = [None] * n               # per start: its point (bounded values)
+    self.hist, self.terms, self.rollouts, self.phase, self.events = [], [], [], [], []
+    self.spent = 0                              # rollouts per start so far
+
+  def add(self, loss, terms, point, cost: int, phase: str, active=None) -> None:
+    """One iteration: loss (S,) and terms of the evaluated points ``point`` (z, batched)."""
+    import jax
+    loss = np.asarray(loss, float)
+    self.spent += cost
+    self.hist.append(np.where(np.isfinite(loss), loss, np.nan))
+    self.terms.append({n: np.asarray(v).tolist() for n, v in terms.items()})
+    self.rollouts.append(self.spent)
+    self.phase.append(phase)
+    ok = np.where(np.isfinite(loss), loss, np.inf)
+    if active is not None:
+      ok = np.where(active, ok, np.inf)
+    improved = ok < self.own_best
+    if improved.any():
+      x = jax.tree.map(np.asarray, self.setup["bounded"](point))
+      for i in np.flatnonzero(improved):
+        self.own_best[i] = ok[i]
+        self.own_x[i] = {n: np.asarray(v[i], float) for n, v in x.items()}
+    i = int(np.argmin(ok))
+    if ok[i] < self.best["loss"]:
+      self.best = {"loss": float(ok[i]), "step": len(self.hist) - 1, "start": i,
+                   "x": self.own_x[i],
+                   "terms": {n: np.asarray(v[i]).tolist() for n, v in terms.items()}}
+      _write_best(self.cfg, self.setup, self.best, self.names, self.out)
+
+  def line(self, k, n, loss, active, dt):
+    self.progress(f"  {self.phase[-1]} {k:3d}/{n}  loss " + " ".join(
+        f"{v:.4g}" if a else "frozen" for v, a in zip(np.asarray(loss, float), active)) +
+        f"  best {self.best['loss']:.4g}  ({dt:.1f} s)")
+
+
+def _descend(cfg: dict, setup: dict, z: dict, n_steps: int, rec: _Record, phase: str) -> dict:
+  """The optax loop (Adam or clipped SGD, optional backtracking) on the method's gradient from
+  the starts z; every start's loss or gradient turning non-finite freezes it. Returns z."""
+  import jax
+  import jax.numpy as jnp
+  import optax
+  t = cfg["raw"]["tune"]
+  method = "smoothed" if t["method"] == "smoothed" else "gradient"
+  cost = t["smooth_samples"] if method == "smoothed" else 1
+  vg = value_and_grad(setup, t["mode"], method, t["smooth_samples"], t["smooth_sigma"])
+  step_rule = optax.adam if t["optimizer"] == "adam" else optax.sgd
+  opt = optax.chain(optax.clip_by_global_norm(t["clip_norm"]), step_rule(t["learning_rate"]))
+  opt_state = jax.vmap(opt.init)(z)
+  update = jax.jit(jax.vmap(opt.update))
+  active = np.ones(t["starts"], bool)
+  own_loss = np.full(t["starts"], np.inf)
+  own_z, own_g = z, jax.tree.map(jnp.zeros_like, z)
+  scale = np.ones(t["starts"])
+  key = jax.random.key(t["seed"] + 1)
+  for k in range(n_steps + 1):  # the last evaluation only scores the final update
+    ts = time.time()
+    key, sub = jax.random.split(key)
+    (loss, terms), g, point = vg(z, sub)
+    loss_np = np.asarray(loss, float)
+    bad = first_nonfinite(loss_np, g) & active
+    for i in np.flatnonzero(bad):
+      rec.events.append({"start": int(i), "step": len(rec.hist), "loss": float(loss_np[i])})
+      rec.progress(f"  start {i}: non-finite {'loss' if not np.isfinite(loss_np[i]) else 'gradient'}"
+                   f" at step {k}; this start is frozen at its best so far")
+    rec.add(loss_np, terms, point, cost, phase, active | bad)
+    active &= ~bad
+    rec.line(k, n_steps, loss_np, active, time.time() - ts)
+    if k == n_steps or not active.any():
+      break
+    better = np.isfinite(loss_np) & (loss_np < own_loss)
+    if t["backtrack"]:
+      # a step that raised a start's loss is undone: back to its best point and gradient,
+      # with half the step length; a step that lowered it lets the length grow back (x 1.5,
+      # at most the learning rate)
+      worse = active & ~better
+      scale = np.where(worse, 0.5 * scale, np.minimum(1.0, 1.5 * scale))  # grow on success
+      rec.backtracks = getattr(rec, "backtracks", 0) + int(worse.sum())
+    sel = lambda m, a, b: jnp.where(jnp.asarray(m).reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
+    own_z = jax.tree.map(lambda a, b: sel(better, a, b), z, own_z)
+    own_g = jax.tree.map(lambda a, b: sel(better, a, b), g, own_g)
+    own_loss = np.where(better, loss_np, own_loss)
+    if t["backtrack"]:
+      z, g = own_z, own_g
+    g = jax.tree.map(lambda a: jnp.where(jnp.asarray(active).reshape((-1,) + (1,) * (a.ndim - 1)),
+                                         jnp.nan_to_num(a), 0.0), g)
+    upd, new_state = update(g, opt_state, z)
+    upd = jax.tree.map(lambda a: a * jnp.asarray(scale, a.dtype).reshape(
+        (-1,) + (1,) * (a.ndim - 1)), upd)
+    keep = lambda new, old: jnp.where(
+        jnp.asarray(active).reshape((-1,) + (1,) * (new.ndim - 1)), new, old)
+    opt_state = jax.tree.map(keep, new_state, opt_state)
+    z = jax.tree.map(keep, optax.apply_updates(z, upd), z)
+  return z
+
+
+def _evolve(cfg: dict, setup: dict, z: dict, generations: int, rec: _Record) -> dict:
+  """CMA-ES (``optimizers.cma_es``) from each start's z as the initial mean; the population of
+  every start is evaluated as one batch. Returns each start's best point (z)."""
+  import jax
+  import jax.numpy as jnp
+  from jax.flatten_util import ravel_pytree
+  from mjx_mouse import optimizers
+  t = cfg["raw"]["tune"]
+  n, pop = t["starts"], t["population"]
+  one = jax.tree.map(lambda a: a[0], z)
+  _, unravel = ravel_pytree(one)
+  flat = jax.vmap(lambda zi: ravel_pytree(zi)[0])(z)
+  es = optimizers.cma_es(flat.shape[1], pop, t["sigma"], flat.dtype)
+  f = optimizers.batched_loss(setup["loss"], unravel)
+  key = jax.random.key(t["seed"] + 2)
+  key, sub = jax.random.split(key)
+  state = es.init(sub, flat)
+  loss0, terms0 = f(flat)  # iteration 0: the starts themselves (one rollout each)
+  rec.add(loss0, terms0, z, 1, "generation")
+  best_flat, best_loss = flat, np.full(n, np.inf)
+  active = np.ones(n, bool)
+  for g in range(generations):
+    ts = time.time()
+    key, ka, kt = jax.random.split(key, 3)
+    x, state = es.ask(ka, state)                       # (S, P, D)
+    loss, terms = f(x.reshape(n * pop, -1))
+    loss = np.asarray(loss, float).reshape(n, pop)
+    ok = np.where(np.isfinite(loss), loss, np.inf)
+    j = np.argmin(ok, axis=1)                           # each start's best of this generation
+    gen_best = ok[np.arange(n), j]
+    pts = x[np.arange(n), j]
+    terms_best = jax.tree.map(lambda a: np.asarray(a).reshape((n, pop) + a.shape[1:])[
+        np.arange(n), j], terms)
+    rec.add(np.where(np.isfinite(gen_best), gen_best, np.nan), terms_best,
+            jax.vmap(unravel)(pts), pop, "generation")
+    better = gen_best < best_loss
+    best_loss = np.where(better, gen_best, best_loss)
+    best_flat = jnp.where(jnp.asarray(better)[:, None], pts, best_flat)
+    state = es.tell(kt, x, jnp.asarray(loss, x.dtype), state)
+    rec.line(g, generations - 1, gen_best, active, time.time() - ts)
+  return jax.vmap(unravel)(best_flat)
 
 
 def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
@@ -360,115 +653,93 @@ def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
 
   Files: ``tuned.toml`` and ``best.json`` (rewritten atomically at every improvement),
   ``fixed.toml`` (the tuned values as a sweep ``[fixed]`` table), ``history.json`` (loss and
-  terms per step and start, non-finite events), ``loss.png`` / ``loss.pdf``, ``summary.json``
-  (before/after: soft terms and the ordinary-rollout check).
+  terms per iteration and start, the rollouts spent per start, non-finite events),
+  ``loss.png`` / ``loss.pdf``, ``summary.json`` (before/after: soft terms, the ordinary-rollout
+  check of the start and of every start's best, and ``success`` against ``[success]``).
+  ``steps`` overrides ``tune.steps`` (gradient steps, or CMA-ES generations for ``cma_es``).
   """
   import jax
-  import jax.numpy as jnp
-  import optax
   from mjx_mouse.analysis import plots
   from mjx_mouse.core import model, muscles
 
   t = cfg["raw"]["tune"]
+  method = t["method"]
   n_steps = int(steps or t["steps"])
   out = Path(out_dir or t["output"])
   out.mkdir(parents=True, exist_ok=True)
   _, names = muscles.load_params(model.MODELS_DIR / "muscles.toml")
   with jax.enable_x64(t["precision"] == "float64"):
     setup = build(cfg)
-    vg = value_and_grad(setup, t["mode"])
-    step_rule = optax.adam if t["optimizer"] == "adam" else optax.sgd
-    opt = optax.chain(optax.clip_by_global_norm(t["clip_norm"]), step_rule(t["learning_rate"]))
+    rec = _Record(cfg, setup, names, out, progress)
     z = starts(setup["z0"], t["starts"], t["start_spread"], t["seed"])
-    opt_state = jax.vmap(opt.init)(z)
-    update = jax.jit(jax.vmap(opt.update))
-    active = np.ones(t["starts"], bool)
-    best = {"loss": math.inf, "step": -1, "start": -1}
-    # per start: best loss, its point and gradient (for backtracking), step scale
-    own_loss = np.full(t["starts"], np.inf)
-    own_z, own_g = z, jax.tree.map(jnp.zeros_like, z)
-    scale = np.ones(t["starts"])
-    n_back = 0
-    hist, terms_hist, events = [], [], []
+    plan = {"gradient": f"{n_steps} steps of {t['optimizer']} on the gradient ({t['mode']} mode)",
+            "smoothed": f"{n_steps} steps of {t['optimizer']} on the smoothed gradient "
+                        f"({t['smooth_samples']} samples, sigma {t['smooth_sigma']})",
+            "cma_es": f"{n_steps} CMA-ES generations of {t['population']}",
+            "hybrid": f"{t['es_generations']} CMA-ES generations of {t['population']}, then "
+                      f"{n_steps} steps of {t['optimizer']} on the gradient"}[method]
     progress(f"tune {cfg['path']}: objective {t['objective']}, {len(cfg['free'])} free leaves "
              f"({sum(f['x0'].size for f in cfg['free'].values())} numbers), {t['starts']} "
-             f"start(s), {n_steps} steps of {t['optimizer']}, {t['mode']} mode, {t['precision']}, solver "
-             f"iterations {setup['iterations'] or 'file'}")
+             f"start(s), {plan}, {t['precision']}, solver iterations "
+             f"{setup['iterations'] or 'file'}, belt speeds {cfg['raw']['sim']['speeds']} m/min")
     t0 = time.time()
-    for k in range(n_steps + 1):  # the last evaluation only scores the final update
-      ts = time.time()
-      (loss, terms), g = vg(z)
-      loss_np = np.asarray(loss, float)
-      bad = first_nonfinite(loss_np, g) & active
-      for i in np.flatnonzero(bad):
-        events.append({"start": int(i), "step": k, "loss": float(loss_np[i])})
-        progress(f"  start {i}: non-finite {'loss' if not np.isfinite(loss_np[i]) else 'gradient'}"
-                 f" at step {k}; this start is frozen at its best so far")
-      active &= ~bad
-      hist.append(np.where(np.isfinite(loss_np), loss_np, np.nan))
-      terms_hist.append({n: np.asarray(v).tolist() for n, v in terms.items()})
-      ok = np.where(np.isfinite(loss_np), loss_np, np.inf)  # a finite loss scores its params
-      i = int(np.argmin(ok))
-      if ok[i] < best["loss"]:
-        x = {n: np.asarray(v[i], float) for n, v in setup["bounded"](z).items()}
-        best = {"loss": float(ok[i]), "step": k, "start": i, "x": x,
-                "terms": {n: np.asarray(v[i]).tolist() for n, v in terms.items()}}
-        _write_best(cfg, setup, best, names, out)
-      progress(f"  step {k:3d}/{n_steps}  loss " + " ".join(
-          f"{v:.4g}" if a else "frozen" for v, a in zip(loss_np, active)) +
-          f"  best {best['loss']:.4g}  ({time.time() - ts:.1f} s)")
-      if k == n_steps or not active.any():
-        break
-      better = np.isfinite(loss_np) & (loss_np < own_loss)
-      if t["backtrack"]:
-        # a step that raised a start's loss is undone: back to its best point and gradient,
-        # with half the step length; a step that lowered it lets the length grow back (x 1.5,
-        # at most the learning rate)
-        worse = active & ~better
-        scale = np.where(worse, 0.5 * scale, np.minimum(1.0, 1.5 * scale))  # grow on success
-        n_back += int(worse.sum())
-      sel = lambda m, a, b: jnp.where(jnp.asarray(m).reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
-      own_z = jax.tree.map(lambda a, b: sel(better, a, b), z, own_z)
-      own_g = jax.tree.map(lambda a, b: sel(better, a, b), g, own_g)
-      own_loss = np.where(better, loss_np, own_loss)
-      if t["backtrack"]:
-        z, g = own_z, own_g
-      g = jax.tree.map(lambda a: jnp.where(jnp.asarray(active).reshape((-1,) + (1,) * (a.ndim - 1)),
-                                           jnp.nan_to_num(a), 0.0), g)
-      upd, new_state = update(g, opt_state, z)
-      upd = jax.tree.map(lambda a: a * jnp.asarray(scale, a.dtype).reshape(
-          (-1,) + (1,) * (a.ndim - 1)), upd)
-      keep = lambda new, old: jnp.where(
-          jnp.asarray(active).reshape((-1,) + (1,) * (new.ndim - 1)), new, old)
-      opt_state = jax.tree.map(keep, new_state, opt_state)
-      z = jax.tree.map(keep, optax.apply_updates(z, upd), z)
+    if method == "cma_es":
+      _evolve(cfg, setup, z, n_steps, rec)
+    elif method == "hybrid":
+      z = _evolve(cfg, setup, z, t["es_generations"], rec)
+      _descend(cfg, setup, z, n_steps, rec, "step")
+    else:
+      _descend(cfg, setup, z, n_steps, rec, "step")
     wall = time.time() - t0
     start_x = {n: np.asarray(f["x0"], float) for n, f in cfg["free"].items()}
-  history = np.array(hist)
+  best = rec.best
+  history = np.array(rec.hist)
   loss0 = float(history[0, 0])
-  summary = {"config": cfg["path"], "objective": t["objective"], "steps_run": len(hist) - 1,
+  rollout_steps = int(round(cfg["raw"]["sim"]["duration_s"] / setup["hl"].timestep)) * len(
+      cfg["raw"]["sim"]["speeds"])
+  summary = {"config": cfg["path"], "objective": t["objective"], "method": method,
+             "steps_run": len(rec.hist) - 1,
              "wall_s": wall, "loss_start0_initial": loss0, "best": {
                  "loss": best["loss"], "step": best["step"], "start": best["start"],
                  "x": {n: v.tolist() for n, v in best.get("x", {}).items()},
                  "terms": best.get("terms")},
-             "initial_terms_start0": {n: v[0] for n, v in terms_hist[0].items()},
+             "initial_terms_start0": {n: v[0] for n, v in rec.terms[0].items()},
              "reduction": 1.0 - best["loss"] / loss0 if loss0 > 0 else float("nan"),
-             "nonfinite_events": events, "backtracks": n_back,
+             "nonfinite_events": rec.events, "backtracks": getattr(rec, "backtracks", 0),
+             "rollouts_per_start": rec.spent, "physics_steps_per_rollout": rollout_steps,
+             "start_best_loss": [float(v) if np.isfinite(v) else None for v in rec.own_best],
              "mode": t["mode"], "precision": t["precision"],
              "solver_iterations": setup["iterations"], "device": str(jax.devices()[0]),
              # the ordinary-rollout spec of the tuned values (hard_check), to re-simulate them
              "run_spec": run_spec(cfg).to_dict()}
   (out / "history.json").write_text(json.dumps(
       {"loss": [[None if not np.isfinite(v) else float(v) for v in row] for row in history],
-       "terms": terms_hist, "nonfinite_events": events}))
-  figs = plots.plot_losses(history, out / "loss", f"{t['objective']}: {Path(cfg['path']).name}")
+       "terms": rec.terms, "rollouts": rec.rollouts, "phase": rec.phase,
+       "nonfinite_events": rec.events}))
+  figs = plots.plot_losses(history, out / "loss", f"{t['objective']} ({method}): "
+                           f"{Path(cfg['path']).name}")
   if validate and "x" in best:
-    progress("checking start and best in the ordinary rollout (hard contacts, file's solver)")
-    summary["check_start"] = hard_check(cfg, start_x)
-    summary["check_best"] = hard_check(cfg, best["x"])
+    progress("checking the start and every start's best in the ordinary rollout (hard contacts, "
+             "file's solver)")
+    done = [i for i, x in enumerate(rec.own_x) if x is not None]
+    xs = {n: np.stack([start_x[n]] + [rec.own_x[i][n] for i in done]) for n in start_x}
+    checks = hard_checks(cfg, xs)
+    summary["check_start"] = checks[0]
+    per = {i: c for i, c in zip(done, checks[1:])}
+    summary["check_best"] = per[best["start"]]
+    summary["check_starts"] = [per.get(i) for i in range(t["starts"])]
+    if cfg["raw"].get("success"):
+      judged = [success(cfg, per[i]) if i in per else {"reached": False, "terms": {}}
+                for i in range(t["starts"])]
+      summary["success"] = {"best": success(cfg, per[best["start"]]),
+                            "starts_reached": [j["reached"] for j in judged],
+                            "rate": float(np.mean([bool(j["reached"]) for j in judged]))}
+      progress(f"success: {sum(bool(j['reached']) for j in judged)} of {t['starts']} starts "
+               f"reach the [success] criteria in the ordinary rollout")
   (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
-  progress(f"best loss {best['loss']:.4g} (start {best['start']}, step {best['step']}); initial "
-           f"{loss0:.4g}; {len(hist) - 1} steps in {wall:.0f} s")
+  progress(f"best loss {best['loss']:.4g} (start {best['start']}, iteration {best['step']}); "
+           f"initial {loss0:.4g}; {len(rec.hist) - 1} iterations, {rec.spent} rollouts per "
+           f"start, in {wall:.0f} s")
   progress(f"wrote {out / 'tuned.toml'}, {out / 'fixed.toml'}, {out / 'summary.json'}, "
            + ", ".join(str(f) for f in figs))
   summary["history"] = history

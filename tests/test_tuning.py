@@ -142,11 +142,50 @@ stride_frequency_hz = 1.0
     ("steps = 3", 'steps = 3\nmode = "reverse"\n[x]', "unknown table"),
     ("belt_speed_m_per_min = 6.0", "belt_speed_m_per_min = 6.0\nsolver_iterations = 4",
      "sim.solver_iterations = 4: reverse mode needs 1"),
+    # the methods (issue 17)
+    ("steps = 3", 'steps = 3\nmethod = "lbfgs"', "tune.method = 'lbfgs': one of ['gradient', "
+     "'smoothed', 'cma_es', 'hybrid']"),
+    ("steps = 3", 'steps = 3\nmethod = "cma_es"\npopulation = 3',
+     "tune.population = 3: must be an integer >= 4"),
+    ("steps = 3", 'steps = 3\nmethod = "cma_es"\npopulation = 8.0',
+     "tune.population = 8.0: must be an int"),
+    ("steps = 3", 'steps = 3\nmethod = "cma_es"\nsigma = 0', "tune.sigma = 0: must be > 0"),
+    ("steps = 3", 'steps = 3\nmethod = "cma_es"\nsigma = -0.5', "tune.sigma = -0.5: must be > 0"),
+    ("steps = 3", 'steps = 3\nmethod = "smoothed"\nsmooth_samples = 5',
+     "tune.smooth_samples = 5: must be an even integer >= 2"),
+    ("steps = 3", 'steps = 3\nmethod = "smoothed"\nsmooth_sigma = "wide"',
+     "tune.smooth_sigma = 'wide': must be a float"),
+    ("steps = 3", 'steps = 3\nmethod = "hybrid"\nes_generations = 0',
+     "tune.es_generations = 0: must be an integer >= 1"),
+    ("steps = 3", 'steps = 3\nmethod = "smoothed"\nmode = "forward"',
+     "tune.mode = 'forward': tune.method = 'smoothed' uses reverse mode"),
+    ("steps = 3", 'steps = 3\npopulations = 8', "tune.populations = 8: unknown key"),
+    # several belt speeds, [success]
+    ("belt_speed_m_per_min = 6.0", "belt_speed_m_per_min = 6.0\nbelt_speeds_m_per_min = [4.0]",
+     "give exactly one of"),
+    ("belt_speed_m_per_min = 6.0", "belt_speeds_m_per_min = [4.0, -6.0]",
+     "sim.belt_speeds_m_per_min = [4.0, -6.0]: must be > 0"),
+    ("belt_speed_m_per_min = 6.0\n", "belt_speeds_m_per_min = [4.0, 6.0]\n",
+     None),  # valid: one target for both speeds
+    ("stride_frequency_hz = 3.0\n[weights]", "stride_frequency_hz = [3.0, 3.1]\n[weights]",
+     "targets.stride_frequency_hz = [3.0, 3.1]: must be a finite number or a list of 1"),
+    ("[weights]", "[success]\nstride_frequency_hz = {rel = 0.03}\nduty_factor = {abs = 0.03}"
+     "\n[weights]", "success.duty_factor = {'abs': 0.03}: needs targets.duty_factor"),
+    ("[weights]", "[success]\nstride_frequency_hz = {within = 0.03}\n[weights]",
+     "success.stride_frequency_hz = {'within': 0.03}: must be one of {abs = d}"),
+    ("[weights]", "[success]\nduty_factor = {range = [0.7, 0.6]}\n[weights]",
+     "range must be [lo, hi] with lo < hi"),
+    ("[weights]", "[success]\nstride_frequency_hz = {rel = -1}\n[weights]",
+     "rel must be a number > 0"),
 ])
 def test_config_errors_name_key_value_and_allowed(tmp_path, old, new, expect):
   assert old in GOOD
+  path = _write(tmp_path, GOOD.replace(old, new, 1))
+  if expect is None:
+    TU.load_config(path)
+    return
   with pytest.raises(cli.UsageError) as e:
-    TU.load_config(_write(tmp_path, GOOD.replace(old, new, 1)))
+    TU.load_config(path)
   assert expect in str(e.value)
 
 
@@ -192,15 +231,15 @@ def test_driver_reports_nonfinite_gradient_and_keeps_best_on_disk(tmp_path, monk
   calls = []
   real_vg = TU.value_and_grad
 
-  def vg(setup, mode):
-    f = real_vg(setup, mode)
+  def vg(setup, mode, *args):
+    f = real_vg(setup, mode, *args)
 
-    def g(z):
-      (v, terms), grad = f(z)
+    def g(z, key):
+      (v, terms), grad, point = f(z, key)
       if len(calls) == 2:
         grad = {**grad, "cpg.onset": grad["cpg.onset"].at[1, 0].set(jnp.nan)}
       calls.append(1)
-      return (v, terms), grad
+      return (v, terms), grad, point
 
     return g
 
@@ -341,3 +380,164 @@ def test_differentiable_loop_with_hard_switches_is_the_sweep_rollout(hindlimb, d
   np.testing.assert_array_equal(np.asarray(c.cycles)[:first], np.asarray(a.cycles)[:first])
   jump = np.abs(np.asarray(c.cycles)[first] - np.asarray(a.cycles)[first])
   assert 0 < jump.max() <= 2 * 19.0 * hindlimb.timestep * 4  # within one record interval
+
+
+# --- The methods (issue 17): smoothed gradient, CMA-ES, hybrid ------------------------------
+
+def test_smoothed_gradient_is_exact_on_a_quadratic_and_smooths_a_rough_loss():
+  """Antithetic pairs make the smoothed gradient of a quadratic its exact gradient; on a
+  quadratic plus a fast ripple (period 0.06 in z, sigma 0.2) it is the quadratic's gradient,
+  while the raw gradient at the same point is dominated by the ripple."""
+  from mjx_mouse import optimizers as OP
+  a = jnp.array([1.0, 3.0, -2.0])
+
+  def quad(z):
+    return jnp.sum((z["x"] - a) ** 2) + 0.5 * z["y"] ** 2, {"x0": z["x"][0]}
+
+  z = {"x": jnp.array([[0.3, 0.1, 0.0], [2.0, -1.0, 1.0]]), "y": jnp.array([1.5, -0.5])}
+  (v, terms), g, point = OP.smoothed_value_and_grad(quad, 8, 0.3)(z, jax.random.key(0))
+  np.testing.assert_allclose(np.asarray(g["x"]), 2 * (np.asarray(z["x"]) - np.asarray(a)),
+                             rtol=1e-5, atol=1e-5)
+  np.testing.assert_allclose(np.asarray(g["y"]), np.asarray(z["y"]), rtol=1e-5, atol=1e-5)
+  # the reported loss is that of the reported point, one of the samples
+  np.testing.assert_allclose(np.asarray(v), [float(quad(jax.tree.map(lambda q: q[i], point))[0])
+                                             for i in range(2)], rtol=1e-5)
+
+  def rough(z):
+    x = z["x"]
+    return jnp.sum(x ** 2) + 0.01 * jnp.sum(jnp.sin(x / 0.01)), {}
+
+  z = {"x": jnp.array([[0.5, -0.25]])}
+  _, g_raw, _ = OP.plain_value_and_grad(rough, "reverse")(z, None)
+  _, g_s, _ = OP.smoothed_value_and_grad(rough, 256, 0.2)(z, jax.random.key(1))
+  smooth = 2 * np.asarray(z["x"])
+  assert np.max(np.abs(np.asarray(g_raw["x"]) - smooth)) > 0.5   # the ripple's slope is +-1
+  np.testing.assert_allclose(np.asarray(g_s["x"]), smooth, atol=0.1)
+
+
+def test_smoothed_gradient_ignores_nonfinite_samples_and_is_nan_only_when_all_are():
+  from mjx_mouse import optimizers as OP
+
+  def loss(z):
+    x = z["x"]
+    return jnp.where(x[0] > 1.0, jnp.nan, jnp.sum(x ** 2)), {}
+
+  z = {"x": jnp.array([[1.0, 0.0], [5.0, 0.0]])}
+  (v, _), g, _ = OP.smoothed_value_and_grad(loss, 16, 0.5)(z, jax.random.key(2))
+  assert np.isfinite(float(v[0])) and np.all(np.isfinite(np.asarray(g["x"][0])))
+  assert np.isnan(float(v[1])) and np.all(np.isnan(np.asarray(g["x"][1])))
+
+
+def _stand_in(monkeypatch, loss_of_x):
+  """tune.build with a cheap loss of the bounded values instead of the rollout."""
+  real_build = TU.build
+
+  def build(cfg):
+    setup = real_build(cfg)
+    setup["loss"] = lambda z: (loss_of_x(setup["bounded"](z)), {"v": loss_of_x(setup["bounded"](z))})
+    return setup
+
+  monkeypatch.setattr(TU, "build", build)
+
+
+def _with(text, method, extra):
+  """GOOD's [tune] with the method and its keys (``extra`` may override the learning rate)."""
+  if "learning_rate" in extra:
+    text = text.replace("learning_rate = 0.1\n", "")
+  return text.replace("clip_norm = 1.0", f'clip_norm = 1.0\nmethod = "{method}"\n{extra}')
+
+
+def _bowl(x):
+  """Minimum inside the bounds of GOOD's free parameters."""
+  return (x["cpg.hip_threshold"] - 0.3) ** 2 + jnp.sum(
+      (x["cpg.onset"] - jnp.array([0.5, 1.2, 2.2, 4.0])) ** 2)
+
+
+def _rough_bowl(x):
+  """The bowl with a ripple (period ~0.01 rad) whose slopes trap plain gradient steps."""
+  return _bowl(x) + 0.02 * jnp.sum(jnp.sin(x["cpg.onset"] / 0.003) ** 2)
+
+
+def test_plain_gradient_stalls_on_the_ripple_where_smoothing_and_cma_es_do_not(tmp_path,
+                                                                              monkeypatch):
+  """The reason for the other methods, on a stand-in loss: the same 12 iterations from the same
+  start on the rough bowl."""
+  best = {}
+  for method, extra in (("gradient", 'optimizer = "sgd"\nbacktrack = true\nlearning_rate = 0.4'),
+                        ("smoothed", 'optimizer = "sgd"\nlearning_rate = 0.4\nsmooth_samples = 8\nsmooth_sigma = 0.2'),
+                        ("cma_es", "population = 8\nsigma = 0.5")):
+    text = _with(GOOD.replace("OUT", str(tmp_path / method)), method, extra)
+    cfg = TU.load_config(_write(tmp_path, text))
+    _stand_in(monkeypatch, _rough_bowl)
+    s = TU.run(cfg, steps=12, progress=lambda *a: None, validate=False)
+    best[method] = s["best"]["loss"] / s["loss_start0_initial"]
+  # measured: gradient 0.46 of the start's loss (stuck in a ripple), smoothed 0.13, CMA-ES 0.055
+  assert best["gradient"] > 0.3
+  assert best["smoothed"] < 0.5 * best["gradient"] and best["cma_es"] < 0.5 * best["gradient"]
+
+
+@pytest.mark.parametrize("method,extra,steps", [
+    ("gradient", 'optimizer = "sgd"\nbacktrack = true\nlearning_rate = 0.4', 12),
+    ("smoothed", 'optimizer = "sgd"\nlearning_rate = 0.4\nsmooth_samples = 8\nsmooth_sigma = 0.2', 12),
+    ("cma_es", "population = 8\nsigma = 0.5", 12),
+    ("hybrid", 'population = 8\nsigma = 0.5\nes_generations = 6\noptimizer = "sgd"\nbacktrack = true\nlearning_rate = 0.4', 6),
+])
+def test_each_method_lowers_the_loss_and_counts_its_rollouts(tmp_path, monkeypatch, method, extra,
+                                                             steps):
+  """The real driver, optax / evosax and files, a cheap rough loss in place of the rollout."""
+  text = _with(GOOD.replace("OUT", str(tmp_path / "out")), method, extra)
+  cfg = TU.load_config(_write(tmp_path, text))
+  _stand_in(monkeypatch, _bowl)
+  summary = TU.run(cfg, steps=steps, progress=lambda *a: None, validate=False)
+  assert summary["best"]["loss"] < 0.5 * summary["loss_start0_initial"]
+  hist = json.loads((tmp_path / "out" / "history.json").read_text())
+  per_iter = {"gradient": 1, "smoothed": 8, "cma_es": 8}
+  if method == "hybrid":
+    want = 1 + 8 * 6 + (steps + 1)
+  else:
+    want = per_iter[method] * (steps + 1) - (7 if method == "cma_es" else 0)  # ES: start = 1
+  assert summary["rollouts_per_start"] == hist["rollouts"][-1] == want
+  # the best point on disk is the best loss of the history
+  best = json.loads((tmp_path / "out" / "best.json").read_text())
+  assert best["loss"] == pytest.approx(np.nanmin(np.array(hist["loss"], float)))
+  with jax.enable_x64(True):  # the tuning's precision
+    x = {n: jnp.asarray(v, jnp.float64) for n, v in best["x"].items()}
+    assert float(_bowl(x)) == pytest.approx(best["loss"], rel=1e-9)
+
+
+def test_cma_es_on_the_real_rollout_lowers_the_gait_loss(tmp_path):
+  """A tiny real problem: CMA-ES (the file's solver, no gradient) on the hip threshold and
+  omega from a perturbed start, 0.6 s rollouts at 6 m/min, 2 starts x 6 points x 3 generations."""
+  text = GOOD.replace("OUT", str(tmp_path / "out")).replace(
+      "clip_norm = 1.0", 'clip_norm = 1.0\nmethod = "cma_es"\npopulation = 6\nsigma = 0.6').replace(
+      "duration_s = 1.0", "duration_s = 0.6").replace("settle_s = 0.3", "settle_s = 0.2").replace(
+      '"cpg.onset" = {lo = [-1.0, 0.7, 1.7, 3.5], hi = [1.0, 2.7, 3.7, 5.5]}',
+      '"cpg.omega" = {lo = 10.0, hi = 30.0}\n[perturb]\n"cpg.omega" = {scale = 1.3}').replace(
+      "seed", 'precision = "float32"\nseed')
+  cfg = TU.load_config(_write(tmp_path, text))
+  summary = TU.run(cfg, steps=3, progress=lambda *a: None, validate=False)
+  assert summary["solver_iterations"] is None        # the file's solver: no gradient needed
+  assert summary["rollouts_per_start"] == 1 + 3 * 6
+  assert summary["best"]["loss"] < 0.8 * summary["loss_start0_initial"]
+
+
+def test_success_judges_the_ordinary_rollout_against_the_criteria(tmp_path):
+  text = GOOD.replace("[weights]", "[success]\nstride_frequency_hz = {rel = 0.03}\n"
+                      "duty_factor = {range = [0.6, 0.7]}\n[weights]")
+  cfg = TU.load_config(_write(tmp_path, text))
+  check = {"finite": True, "stride_frequency_hz": 3.05, "duty_factor_left": 0.62,
+           "duty_factor_right": 0.69}
+  assert TU.success(cfg, check)["reached"] is True
+  assert TU.success(cfg, {**check, "stride_frequency_hz": 3.1})["reached"] is False  # 3.3 %
+  assert TU.success(cfg, {**check, "duty_factor_right": 0.71})["reached"] is False
+  assert TU.success(cfg, {**check, "duty_factor_left": float("nan")})["reached"] is False
+  assert TU.success(cfg, {**check, "finite": False})["reached"] is False
+  two = TU.load_config(_write(tmp_path, text.replace(
+      "belt_speed_m_per_min = 6.0", "belt_speeds_m_per_min = [4.0, 9.0]").replace(
+      "stride_frequency_hz = 3.0\n[success]", "stride_frequency_hz = [2.5, 3.5]\n[success]")))
+  per = {"finite": True, "per_speed": [{**check, "stride_frequency_hz": 2.55},
+                                       {**check, "stride_frequency_hz": 3.45}]}
+  judged = TU.success(two, per)
+  assert judged["reached"] is True and len(judged["terms"]["stride_frequency_hz"]) == 2
+  per["per_speed"][1]["stride_frequency_hz"] = 3.3
+  assert TU.success(two, per)["reached"] is False

@@ -130,6 +130,15 @@ BOUNDS: dict[str, Bound] = {
     "learning_rate": Bound(0, INF, "", "[tune] learning_rate", lo_open=True, hi_open=True),
     "clip_norm": Bound(0, INF, "", "global gradient-norm clip: [tune] clip_norm",
                        lo_open=True, hi_open=True),
+    "population": Bound(4, 4096, "", "CMA-ES points per generation and start: [tune] "
+                        "population", integer=True),
+    "es_sigma": Bound(0, 10, "", "CMA-ES initial step size in z: [tune] sigma", lo_open=True),
+    "smooth_samples": Bound(2, 1024, "", "perturbed points per smoothed gradient (antithetic "
+                            "pairs): [tune] smooth_samples", integer=True, even=True),
+    "smooth_sigma": Bound(0, 10, "", "SD of the smoothing perturbation in z: [tune] "
+                          "smooth_sigma", lo_open=True),
+    "es_generations": Bound(1, 10**5, "", "CMA-ES generations before the gradient polish of "
+                            "tune.method = 'hybrid': [tune] es_generations", integer=True),
     "temperature_m": Bound(0, INF, "m", "soft contact / toe-order temperatures: tune [sim] "
                            "contact_temperature_m / order_temperature_m", lo_open=True,
                            hi_open=True),
