@@ -514,11 +514,20 @@ def test_cma_es_on_the_real_rollout_lowers_the_gait_loss(tmp_path):
       '"cpg.onset" = {lo = [-1.0, 0.7, 1.7, 3.5], hi = [1.0, 2.7, 3.7, 5.5]}',
       '"cpg.omega" = {lo = 10.0, hi = 30.0}\n[perturb]\n"cpg.omega" = {scale = 1.3}').replace(
       "seed", 'precision = "float32"\nseed')
+  text = text.replace("[weights]", "[success]\nstride_frequency_hz = {rel = 0.03}\n[weights]")
   cfg = TU.load_config(_write(tmp_path, text))
-  summary = TU.run(cfg, steps=3, progress=lambda *a: None, validate=False)
+  summary = TU.run(cfg, steps=3, progress=lambda *a: None, validate=True)
   assert summary["solver_iterations"] is None        # the file's solver: no gradient needed
   assert summary["rollouts_per_start"] == 1 + 3 * 6
   assert summary["best"]["loss"] < 0.8 * summary["loss_start0_initial"]
+  # every start's best judged in the ordinary rollout (one batch); the best start's check is
+  # the same simulation as check_best
+  checks = summary["check_starts"]
+  assert len(checks) == 2 and all(np.isfinite(c["stride_frequency_hz"]) for c in checks)
+  assert checks[summary["best"]["start"]] == summary["check_best"]
+  ok = [abs(c["stride_frequency_hz"] - 3.0) <= 0.09 and c["finite"] for c in checks]
+  assert summary["success"]["starts_reached"] == ok
+  assert summary["success"]["rate"] == pytest.approx(np.mean(ok))
 
 
 def test_success_judges_the_ordinary_rollout_against_the_criteria(tmp_path):
