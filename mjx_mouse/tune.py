@@ -114,13 +114,22 @@ def param_shapes() -> dict:
   return out
 
 
-def load_config(path: str | Path) -> dict:
+def load_config(path: str | Path, overrides: dict | None = None) -> dict:
   """Reads and validates a tune TOML before anything is compiled.
 
+  ``overrides`` ({"table.key": value}, e.g. ``{"tune.method": "cma_es"}``) replace or add keys
+  before the checks, which judge them as if they were in the file.
   Raises ConfigError (a cli.UsageError) naming the key, the value and what is allowed.
   Returns the raw table with defaults filled in plus ``free`` (name -> lo, hi, x0 arrays).
   """
   raw, text = read_toml(path)
+  for dotted, v in (overrides or {}).items():
+    table, _, key = dotted.partition(".")
+    _check(bool(key), dotted, v, "an override names TABLE.KEY")
+    if table == "sim" and key.startswith("belt_speed"):  # one of the two speed keys at a time
+      for k in ("belt_speed_m_per_min", "belt_speeds_m_per_min"):
+        raw.get("sim", {}).pop(k, None)
+    raw.setdefault(table, {})[key] = v
   for t in ("tune", "sim", "free"):
     _check(t in raw, t, None, "required table")
   check_tables(raw, _SCHEMA, optional=_OPTIONAL)
@@ -427,25 +436,23 @@ def hard_checks(cfg: dict, xs: dict, duration: float | None = None) -> list[dict
   fast = SP.FAST_SIDES.index(s["fast_side"])
   n = len(next(iter(xs.values())))
   settle = s["settle_s"]
-  runs = []
+  batch = []  # speed-major: row j * n + i is point i at speed j; one compiled batch for all
   for speed in s["speeds"]:
     spec = run_spec(cfg, duration or max(4.0, s["duration_s"]), speed).replace(
         sim=SP.SimSpec(record_every=4, smooth_pulses=True))
     hl, cfg_sim, base, _ = SP.resolve(spec)
-    batch = []
     for i in range(n):
       p = base
       for name, v in xs.items():
         p = P.replace(p, KNOBS.get(name, name), np.asarray(v[i], np.float32))
       batch.append(p)
-    roll = jax.jit(jax.vmap(functools.partial(R.rollout, hl, cfg_sim)))
-    state, trace = roll(P.stack(batch))
-    runs.append(jax.tree.map(np.asarray, (state, trace)))
+  roll = jax.jit(jax.vmap(functools.partial(R.rollout, hl, cfg_sim)))
+  state, trace = jax.tree.map(np.asarray, roll(P.stack(batch)))
   out = []
   for i in range(n):
     per = []
-    for state, trace in runs:
-      st_i, tr_i = jax.tree.map(lambda a: a[i], (state, trace))
+    for j in range(len(s["speeds"])):
+      st_i, tr_i = jax.tree.map(lambda a: a[j * n + i], (state, trace))
       if cfg["raw"]["tune"]["objective"] == "gait":
         g = gait.summary_from_trace(tr_i, bool(st_i.finite), t_start=max(1.0, settle))
         per.append({k: g[k] for k in GAIT_CHECK_KEYS})
