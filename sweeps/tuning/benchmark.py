@@ -88,8 +88,9 @@ def run_one(problem: str, method: str, args) -> dict:
   path = ROOT / "sweeps" / "tuning" / "problems" / PROBLEMS[problem]
   over = method_overrides(method, args.budget, args.samples, args.population)
   over["tune.starts"] = args.starts
-  if args.duration:
+  if args.duration:  # a shorter rollout keeps the problem's measured fraction
     over["sim.duration_s"] = args.duration
+    over["sim.settle_s"] = round(args.duration / 3, 6)
   cfg = TU.load_config(path, over)
   out = Path(args.out) / problem / method
   t0 = time.time()
@@ -134,7 +135,8 @@ def main(argv=None) -> int:
   ap.add_argument("--starts", type=int, default=16)
   ap.add_argument("--samples", type=int, default=8, help="smoothed gradient: samples per step")
   ap.add_argument("--population", type=int, default=16, help="CMA-ES points per generation")
-  ap.add_argument("--duration", type=float, default=None, help="override sim.duration_s, s")
+  ap.add_argument("--duration", type=float, default=None,
+                  help="override sim.duration_s, s (settle_s becomes a third of it)")
   ap.add_argument("--out", default="runs/tuning_benchmark")
   ap.add_argument("--resume", action="store_true")
   args = ap.parse_args(argv)
@@ -147,7 +149,11 @@ def main(argv=None) -> int:
       if args.resume and done.is_file():
         rows.append(json.loads(done.read_text()))
         continue
-      rows.append(run_one(p, m, args))
+      try:
+        rows.append(run_one(p, m, args))
+      except TU.ConfigError as e:
+        print(f"benchmark.py: error: {e}", file=sys.stderr)
+        return 2
       print(table(rows), flush=True)
   try:
     commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True,
