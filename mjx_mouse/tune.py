@@ -44,6 +44,7 @@ GRADIENT_METHODS = ("gradient", "smoothed", "hybrid")
 # "sgd" after global-norm clipping is normalised gradient descent whenever the raw gradient
 # norm exceeds clip_norm (through the full gait rollout it is 1e5-1e6: docs/tuning.md).
 OPTIMIZERS = ("adam", "sgd")
+MAX_NONFINITE = 5  # consecutive non-finite steps after which a backtracking start is frozen
 
 _SCHEMA = {
     "tune": {"objective": str, "output": str, "steps": int, "learning_rate": float,
@@ -569,6 +570,7 @@ def _descend(cfg: dict, setup: dict, z: dict, n_steps: int, rec: _Record, phase:
   own_loss = np.full(t["starts"], np.inf)
   own_z, own_g = z, jax.tree.map(jnp.zeros_like, z)
   scale = np.ones(t["starts"])
+  run_bad = np.zeros(t["starts"], int)  # consecutive non-finite steps per start
   key = jax.random.key(t["seed"] + 1)
   for k in range(n_steps + 1):  # the last evaluation only scores the final update
     ts = time.time()
@@ -576,16 +578,25 @@ def _descend(cfg: dict, setup: dict, z: dict, n_steps: int, rec: _Record, phase:
     (loss, terms), g, point = vg(z, sub)
     loss_np = np.asarray(loss, float)
     bad = first_nonfinite(loss_np, g) & active
+    run_bad = np.where(bad, run_bad + 1, 0)
+    # with backtracking a non-finite step is undone like a worse one (optax.apply_if_finite's
+    # idea); a start is frozen when it has no finite point to return to or after
+    # MAX_NONFINITE such steps in a row; without backtracking at once
+    freeze = bad & ((~np.isfinite(own_loss)) | (run_bad >= MAX_NONFINITE)) if t["backtrack"] \
+        else bad
     for i in np.flatnonzero(bad):
-      rec.events.append({"start": int(i), "step": len(rec.hist), "loss": float(loss_np[i])})
-      rec.progress(f"  start {i}: non-finite {'loss' if not np.isfinite(loss_np[i]) else 'gradient'}"
-                   f" at step {k}; this start is frozen at its best so far")
+      rec.events.append({"start": int(i), "step": len(rec.hist), "loss": float(loss_np[i]),
+                         "frozen": bool(freeze[i])})
+      what = "loss" if not np.isfinite(loss_np[i]) else "gradient"
+      rec.progress(f"  start {i}: non-finite {what} at step {k}; " + (
+          "this start is frozen at its best so far" if freeze[i] else
+          "the step is undone and its length halved"))
     rec.add(loss_np, terms, point, cost, phase, active | bad)
-    active &= ~bad
+    active &= ~freeze
     rec.line(k, n_steps, loss_np, active, time.time() - ts)
     if k == n_steps or not active.any():
       break
-    better = np.isfinite(loss_np) & (loss_np < own_loss)
+    better = np.isfinite(loss_np) & (loss_np < own_loss) & ~bad
     if t["backtrack"]:
       # a step that raised a start's loss is undone: back to its best point and gradient,
       # with half the step length; a step that lowered it lets the length grow back (x 1.5,

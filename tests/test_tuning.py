@@ -248,7 +248,7 @@ def test_driver_reports_nonfinite_gradient_and_keeps_best_on_disk(tmp_path, monk
   lines = []
   summary = TU.run(cfg, steps=3, progress=lines.append, validate=False)
   assert summary["nonfinite_events"] == [
-      {"start": 1, "step": 2, "loss": summary["nonfinite_events"][0]["loss"]}]
+      {"start": 1, "step": 2, "loss": summary["nonfinite_events"][0]["loss"], "frozen": True}]
   assert any("start 1: non-finite gradient at step 2" in ln for ln in lines)
   hist = summary["history"]
   assert hist.shape == (4, 2)
@@ -272,6 +272,38 @@ def test_driver_reports_nonfinite_gradient_and_keeps_best_on_disk(tmp_path, monk
   assert not bool(cb.enabled)
   # the knob.y of the best start is the cerebellum's initial output y0
   np.testing.assert_allclose(np.asarray(cb.y0), best["x"].get("knob.y", [0.0, 0.0]), atol=1e-5)
+
+
+def test_backtracking_undoes_a_nonfinite_step_instead_of_freezing(tmp_path, monkeypatch):
+  """With backtracking, start 1's NaN gradient at step 2 is undone like a worse step; the start
+  goes on descending and is not frozen."""
+  text = GOOD.replace("OUT", str(tmp_path / "out")).replace(
+      "clip_norm = 1.0", 'clip_norm = 1.0\noptimizer = "sgd"\nbacktrack = true').replace(
+      "learning_rate = 0.1", "learning_rate = 0.3")
+  cfg = TU.load_config(_write(tmp_path, text))
+  _stand_in(monkeypatch, _bowl)
+  calls = []
+  real_vg = TU.value_and_grad
+
+  def vg(setup, mode, *args):
+    f = real_vg(setup, mode, *args)
+
+    def g(z, key):
+      (v, terms), grad, point = f(z, key)
+      if len(calls) == 2:
+        grad = {**grad, "cpg.onset": grad["cpg.onset"].at[1, 0].set(jnp.nan)}
+      calls.append(1)
+      return (v, terms), grad, point
+    return g
+
+  monkeypatch.setattr(TU, "value_and_grad", vg)
+  lines = []
+  summary = TU.run(cfg, steps=8, progress=lines.append, validate=False)
+  assert [(e["start"], e["step"], e["frozen"]) for e in summary["nonfinite_events"]] == [
+      (1, 2, False)]
+  assert any("start 1: non-finite gradient at step 2; the step is undone" in ln for ln in lines)
+  hist = summary["history"]
+  assert hist.shape == (9, 2) and np.nanmin(hist[3:, 1]) < hist[2, 1]   # start 1 goes on
 
 
 def test_backtracking_undoes_bad_steps_and_halves_them(tmp_path, monkeypatch):
