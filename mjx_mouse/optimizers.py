@@ -89,7 +89,7 @@ def cma_es(dim: int, population: int, sigma: float, dtype=jnp.float32) -> Strate
   try:
     from evosax.algorithms import CMA_ES
   except ImportError:  # pragma: no cover - checked by tune.load_config before compiling
-    raise ImportError("tune.method = 'cma_es' needs evosax: pip install -e '.[tune]'") from None
+    raise ImportError("tune.method = 'cma_es' needs evosax (a dependency: pip install -e .)") from None
   es = CMA_ES(population_size=population, solution=jnp.zeros(dim, dtype))
   params = es.default_params.replace(std_init=jnp.asarray(sigma, dtype))
 

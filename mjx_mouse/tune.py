@@ -6,7 +6,8 @@ names the free parameters by dotted name (``params.leaf_names``; the per-leg kno
 ``knobs.flexion_duration``, ``knobs.e1_onset``) with bounds; each is optimised in an unbounded
 space z through x = lo + (hi - lo) sigmoid(z), from several starts at once (vmap).
 
-``tune.method`` (:data:`METHODS`):
+``tune.method`` (:data:`METHODS`; default ``cma_es``, the winner of the benchmark in
+``docs/tuning.md``):
 - ``gradient``: optax (Adam or clipped SGD) on ``jax.grad`` (reverse, solver iterations 1) or
   ``jax.jacfwd`` (forward) of the loss, in float64 or float32;
 - ``smoothed``: the same optimiser on the gradient of the Gaussian-smoothed loss
@@ -67,7 +68,7 @@ _OPTIONAL = {"tune.start_spread", "tune.seed", "tune.mode", "tune.precision", "t
              "sim.speed_ratio", "sim.truncate_s", "sim.checkpoint", "sim.solver_iterations",
              "sim.contact_temperature_m", "sim.order_temperature_m", "sim.backend"}
 DEFAULTS = {"tune": {"start_spread": 0.0, "seed": 0, "mode": "reverse", "precision": "float64",
-                     "optimizer": "adam", "backtrack": False, "method": "gradient",
+                     "optimizer": "adam", "backtrack": False, "method": "cma_es",
                      "population": 16, "sigma": 0.3, "smooth_samples": 8, "smooth_sigma": 0.1,
                      "es_generations": 10},
             "sim": {"fast_side": "right", "speed_ratio": 1.0, "truncate_s": 0.0,
@@ -152,10 +153,11 @@ def load_config(path: str | Path, overrides: dict | None = None) -> dict:
   if t["method"] in ("cma_es", "hybrid"):
     from mjx_mouse import optimizers
     _check(optimizers.has_evosax(), "tune.method", t["method"],
-           "needs the evosax package: pip install -e '.[tune]' (or use 'gradient' / 'smoothed')")
-  _check(t["method"] == "gradient" or t["mode"] == "reverse", "tune.mode", t["mode"],
-         f"tune.method = {t['method']!r} uses reverse mode (or no gradient); forward mode is "
-         "for tune.method = 'gradient'")
+           "needs the evosax package, a dependency of mjx_mouse (pip install -e .), or use "
+           "'gradient' / 'smoothed'")
+  _check(t["method"] not in ("smoothed", "hybrid") or t["mode"] == "reverse", "tune.mode",
+         t["mode"], f"tune.method = {t['method']!r} uses reverse mode; forward mode is for "
+         "tune.method = 'gradient'")
   _check(t["precision"] in ("float64", "float32"), "tune.precision", t["precision"],
          "'float64' or 'float32'")
   one, many = "belt_speed_m_per_min" in s, "belt_speeds_m_per_min" in s

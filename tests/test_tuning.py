@@ -103,6 +103,7 @@ def _write(tmp_path, text):
 
 GOOD = """
 [tune]
+method = "gradient"
 objective = "gait"
 output = "OUT"
 steps = 3
@@ -143,21 +144,21 @@ stride_frequency_hz = 1.0
     ("belt_speed_m_per_min = 6.0", "belt_speed_m_per_min = 6.0\nsolver_iterations = 4",
      "sim.solver_iterations = 4: reverse mode needs 1"),
     # the methods (issue 17)
-    ("steps = 3", 'steps = 3\nmethod = "lbfgs"', "tune.method = 'lbfgs': one of ['gradient', "
+    ('method = "gradient"', 'method = "lbfgs"', "tune.method = 'lbfgs': one of ['gradient', "
      "'smoothed', 'cma_es', 'hybrid']"),
-    ("steps = 3", 'steps = 3\nmethod = "cma_es"\npopulation = 3',
+    ('method = "gradient"', 'method = "cma_es"\npopulation = 3',
      "tune.population = 3: must be an integer >= 4"),
-    ("steps = 3", 'steps = 3\nmethod = "cma_es"\npopulation = 8.0',
+    ('method = "gradient"', 'method = "cma_es"\npopulation = 8.0',
      "tune.population = 8.0: must be an int"),
-    ("steps = 3", 'steps = 3\nmethod = "cma_es"\nsigma = 0', "tune.sigma = 0: must be > 0"),
-    ("steps = 3", 'steps = 3\nmethod = "cma_es"\nsigma = -0.5', "tune.sigma = -0.5: must be > 0"),
-    ("steps = 3", 'steps = 3\nmethod = "smoothed"\nsmooth_samples = 5',
+    ('method = "gradient"', 'method = "cma_es"\nsigma = 0', "tune.sigma = 0: must be > 0"),
+    ('method = "gradient"', 'method = "cma_es"\nsigma = -0.5', "tune.sigma = -0.5: must be > 0"),
+    ('method = "gradient"', 'method = "smoothed"\nsmooth_samples = 5',
      "tune.smooth_samples = 5: must be an even integer >= 2"),
-    ("steps = 3", 'steps = 3\nmethod = "smoothed"\nsmooth_sigma = "wide"',
+    ('method = "gradient"', 'method = "smoothed"\nsmooth_sigma = "wide"',
      "tune.smooth_sigma = 'wide': must be a float"),
-    ("steps = 3", 'steps = 3\nmethod = "hybrid"\nes_generations = 0',
+    ('method = "gradient"', 'method = "hybrid"\nes_generations = 0',
      "tune.es_generations = 0: must be an integer >= 1"),
-    ("steps = 3", 'steps = 3\nmethod = "smoothed"\nmode = "forward"',
+    ('method = "gradient"', 'method = "smoothed"\nmode = "forward"',
      "tune.mode = 'forward': tune.method = 'smoothed' uses reverse mode"),
     ("steps = 3", 'steps = 3\npopulations = 8', "tune.populations = 8: unknown key"),
     # several belt speeds, [success]
@@ -476,7 +477,7 @@ def _with(text, method, extra):
   """GOOD's [tune] with the method and its keys (``extra`` may override the learning rate)."""
   if "learning_rate" in extra:
     text = text.replace("learning_rate = 0.1\n", "")
-  return text.replace("clip_norm = 1.0", f'clip_norm = 1.0\nmethod = "{method}"\n{extra}')
+  return text.replace('method = "gradient"', f'method = "{method}"\n{extra}')
 
 
 def _bowl(x):
@@ -541,7 +542,7 @@ def test_cma_es_on_the_real_rollout_lowers_the_gait_loss(tmp_path):
   """A tiny real problem: CMA-ES (the file's solver, no gradient) on the hip threshold and
   omega from a perturbed start, 0.6 s rollouts at 6 m/min, 2 starts x 6 points x 3 generations."""
   text = GOOD.replace("OUT", str(tmp_path / "out")).replace(
-      "clip_norm = 1.0", 'clip_norm = 1.0\nmethod = "cma_es"\npopulation = 6\nsigma = 0.6').replace(
+      'method = "gradient"', 'method = "cma_es"\npopulation = 6\nsigma = 0.6').replace(
       "duration_s = 1.0", "duration_s = 0.6").replace("settle_s = 0.3", "settle_s = 0.2").replace(
       '"cpg.onset" = {lo = [-1.0, 0.7, 1.7, 3.5], hi = [1.0, 2.7, 3.7, 5.5]}',
       '"cpg.omega" = {lo = 10.0, hi = 30.0}\n[perturb]\n"cpg.omega" = {scale = 1.3}').replace(
