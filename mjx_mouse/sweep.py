@@ -1,32 +1,47 @@
 """Batched parameter sweeps: validated TOML configs, chunked vmapped runs sharded over the
-local devices, atomic per-chunk files, resume, and a labelled xarray dataset.
+local devices, a Zarr store written region by region as chunks finish, resume, and a labelled
+xarray dataset.
 
-A config (``sweeps/*.toml``) has the tables ``[sweep]`` (name, output, chunk memory budget),
+A config (``sweeps/*.toml``) has the tables ``[sweep]`` (name, output, chunk caps),
 ``[protocol]`` (as ``sweeps/paper.toml``), ``[fixed]`` (overrides by dotted parameter name) and
 ``[axes]`` (dotted name -> ``{list = [...]}``, ``{linear = [a, b, n]}`` or ``{log = [a, b, n]}``;
 the axis ``seed`` jitters the initial CPG phases). Everything is validated before anything is
 compiled.
+
+How a sweep runs (issue 16, :func:`run`): the chunk's params are built as arrays
+(:func:`chunk_params`); one dispatcher thread enqueues the chunks on the device (init, rollout
+segments of ``SEGMENT_STEPS`` steps, the recorder buffers copied back), at most ``IN_FLIGHT``
+ahead of the host; the host analyses chunk k (``analysis.cells``, in worker processes on an
+accelerator's host) and writes it into its region of ``OUTPUT/results.zarr`` (``store``) while
+chunk k+1 computes, then marks it done (``OUTPUT/chunks/chunk_K.done``: its timeline and the
+checksums of its region).
 """
 
 from __future__ import annotations
 
-import functools
+import concurrent.futures
+import dataclasses
 import itertools
 import json
 import math
+import multiprocessing
 import os
+import queue
 import subprocess
 import sys
+import threading
 import time
 import warnings
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
+from mjx_mouse import store as ST
 from mjx_mouse.core import model, params as P, rollout as R
 
-from mjx_mouse.analysis import gait
+from mjx_mouse.analysis import cells as AC
 from mjx_mouse.config import bounds as B
 from mjx_mouse.config import spec as SP
 from mjx_mouse.config.errors import ConfigError
@@ -34,25 +49,12 @@ from mjx_mouse.config.tables import (PROTOCOL_SCHEMA, check as _check, check_tab
                                      protocol_spec, read_toml, resolve_controller)
 from mjx_mouse.paths import REPO
 
-STATUS = ("ok", "diverged", "no_gait", "buffer_overflow")
-STATUS_MEANING = {"ok": "a gait to the end", "diverged": "the state became non-finite (the "
-                  "simulation diverged)", "no_gait": "a leg without touchdown for 1 s",
-                  "buffer_overflow": "more strides than the recorder holds"}
-FAILED = ("diverged", "no_gait")  # results that make `mjx-mouse run` / `experiment` exit 3
-NO_GAIT_S = 1.0  # a leg without touchdown for this long (s) means the gait broke down
-METRICS = ("early_split_asym_s", "late_split_asym_s", "strides_to_adapt", "tau_adapt_strides",
-           "aftereffect_s", "strides_to_deadapt", "baseline_asym_s", "late_post_asym_s",
-           "n_split_strides", "n_post_strides",
-           # fits that say why they give no value (gait.TAU_CODES), the bounded rule's model
-           "tau_adapt_code", "tau_sat_strides", "tau_sat_ci_low", "tau_sat_ci_high",
-           "tau_sat_code",
-           # period-2 gaits per period (gait.lag1_autocorrelation of DS), stance per limb
-           "ds_lag1_baseline", "ds_lag1_split", "ds_lag1_post",
-           "period2_baseline", "period2_split", "period2_post",
-           "late_split_stance_slow_s", "late_split_stance_fast_s")
-STRIDE_VARS = gait.STRIDE_FIELDS
+# One home for these names: the per-cell analysis (analysis.cells).
+STATUS, STATUS_MEANING, FAILED, NO_GAIT_S = AC.STATUS, AC.STATUS_MEANING, AC.FAILED, AC.NO_GAIT_S
+METRICS, STRIDE_VARS = AC.METRICS, AC.STRIDE_VARS
 
-_TABLES = {"sweep": {"name": str, "output": str, "chunk_memory_mb": float},
+_TABLES = {"sweep": {"name": str, "output": str, "chunk_memory_mb": float,
+                     "max_chunk_cells": int},
            "protocol": PROTOCOL_SCHEMA, "fixed": None, "axes": None,
            "sim": {"timestep_s": float, "muscle_substeps": int, "scan_unroll": int,
                    "x64": bool},
@@ -111,8 +113,8 @@ def load_config(path: str | Path) -> dict:
   raw, text = read_toml(path)
   for t in ("sweep", "protocol", "axes"):
     _check(t in raw, t, None, "required table")
-  check_tables(raw, _TABLES, optional={"sweep.chunk_memory_mb", "controller.file",
-                                      "individuals.sd"} | _SIM_OPTIONAL)
+  check_tables(raw, _TABLES, optional={"sweep.chunk_memory_mb", "sweep.max_chunk_cells",
+                                      "controller.file", "individuals.sd"} | _SIM_OPTIONAL)
   resolve_controller(raw, path)
   sim = raw.get("sim", {})
   for k in ("timestep_s", "muscle_substeps", "scan_unroll"):
@@ -122,6 +124,9 @@ def load_config(path: str | Path) -> dict:
     B.check("individual_sd", raw["individuals"]["sd"], "individuals.sd", ConfigError)
   B.check("chunk_memory_mb", raw["sweep"].get("chunk_memory_mb", 1024.0), "sweep.chunk_memory_mb",
           ConfigError)
+  if "max_chunk_cells" in raw["sweep"]:
+    B.check("max_chunk_cells", raw["sweep"]["max_chunk_cells"], "sweep.max_chunk_cells",
+            ConfigError)
   cfg = {"raw": raw, "text": text, "path": str(path)}
   cfg["spec"] = base_spec(cfg)  # checks [protocol] and builds the cells' run specification
   base = _defaults(raw)
@@ -212,6 +217,29 @@ def simulation(cfg: dict) -> tuple[model.Hindlimb, R.SimConfig]:
   return r.hindlimb, r.sim
 
 
+DEVICE_MEMORY_FRACTION = 0.4  # of the accelerator's free memory per chunk: two are in flight
+
+
+def chunk_budget(cap_mb: float | None) -> tuple[float, str]:
+  """Bytes a chunk may use, and where the number comes from. On an accelerator: a fraction of
+  the first local device's free memory (``memory_stats``: bytes_limit - bytes_in_use; the next
+  chunk is enqueued while one runs, so two are resident), capped by ``chunk_memory_mb`` when
+  the config gives it. On the CPU (no memory statistics): ``chunk_memory_mb``, default 1024."""
+  stats = None
+  dev = jax.local_devices()[0]
+  if dev.platform != "cpu":
+    try:
+      stats = dev.memory_stats()
+    except Exception:  # noqa: BLE001 - a backend without statistics
+      stats = None
+  if stats and "bytes_limit" in stats:
+    free = DEVICE_MEMORY_FRACTION * (stats["bytes_limit"] - stats.get("bytes_in_use", 0))
+    if cap_mb is not None and cap_mb * 2**20 < free:
+      return cap_mb * 2**20, "sweep.chunk_memory_mb"
+    return free, f"{DEVICE_MEMORY_FRACTION:.0%} of the free memory of {dev.device_kind}"
+  return (1024.0 if cap_mb is None else cap_mb) * 2**20, "sweep.chunk_memory_mb (CPU)"
+
+
 def plan(cfg: dict, chunk: int | None = None) -> dict:
   """Cells, chunk size (from the memory budget and the device count, or ``chunk`` cells, a
   multiple of the device count) and a memory estimate."""
@@ -223,79 +251,91 @@ def _plan(cfg: dict, chunk_size: int | None) -> dict:
   hl, cfg_sim = simulation(cfg)
   base = base_params(cfg)
   per_cell = 4 * _state_bytes(hl, cfg_sim, base)  # carry, its copy, params, outputs (estimate)
-  budget = cfg["raw"]["sweep"].get("chunk_memory_mb", 1024.0) * 2**20
+  budget, source = chunk_budget(cfg["raw"]["sweep"].get("chunk_memory_mb"))
   n_dev = jax.local_device_count()
   n_cells = len(cells(cfg))
   largest = max(n_dev, int(budget // per_cell) // n_dev * n_dev)
+  cap = cfg["raw"]["sweep"].get("max_chunk_cells")
+  if cap is not None and cap < largest:
+    largest, source = max(n_dev, cap // n_dev * n_dev), "sweep.max_chunk_cells"
   n_chunks = math.ceil(n_cells / largest)
-  # equal chunks (the last one padded by at most n_dev - 1 + rounding), a multiple of n_dev
+  # equal chunks (the last one padded by at most n_dev - 1 + rounding), a multiple of n_dev;
+  # a chunk sized by the device's memory or max_chunk_cells (issue 16) also a multiple of the
+  # store's read unit once it is that large (chunk_memory_mb keeps the chunks it always gave)
   chunk = math.ceil(math.ceil(n_cells / n_chunks) / n_dev) * n_dev
+  if not source.startswith("sweep.chunk_memory_mb") and chunk >= ST.CELLS_PER_READ:
+    unit = math.lcm(n_dev, ST.CELLS_PER_READ)
+    chunk = math.ceil(chunk / unit) * unit
   if chunk_size is not None:
     _check(isinstance(chunk_size, int) and chunk_size >= 1 and chunk_size % n_dev == 0,
            "chunk", chunk_size, f"must be a positive multiple of the {n_dev} device(s)")
-    chunk = chunk_size
+    chunk, source = chunk_size, "the caller"
   return {"n_cells": n_cells, "chunk": chunk, "n_chunks": math.ceil(n_cells / chunk),
           "bytes_per_cell": per_cell, "devices": n_dev, "hindlimb": hl, "base": base,
+          "budget_bytes": budget, "budget_source": source,
           "sim": cfg_sim, "steps": cfg_sim.n_steps(hl.timestep)}
 
 
-def _status(finite: bool, rec, duration: float) -> int:
-  if not finite:
-    return STATUS.index("diverged")
-  if bool(rec.overflow):
-    return STATUS.index("buffer_overflow")
-  for leg in range(2):
-    t = np.asarray(rec.td_t[leg])
-    t = np.concatenate([[0.0], t[np.isfinite(t)], [duration]])
-    if np.max(np.diff(t)) > NO_GAIT_S:
-      return STATUS.index("no_gait")
-  return STATUS.index("ok")
+_status = AC.status  # the status rules (analysis.cells)
 
 
 def run_status(finite: bool, rec, duration: float) -> str:
   """Status name (:data:`STATUS`) of one run from its finiteness and (unbatched, NumPy)
   recorder; ``duration`` in s. Also used by ``mjx-mouse run`` and ``experiment``."""
-  return STATUS[_status(finite, rec, duration)]
+  return STATUS[AC.status(finite, rec, duration)]
 
 
 def status_counts(ds) -> dict[str, int]:
-  """Cells per status name of a sweep dataset."""
-  s = np.asarray(ds["status"].values).ravel()
-  return {name: int(np.sum(s == i)) for i, name in enumerate(STATUS)}
+  """Cells per status name of a sweep dataset, or of the sweep result at a path (reads its
+  status alone); status -1 (not computed) is counted as ``missing``."""
+  if isinstance(ds, (str, Path)):
+    p = result_path(ds)
+    s = (np.asarray(ST.open_flat(p)["status"].values) if p is not None and p.name == ST.NAME
+         else np.asarray(load(ds)["status"].values))
+  else:
+    s = np.asarray(ds["status"].values)
+  s = s.ravel()
+  out = {name: int(np.sum(s == i)) for i, name in enumerate(STATUS)}
+  if np.any(s < 0):
+    out["missing"] = int(np.sum(s < 0))
+  return out
 
 
-def _chunk_path(out: Path, k: int) -> Path:
-  return out / "chunks" / f"chunk_{k:05d}.npz"
+def _marker(out: Path, k: int) -> Path:
+  """Written (atomically) once chunk k's region of the store is complete: its timeline, cell
+  range and the checksums of what was written (``store.checksums``)."""
+  return out / "chunks" / f"chunk_{k:05d}.done"
 
 
 class ChunkError(ValueError):
-  """A chunk file that cannot be read, or does not hold the cells it should."""
+  """A chunk whose region of the store cannot be read, or does not hold what its marker
+  says was written."""
 
 
-def read_chunk(path: Path, idx: list[tuple]) -> dict[str, np.ndarray]:
-  """Every array of the chunk file ``path``, checked to hold exactly the cells ``idx`` (axis
-  index tuples) with every metric and stride variable; ChunkError (one line) otherwise."""
+def read_chunk(out: Path, k: int, lo: int, hi: int) -> dict[str, np.ndarray]:
+  """Chunk k's region [lo, hi) of ``OUTPUT/results.zarr``, checked against its marker (the
+  cell range and the checksum of every variable); ChunkError (one line) otherwise."""
+  name = _marker(out, k).name
   try:
-    with np.load(path) as z:
-      arrays = {k: z[k] for k in z.files}  # reads (and CRC-checks) every member
-  except Exception as e:  # noqa: BLE001 - truncated / not a zip / bad member: all unreadable
-    raise ChunkError(f"{path.name}: unreadable ({type(e).__name__}: {e})") from None
-  want = ["index"] + [f"m_{n}" for n in METRICS + ("status",)] + [f"s_{n}" for n in STRIDE_VARS]
-  missing = [k for k in want if k not in arrays]
-  if missing:
-    raise ChunkError(f"{path.name}: lacks {', '.join(missing)}")
-  got = arrays["index"]
-  if got.shape[0] != len(idx) or not np.array_equal(got.reshape(len(idx), -1),
-                                                   np.array(idx, np.int64).reshape(len(idx), -1)):
-    raise ChunkError(f"{path.name}: holds other cells than chunk {path.stem} of this config")
-  bad = [k for k in want[1:] if arrays[k].shape[:1] != (len(idx),)]
+    m = json.loads(_marker(out, k).read_text())
+  except (OSError, ValueError) as e:
+    raise ChunkError(f"{name}: unreadable marker ({type(e).__name__}: {e})") from None
+  if (m.get("lo"), m.get("hi")) != (lo, hi) or not isinstance(m.get("checksums"), dict):
+    raise ChunkError(f"{name}: marks cells {m.get('lo')}..{m.get('hi')}, not {lo}..{hi} of "
+                     "this config (or has no checksums)")
+  want = ("status",) + METRICS + STRIDE_VARS
+  try:
+    data = ST.read_region(out / ST.NAME, lo, hi, want)
+  except Exception as e:  # noqa: BLE001 - a truncated or missing shard: all unreadable
+    raise ChunkError(f"{name}: its region of {ST.NAME} is unreadable "
+                     f"({type(e).__name__}: {str(e).strip().splitlines()[0] if str(e) else ''})"
+                     ) from None
+  got = ST.checksums(data)
+  bad = [v for v in want if got[v] != m["checksums"].get(v)]
   if bad:
-    raise ChunkError(f"{path.name}: {', '.join(bad)} not of {len(idx)} cells")
-  return arrays
-
-
-def _chunk_cells(grid: list, pl: dict, k: int) -> list:
-  return grid[k * pl["chunk"]:(k + 1) * pl["chunk"]]
+    raise ChunkError(f"{name}: its region of {ST.NAME} differs from what was written "
+                     f"({', '.join(bad[:3])}{', ...' if len(bad) > 3 else ''})")
+  return data
 
 
 def check_output(cfg: dict, pl: dict, resume: bool, process: tuple[int, int] = (0, 1)) -> Path:
@@ -308,122 +348,462 @@ def check_output(cfg: dict, pl: dict, resume: bool, process: tuple[int, int] = (
     raise ConfigError(f"sweep.output = {str(out)!r}: holds a sweep of another config; "
                       "choose another output or delete it")
   index, count = process
-  mine = [k for k in range(pl["n_chunks"]) if k % count == index]
-  if not resume and any(_chunk_path(out, k).exists() for k in mine):
+  n_chunks = _layout(out, pl)[1]
+  mine = [k for k in range(n_chunks) if k % count == index]
+  if not resume and any(_marker(out, k).exists() for k in mine):
     raise ConfigError(f"sweep.output = {str(out)!r}: has results; pass --resume to continue")
   return out
 
 
+def _layout(out: Path, pl: dict) -> tuple[int, int]:
+  """(cells per chunk, chunks): the existing store's (a resume keeps its chunking, whatever
+  this device's memory gives), else the plan's."""
+  path = out / ST.NAME
+  chunk = ST.chunk_cells(path) if (path / "zarr.json").is_file() else pl["chunk"]
+  return chunk, math.ceil(pl["n_cells"] / chunk)
+
+
 def stale_chunks(out: str | Path) -> list[Path]:
-  """Chunk files of the sweep output ``out`` written after its ``dataset.nc`` (newest first):
-  the dataset does not show them. Empty if there is no dataset."""
+  """Chunk markers of the sweep output ``out`` written after its exported ``dataset.nc``
+  (newest first): that export does not show them. Empty if there is no export."""
   out = Path(out)
   ds = out / "dataset.nc"
   if not ds.is_file():
     return []
   t = ds.stat().st_mtime_ns
-  newer = [p for p in (out / "chunks").glob("chunk_*.npz") if p.stat().st_mtime_ns > t]
+  newer = [p for p in (out / "chunks").glob("chunk_*.done") if p.stat().st_mtime_ns > t]
   return sorted(newer, key=lambda p: p.stat().st_mtime_ns, reverse=True)
 
 
+def _set_leaf(tree, name: str, value):
+  parts = name.split(".")
+  if len(parts) == 1:
+    return tree._replace(**{name: value})
+  return tree._replace(**{parts[0]: _set_leaf(getattr(tree, parts[0]), ".".join(parts[1:]), value)})
+
+
+def chunk_params(cfg: dict, base: P.Params, start: int, stop: int, size: int | None = None
+                 ) -> P.Params:
+  """The batch of cells [start, stop) of the grid (C order) as one params pytree of NumPy
+  arrays with a leading axis of ``size`` (default stop - start; extra rows repeat the last
+  cell), built with array ops: each axis's values are cast once to the leaf's dtype and shape
+  and gathered by the cells' axis indices, then each seed's individual jitter
+  (``spec.apply_individual``: float64 factors on the leaves' current values). Equals
+  ``P.stack([cell_params(...) ...])`` leaf by leaf and dtype by dtype (test)."""
+  shape = tuple(len(v) for v in cfg["axes"].values())
+  flat = np.arange(start, stop)
+  if size is not None and size > len(flat):
+    flat = np.concatenate([flat, np.full(size - len(flat), stop - 1)])
+  idx = np.unravel_index(flat, shape)
+  n = len(flat)
+  p = jax.tree.map(lambda x: np.broadcast_to(np.asarray(x), (n,) + np.shape(x)), base)
+  seeds = np.zeros(n, np.int64)
+  for a, (name, vals) in enumerate(cfg["axes"].items()):
+    if name == "seed":
+      leaf, name = P.get(base, "phase0"), "phase0"
+      table = np.stack([SP.seed_phase0(v) for v in vals])
+      seeds = np.asarray([int(v) for v in vals], np.int64)[idx[a]]
+    else:
+      leaf = P.get(base, name)
+      table = np.stack([np.broadcast_to(np.asarray(v), np.shape(leaf)) for v in vals])
+    p = _set_leaf(p, name, table.astype(np.asarray(leaf).dtype)[idx[a]])
+  sd = cfg["spec"].individual_sd
+  if sd:
+    shapes = {m: np.shape(P.get(base, m)) for m in SP.INDIVIDUAL_PARAMS}
+    uniq = np.unique(seeds)
+    fac = {int(s): SP.individual_factors(int(s), sd, shapes) for s in uniq if s}
+    for m in SP.INDIVIDUAL_PARAMS:
+      leaf = np.asarray(P.get(p, m))
+      f = np.stack([fac[int(s)][m] if s else np.ones(shapes[m]) for s in seeds])
+      new = np.where(_expand(seeds != 0, leaf.ndim), leaf.astype(np.float64) * f, leaf)
+      p = _set_leaf(p, m, new.astype(leaf.dtype))
+  return p
+
+
+def _expand(mask: np.ndarray, ndim: int) -> np.ndarray:
+  return mask.reshape(mask.shape + (1,) * (ndim - 1))
+
+
+def _cell_coords(cfg: dict) -> dict[str, np.ndarray]:
+  """Axis name -> its value in every cell (C order); seeds as int64, the rest float64."""
+  shape = tuple(len(v) for v in cfg["axes"].values())
+  idx = np.unravel_index(np.arange(int(np.prod(shape))), shape)
+  return {n: np.asarray(v, np.int64 if n == "seed" else float)[idx[a]]
+          for a, (n, v) in enumerate(cfg["axes"].items())}
+
+
+SEGMENT_STEPS = 4000  # physics steps per device call (1 s at 0.25 ms): the progress grain
+IN_FLIGHT = 2         # chunks enqueued on the device and not yet fetched by the host
+_FETCH = AC.RECORDER_FIELDS + ("overflow",)
+
+
+class _Engine:
+  """The compiled device side of a sweep: init, rollout segments (state donated) and the
+  fetch of the recorder buffers, each one jitted, sharded on the batch axis."""
+
+  def __init__(self, hl, sim, batch: int, base: P.Params):
+    self.mesh = jax.sharding.Mesh(np.array(jax.local_devices()), ("batch",))
+    self.shard = jax.sharding.NamedSharding(self.mesh, jax.sharding.PartitionSpec("batch"))
+    n = sim.n_steps(hl.timestep)
+    seg = max(1, min(n, SEGMENT_STEPS))
+    self.segments = [seg] * (n // seg) + ([n % seg] if n % seg else [])
+    self.steps = n
+    vroll = lambda steps: jax.vmap(lambda p, s: R.rollout(
+        hl, dataclasses.replace(sim, duration=steps * hl.timestep), p, s)[0])
+    one = jax.sharding.NamedSharding(self.mesh, jax.sharding.PartitionSpec())
+    sh = self.shard  # every batched input and output split on the batch axis
+    init = jax.jit(jax.vmap(lambda p: R.init(hl, p, sim)), in_shardings=sh, out_shardings=sh)
+    roll = {s: jax.jit(lambda p, st, f=vroll(s): (lambda o: (o, jnp.max(o.step)))(f(p, st)),
+                       in_shardings=(sh, sh), out_shardings=(sh, one), donate_argnums=1)
+            for s in set(self.segments)}
+    fetch = jax.jit(lambda st: ({k: getattr(st.recorder, k) for k in _FETCH}, st.finite),
+                    in_shardings=sh, out_shardings=sh)
+    spec = jax.tree.map(lambda x: jax.ShapeDtypeStruct((batch,) + np.shape(x),
+                                                       np.asarray(x).dtype, sharding=self.shard),
+                        base)
+    t = time.perf_counter()
+    self.init = init.lower(spec).compile()
+    st_spec = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=self.shard),
+                           jax.eval_shape(init, spec))
+    self.roll = {s: f.lower(spec, st_spec).compile() for s, f in roll.items()}
+    self.fetch = fetch.lower(st_spec).compile()
+    self.compile_s = time.perf_counter() - t
+    self.memory = {}  # XLA's buffer assignment per call: arguments + outputs + temporaries
+    for name, c in [("init", self.init), ("segment", self.roll[seg])]:
+      try:
+        m = c.memory_analysis()
+        self.memory[name] = int(m.argument_size_in_bytes + m.output_size_in_bytes
+                                + m.temp_size_in_bytes - m.alias_size_in_bytes)
+      except Exception:  # noqa: BLE001 - a backend without the analysis
+        pass
+
+  def dispatch(self, params_host: P.Params, on_segment=lambda tick: None):
+    """Enqueues one chunk; returns (recorder buffers, finite) as device arrays.
+
+    ``on_segment(tick)`` gets, as each rollout segment is enqueued, a scalar that becomes ready
+    when that segment is done (progress). On the CPU enqueuing returns at once; on the GPU
+    (measured on an H100, issue 16) each call returned only when its computation was about
+    done, so this runs in its own thread (``run``). The outputs' device-to-host copies are
+    requested here, before anything later is enqueued."""
+    p = jax.device_put(params_host, self.shard)
+    st = self.init(p)
+    for s in self.segments:
+      st, tick = self.roll[s](p, st)
+      on_segment(tick)
+    out = self.fetch(st)
+    for leaf in jax.tree.leaves(out):
+      leaf.copy_to_host_async()
+    return out
+
+
+def analysis_workers() -> int:
+  """Worker processes of the host analysis: ``MJX_MOUSE_ANALYSIS_WORKERS`` if set; else none
+  on the CPU backend (the device computation uses the host's cores; the analysis runs in the
+  main process, beside it), else the host's cores less two (the dispatcher and the writer)."""
+  env = os.environ.get("MJX_MOUSE_ANALYSIS_WORKERS")
+  if env is not None:
+    n = int(env)
+    _check(n >= 0, "MJX_MOUSE_ANALYSIS_WORKERS", env, "must be an integer >= 0")
+    return n
+  if jax.default_backend() == "cpu":
+    return 0
+  try:
+    cores = len(os.sched_getaffinity(0))
+  except AttributeError:
+    cores = os.cpu_count() or 1
+  return max(0, min(32, cores - 2))
+
+
+def _timed_analysis(*args):
+  """(``cells.analyse_batch(*args)``, its CPU seconds): what a worker runs."""
+  t = time.process_time()
+  return AC.analyse_batch(*args), time.process_time() - t
+
+
+def _fmt_s(x: float) -> str:
+  return f"{x:7.1f} s"
+
+
 def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int | None = None,
-        process: tuple[int, int] | None = None, pl: dict | None = None) -> Path:
-  """Runs every missing chunk of this process's share, then, once every chunk of the sweep
-  exists, assembles ``dataset.nc``; returns the dataset path (or the output directory while
-  chunks are missing).
+        process: tuple[int, int] | None = None, pl: dict | None = None, log=None) -> Path:
+  """Runs every missing chunk of this process's share into ``OUTPUT/results.zarr``; returns
+  the store once every chunk of the sweep is in it (else the output directory).
+
+  Per chunk: its params are built as arrays (:func:`chunk_params`), the rollout runs in
+  segments of ``SEGMENT_STEPS`` steps (progress), the recorder buffers come back and the host
+  analyses them (``analysis.cells``: status, metrics, per-stride parameters; in
+  :func:`analysis_workers` processes); the next chunk is enqueued by a dispatcher thread before
+  the host fetches and writes the last one, so the device keeps computing while the host
+  analyses and writes. Each chunk's region of the store is written, then its marker
+  ``chunks/chunk_K.done`` (its timeline and checksums); a killed sweep rerun with ``resume``
+  checks every marked region against its checksums (a region that no longer reads back as
+  written is named on stderr and recomputed) and computes only the chunks without a valid
+  marker. A timeline line is logged per chunk, and the run's wall time split (compile, device,
+  host analysis, writing) and sustained env-steps/s at the end (also in ``OUTPUT/timing/`` and,
+  once complete, the store's attributes).
 
   ``process = (index, count)`` (default ``(jax.process_index(), jax.process_count())``, i.e.
   the ``jax.distributed`` job, or (0, 1)): this process takes chunks k with
   k % count == index. Processes share nothing but the output directory (a shared file system
-  past one host); whichever finishes last assembles the dataset. Runs inside
+  past one host); whichever finishes last writes the final attributes. Runs inside
   :func:`precision` (float64 with ``[sim] x64 = true``).
   """
   with precision(cfg):
-    return _run(cfg, resume, progress, stop_after, process, pl)
+    return _run(cfg, resume, progress, stop_after, process, pl, log)
 
 
-def _run(cfg, resume, progress, stop_after, process, pl) -> Path:
+def _run(cfg, resume, progress, stop_after, process, pl, log) -> Path:
   from tqdm import tqdm
-  t_start = time.time()
+  t0 = time.perf_counter()
   index, count = process or (jax.process_index(), jax.process_count())
   _check(isinstance(count, int) and count >= 1, "process count", count, "must be an integer >= 1")
   _check(isinstance(index, int) and 0 <= index < count, "process index", index,
          f"must be an integer in [0, {count})")
   pl = pl or plan(cfg)  # a caller that printed the plan passes it
   out = check_output(cfg, pl, resume, (index, count))
+  path = out / ST.NAME
+  chunk, n_chunks = _layout(out, pl)
+  n_cells = pl["n_cells"]
+  cells_of = lambda k: min(n_cells, (k + 1) * chunk) - k * chunk
+  mine = [k for k in range(n_chunks) if k % count == index]
   (out / "chunks").mkdir(parents=True, exist_ok=True)
   marker = out / "config.toml"
   if not marker.exists():
     marker.write_text(cfg["text"])
-  mine = [k for k in range(pl["n_chunks"]) if k % count == index]
-  grid = cells(cfg)
-  for k in mine:  # --resume keeps only chunks that read back whole; the others are recomputed
-    path = _chunk_path(out, k)
-    if path.exists():
+  hl, base, sim = pl["hindlimb"], pl["base"], pl["sim"]
+  ST.create(path, n_cells=n_cells, chunk=chunk, n_strides=sim.max_strides, metrics=METRICS,
+            stride_vars=STRIDE_VARS, coords=_cell_coords(cfg), attrs=_attrs(cfg, pl, chunk),
+            status_meaning=", ".join(f"{i} = {s}" for i, s in enumerate(STATUS))
+            + ", -1 = not computed")
+  for k in mine:  # --resume keeps only regions that read back as written; the rest is redone
+    if _marker(out, k).exists():
       try:
-        read_chunk(path, _chunk_cells(grid, pl, k))
+        read_chunk(out, k, k * chunk, k * chunk + cells_of(k))
       except ChunkError as e:
         print(f"sweep: {out / 'chunks'}/{e}; recomputing it", file=sys.stderr, flush=True)
-        path.unlink()
-  hl, base, sim = pl["hindlimb"], pl["base"], pl["sim"]
-  duration = cfg["raw"]["protocol"]["duration_s"]
-  mesh = jax.sharding.Mesh(np.array(jax.local_devices()), ("batch",))
-  shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
-  fn = jax.jit(jax.vmap(functools.partial(R.rollout, hl, sim)))
-  todo = [k for k in mine if not _chunk_path(out, k).exists()]
-  n_mine = sum(len(grid[k * pl["chunk"]:(k + 1) * pl["chunk"]]) for k in mine)
-  bar = tqdm(total=n_mine, initial=n_mine - sum(
-      len(grid[k * pl["chunk"]:(k + 1) * pl["chunk"]]) for k in todo), unit="cell",
-      disable=not progress, desc=cfg["raw"]["sweep"]["name"] + (
-          f" [process {index}/{count}]" if count > 1 else ""))
-  def launch(k):
-    idx = grid[k * pl["chunk"]:(k + 1) * pl["chunk"]]
-    plist = [cell_params(cfg, base, i) for i in idx]
-    plist += [plist[-1]] * (pl["chunk"] - len(plist))  # pad the last chunk
-    state, _ = fn(jax.device_put(P.stack(plist), shard))  # asynchronous dispatch
-    return k, idx, plist, state
-
-  def finish(k, idx, plist, state):
-    rec = jax.tree.map(np.asarray, state.recorder)
-    finite = np.asarray(state.finite)
-    res = {name: [] for name in METRICS + ("status",)}
-    strides = {name: [] for name in STRIDE_VARS}
-    for c in range(len(idx)):
-      one = jax.tree.map(lambda x: x[c], rec)
-      s = gait.recorder_strides(one, fast=int(np.asarray(plist[c].protocol.fast_side)))
-      st = _status(bool(finite[c]), one, duration)
-      m = gait.split_metrics(s, 1, float(plist[c].protocol.t_split), float(plist[c].protocol.t_post),
-                             e_max=float(plist[c].cerebellum.e_max))
-      for name in METRICS:
-        res[name].append(m[name] if st == 0 else np.nan)
-      res["status"].append(st)
-      for name in STRIDE_VARS:
-        strides[name].append(s[name] if st == 0 else np.full_like(s[name], np.nan))
-    final = _chunk_path(out, k)
-    tmp = final.with_name(final.name + ".partial")
-    with open(tmp, "wb") as fh:
-      np.savez(fh, index=np.array(idx, dtype=np.int64).reshape(len(idx), -1),
-               **{f"m_{n}": np.asarray(v, float) for n, v in res.items()},
-               **{f"s_{n}": np.stack(v) for n, v in strides.items()})
-    os.replace(tmp, final)  # atomic: a killed sweep never leaves half a chunk
-    bar.update(len(idx))
-
-  # The next chunk is dispatched before the host analyses the last one, so the device never
-  # waits for the per-stride analysis and file writes.
+        _marker(out, k).unlink()
+  todo = [k for k in mine if not _marker(out, k).exists()]
+  done_before = sum(cells_of(k) for k in mine if k not in todo)
   if stop_after is not None:
     todo = todo[:stop_after]
-  in_flight = None
-  for k in todo:
-    launched = launch(k)
-    if in_flight is not None:
-      finish(*in_flight)
-    in_flight = launched
-  if in_flight is not None:
-    finish(*in_flight)
+  n_mine = sum(cells_of(k) for k in mine)
+  n_dev = jax.local_device_count()
+  batch = math.ceil(chunk / n_dev) * n_dev
+  if not todo:
+    return _maybe_finish(cfg, out, n_chunks, time.perf_counter() - t0)
+  say = (lambda s: tqdm.write(s)) if progress else (log or (lambda s: None))
+  workers = analysis_workers()
+  pool = None
+  if workers:
+    pool = concurrent.futures.ProcessPoolExecutor(
+        workers, mp_context=multiprocessing.get_context("spawn"))
+    warm = [pool.submit(time.sleep, 0) for _ in range(workers)]  # start while compiling
+  eng = _Engine(hl, sim, batch, base)
+  steps = eng.steps
+  timing = {"process": f"{index}/{count}", "device": str(jax.devices()[0].device_kind),
+            "n_devices": n_dev, "chunk_cells": chunk, "batch": batch, "steps_per_cell": steps,
+            "chunks": 0, "cells": 0, "compile_s": eng.compile_s, "device_s": 0.0,
+            "host_analysis_s": 0.0, "writing_s": 0.0, "analysis_workers": workers,
+            "budget_bytes": pl.get("budget_bytes"), "budget_source": pl.get("budget_source")}
+  say(f"compiled in {eng.compile_s:.1f} s (chunk {chunk} cells, batch {batch} on {n_dev} "
+      f"device(s), {len(eng.segments)} segments of <= {SEGMENT_STEPS} steps; XLA memory per "
+      f"call " + ", ".join(f"{k} {v / 2**30:.2f} GiB" for k, v in eng.memory.items())
+      + f"; host analysis in {workers or 'no'} worker process(es))")
+  if pool is not None:
+    concurrent.futures.wait(warm)
+  bar = tqdm(total=n_mine * steps, initial=done_before * steps, unit="env-step", unit_scale=True,
+             disable=not progress, mininterval=1.0 if sys.stderr.isatty() else 30.0,
+             desc=cfg["raw"]["sweep"]["name"] + (f" [process {index}/{count}]" if count > 1
+                                                 else ""))
+  lock = threading.Lock()
+  events: dict[int, dict] = {}
+  slots = threading.Semaphore(IN_FLIGHT)  # chunks enqueued and not yet fetched
+  abort = threading.Event()
+  duration = cfg["raw"]["protocol"]["duration_s"]
+
+  def watch(k, q, n):
+    """Background, per chunk: waits for each segment in order (progress), then the outputs."""
+    for s in eng.segments:
+      q.get().block_until_ready()
+      with lock:
+        bar.update(n * s)
+    jax.block_until_ready(q.get())
+    events[k]["ready"] = time.perf_counter() - t0
+
+  def launch(k):
+    """In the dispatcher thread: builds chunk k's params and enqueues it."""
+    slots.acquire()
+    if abort.is_set():
+      return None
+    lo, hi = k * chunk, k * chunk + cells_of(k)
+    t = time.perf_counter()
+    params = chunk_params(cfg, base, lo, hi, size=batch)
+    ev = events[k] = {"params_s": time.perf_counter() - t, "dispatch": time.perf_counter() - t0}
+    q = queue.SimpleQueue()
+    th = threading.Thread(target=watch, args=(k, q, hi - lo), daemon=True)
+    th.start()
+    out_tree = eng.dispatch(params, on_segment=q.put)
+    q.put(out_tree)
+    ev["enqueued"] = time.perf_counter() - t0
+    return {"k": k, "lo": lo, "hi": hi, "out": out_tree, "watcher": th, "params": params}
+
+  def analyse(rec, finite, pr):
+    n = len(finite)
+    args = lambda a, b: ({f: rec[f][a:b] for f in _FETCH}, finite[a:b], pr["fast"][a:b],
+                         pr["t_split"][a:b], pr["t_post"][a:b], pr["e_max"][a:b], duration)
+    if pool is None:
+      res, cpu = _timed_analysis(*args(0, n))
+      return res, cpu
+    parts = [pool.submit(_timed_analysis, *args(a, b)) for a, b in AC.slices(n, 4 * workers)]
+    done = [f.result() for f in parts]
+    return AC.merge([r for r, _ in done]), sum(c for _, c in done)
+
+  def finish(launched: dict):
+    k, lo, hi, th = launched["k"], launched["lo"], launched["hi"], launched["watcher"]
+    rec_d, fin_d = launched.pop("out")  # the future keeps the dict, not the device arrays
+    n = hi - lo
+    rec = {f: np.asarray(v)[:n] for f, v in rec_d.items()}  # waits for chunk k
+    finite = np.asarray(fin_d)[:n]
+    del rec_d, fin_d
+    slots.release()
+    ev = events[k]
+    ev["fetched"] = time.perf_counter() - t0
+    th.join()
+    ev["ready"] = min(ev.get("ready", ev["fetched"]), ev["fetched"])
+    p = launched.pop("params")
+    pr = {"fast": np.asarray(p.protocol.fast_side)[:n], "t_split": np.asarray(p.protocol.t_split)[:n],
+          "t_post": np.asarray(p.protocol.t_post)[:n], "e_max": np.asarray(p.cerebellum.e_max)[:n]}
+    data, cpu = analyse(rec, finite, pr)
+    ev["analysed"] = time.perf_counter() - t0
+    ev["analysis_cpu_s"] = cpu
+    ST.write_region(path, lo, data)
+    ev["written"] = time.perf_counter() - t0
+    counts = {s: int(np.sum(data["status"] == i)) for i, s in enumerate(STATUS)}
+    ev.update(chunk=k, lo=lo, hi=hi, cells=n, status=counts, process=f"{index}/{count}")
+    ev["checksums"] = ST.checksums(data)
+    ev["marked"] = time.perf_counter() - t0
+    tmp = _marker(out, k).with_suffix(f".partial{index}")
+    tmp.write_text(json.dumps(ev))
+    os.replace(tmp, _marker(out, k))  # atomic: a killed sweep never marks half a chunk
+    return ev
+
+  # One dispatcher thread enqueues the chunks in order, at most IN_FLIGHT ahead of the host,
+  # which fetches, analyses and writes chunk k while chunk k+1 computes.
+  timeline = []
+  prev_ready = None
+  try:
+    if os.environ.get("MJX_MOUSE_SWEEP_MAIN_THREAD_DISPATCH"):
+      # diagnostic, the order before issue 16: chunk k+1 enqueued by the host's own thread,
+      # then chunk k fetched and written (serialised where enqueuing blocks, as on the GPU)
+      in_flight = None
+      for k in todo:
+        launched = launch(k)
+        if in_flight is not None:
+          timeline.append(finish(in_flight))
+          prev_ready = _log_chunk(say, timeline[-1], prev_ready, steps)
+        in_flight = launched
+      todo = []
+      if in_flight is not None:
+        timeline.append(finish(in_flight))
+        prev_ready = _log_chunk(say, timeline[-1], prev_ready, steps)
+    with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="sweep-dispatch") as ex:
+      futures = [ex.submit(launch, k) for k in todo]
+      try:
+        for f in futures:
+          timeline.append(finish(f.result()))
+          prev_ready = _log_chunk(say, timeline[-1], prev_ready, steps)
+      except BaseException:
+        abort.set()
+        for f in futures:
+          f.cancel()
+        for _ in range(IN_FLIGHT):
+          slots.release()
+        raise
+  finally:
+    if pool is not None:
+      pool.shutdown(wait=False, cancel_futures=True)
   bar.close()
-  if any(not _chunk_path(out, k).exists() for k in range(pl["n_chunks"])):
+  wall = time.perf_counter() - t0
+  busy, last = 0.0, 0.0
+  for ev in timeline:  # device busy: from when it could start (dispatched, or the last done)
+    busy += ev["ready"] - max(ev["dispatch"], last)
+    last = ev["ready"]
+  n_done = sum(ev["cells"] for ev in timeline)
+  tail = timeline[-1]["marked"] - timeline[-1]["ready"] if timeline else 0.0
+  timing.update(chunks=len(timeline), cells=n_done, device_s=busy, wall_s=wall,
+                host_analysis_s=sum(ev["analysed"] - ev["fetched"] for ev in timeline),
+                host_analysis_cpu_s=sum(ev["analysis_cpu_s"] for ev in timeline),
+                writing_s=sum(ev["marked"] - ev["analysed"] for ev in timeline),
+                params_s=sum(ev["params_s"] for ev in timeline),
+                host_tail_s=tail, env_steps=n_done * steps,
+                sustained_env_steps_per_s=n_done * steps / max(wall - eng.compile_s, 1e-9),
+                device_env_steps_per_s=n_done * steps / max(busy, 1e-9),
+                timeline=timeline, finished=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+  say(_format_timing(timing))
+  (out / "timing").mkdir(exist_ok=True)
+  tpath = out / "timing" / f"run_{time.strftime('%Y%m%dT%H%M%S')}_{os.getpid()}_p{index}.json"
+  tpath.write_text(json.dumps(timing, indent=1))
+  return _maybe_finish(cfg, out, n_chunks, wall)
+
+
+def _log_chunk(say, ev, prev_ready, steps) -> float:
+  start = max(ev["dispatch"], prev_ready or 0.0)
+  rate = ev["cells"] * steps / max(ev["ready"] - start, 1e-9)
+  say(f"chunk {ev['chunk']}: dispatched {_fmt_s(ev['dispatch'])}, device done "
+      f"{_fmt_s(ev['ready'])}, fetched {_fmt_s(ev['fetched'])}, analysed "
+      f"{_fmt_s(ev['analysed'])}, written {_fmt_s(ev['marked'])} ({ev['cells']} cells, "
+      f"{rate:.3g} env-steps/s on the device, host analysis {ev['analysis_cpu_s']:.1f} CPU-s; "
+      + ", ".join(f"{v} {s}" for s, v in ev["status"].items() if v) + ")")
+  return ev["ready"]
+
+
+def _format_timing(t: dict) -> str:
+  w = t["wall_s"]
+  pct = lambda x: f"{100 * x / w:.1f} %" if w > 0 else "-"
+  return (f"wall {w:.1f} s = compile {t['compile_s']:.1f} s ({pct(t['compile_s'])}), device "
+          f"{t['device_s']:.1f} s ({pct(t['device_s'])}), host analysis "
+          f"{t['host_analysis_s']:.2f} s ({pct(t['host_analysis_s'])}; "
+          f"{t['host_analysis_cpu_s']:.1f} CPU-s in {t['analysis_workers'] or 'no'} worker(s)), "
+          f"writing {t['writing_s']:.2f} s ({pct(t['writing_s'])}); analysis and writing overlap "
+          f"the device except after the last chunk: {t['host_tail_s']:.2f} s "
+          f"({pct(t['host_tail_s'])}); {t['cells']} cells x {t['steps_per_cell']} steps: "
+          f"sustained {t['sustained_env_steps_per_s']:.3g} env-steps/s (wall less compile), "
+          f"{t['device_env_steps_per_s']:.3g} while the device was busy")
+
+
+def _attrs(cfg: dict, pl: dict, chunk: int) -> dict:
+  import mujoco
+  return {"config": cfg["text"], "run_spec": json.dumps(cfg["spec"].to_dict()),
+          "mjx_mouse_version": _package_version(), "git_commit": _git_commit(),
+          "jax_version": jax.__version__, "mujoco_version": mujoco.__version__,
+          "device": str(jax.devices()[0].device_kind),
+          "timestep_s": pl["hindlimb"].timestep, "muscle_substeps": pl["sim"].muscle_substeps,
+          "n_devices": jax.local_device_count(), "chunk_cells": chunk, "axes": list(cfg["axes"]),
+          "status_meaning": ", ".join(f"{i} = {s}" for i, s in enumerate(STATUS))
+          + ", -1 = not computed", "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+
+
+def _maybe_finish(cfg: dict, out: Path, n_chunks: int, wall_s: float) -> Path:
+  """Once every chunk is marked: the timing of every run so far into the store's attributes,
+  and ``wall_s`` (this process's ``run``, compile included; two processes finishing together
+  write one or the other); returns the store."""
+  if any(not _marker(out, k).exists() for k in range(n_chunks)):
     return out
-  return assemble(cfg, out, pl, tag=str(index), wall_s=time.time() - t_start)
+  runs = [json.loads(p.read_text()) for p in sorted((out / "timing").glob("run_*.json"))] \
+      if (out / "timing").exists() else []
+  keys = ("compile_s", "device_s", "host_analysis_s", "host_analysis_cpu_s", "writing_s",
+          "wall_s", "env_steps")
+  total = {k: float(sum(r.get(k, 0.0) for r in runs)) for k in keys}
+  busy_wall = sum(r.get("wall_s", 0.0) - r.get("compile_s", 0.0) for r in runs)
+  attrs = {f"timing_{k}": v for k, v in total.items()}
+  attrs["timing_sustained_env_steps_per_s"] = total["env_steps"] / busy_wall if busy_wall else 0.0
+  attrs["timing_runs"] = json.dumps([{k: v for k, v in r.items() if k != "timeline"}
+                                     for r in runs])
+  attrs["wall_s"] = float(wall_s)
+  attrs["complete"] = True
+  attrs["completed"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+  ST.set_attrs(out / ST.NAME, attrs)
+  return out / ST.NAME
 
 
 def _package_version() -> str:
@@ -445,65 +825,85 @@ def _git_commit() -> str:
     return "unknown"
 
 
-def assemble(cfg: dict, out: Path, pl: dict, tag: str = "0", wall_s: float = float("nan")) -> Path:
-  """All chunk files -> ``dataset.nc`` (netCDF via scipy) with labelled dims and attrs."""
-  import mujoco
+def result_path(path: str | Path) -> Path | None:
+  """The sweep result at ``path``: a ``results.zarr`` store (the directory itself or inside it)
+  or a ``dataset.nc`` (the file, or inside the directory when it has no store: results of
+  before issue 16, or an export); None if there is none."""
+  p = Path(path)
+  for c in (p, p / ST.NAME, p / "dataset.nc"):
+    if c.name == ST.NAME and (c / "zarr.json").is_file():
+      return c
+    if c.suffix == ".nc" and c.is_file():
+      return c
+  return None
+
+
+def open_store(path: str | Path):
+  """The Zarr store, lazily (dims ``cell``, ``limb``, ``stride``; one coordinate per axis
+  along ``cell``): ``open_store(p).isel(cell=i)`` reads one cell alone. Same as
+  ``xarray.open_zarr(OUTPUT/results.zarr)``."""
+  p = result_path(path)
+  if p is None or p.suffix == ".nc":
+    raise FileNotFoundError(f"{path}: no {ST.NAME} there")
+  return ST.open_flat(p)
+
+
+def attributes(path: str | Path) -> dict:
+  """The attributes of the sweep result at ``path`` (store or netCDF), without its data."""
   import xarray as xr
-  names = list(cfg["axes"])
-  shape = tuple(len(v) for v in cfg["axes"].values())
-  K = None
-  metrics = {n: np.full(shape, np.nan) for n in METRICS + ("status",)}
-  strides = {}
-  grid = cells(cfg)
-  for k in range(pl["n_chunks"]):
-    try:
-      z = read_chunk(_chunk_path(out, k), _chunk_cells(grid, pl, k))
-    except ChunkError as e:  # another process's chunk: its --resume recomputes it
-      raise ConfigError(f"sweep.output = {str(out)!r}: chunks/{e}; rerun with --resume to "
-                        "recompute it") from None
-    idx = tuple(z["index"].T)
-    for n in METRICS + ("status",):
-      metrics[n][idx] = z[f"m_{n}"]
-    for n in STRIDE_VARS:
-      a = z[f"s_{n}"]
-      if n not in strides:
-        K = a.shape[-1]
-        strides[n] = np.full(shape + (2, K), np.nan)
-      strides[n][idx] = a
-  coords = {n: np.asarray(v, float) for n, v in cfg["axes"].items()}
-  coords.update(limb=["slow", "fast"], stride=np.arange(K))
-  data = {n: (names, metrics[n]) for n in METRICS}
-  data["status"] = (names, metrics["status"].astype(np.int8))
-  data.update({n: (names + ["limb", "stride"], strides[n]) for n in STRIDE_VARS})
-  ds = xr.Dataset(data, coords=coords)
-  ds["status"].attrs["meaning"] = ", ".join(f"{i} = {s}" for i, s in enumerate(STATUS))
-  ds.attrs.update({
-      "config": cfg["text"], "run_spec": json.dumps(cfg["spec"].to_dict()), "mjx_mouse_version": _package_version(),
-      "git_commit": _git_commit(), "jax_version": jax.__version__,
-      "mujoco_version": mujoco.__version__, "device": str(jax.devices()[0].device_kind),
-      "timestep_s": pl["hindlimb"].timestep, "muscle_substeps": pl["sim"].muscle_substeps,
-      "n_devices": jax.local_device_count(),
-      "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-      "wall_s": wall_s,  # this process's sweep.run, compile included
-  })
-  path = out / "dataset.nc"
-  tmp = out / f"dataset.tmp{tag}.nc"  # per process: two finishing together never collide
+  p = result_path(path)
+  if p is None:
+    raise FileNotFoundError(f"{path}: no sweep result ({ST.NAME} or dataset.nc) there")
+  if p.suffix == ".nc":
+    with xr.open_dataset(p, engine="scipy") as ds:
+      return dict(ds.attrs)
+  return ST.attrs(p)
+
+
+def _axes_of(config_text: str, names: list[str]) -> dict[str, list]:
+  import tomllib
+  raw = tomllib.loads(config_text)
+  return {a: _axis_values(a, raw["axes"][a]) for a in names}
+
+
+def load(path: str | Path, strides: bool = True):
+  """Opens a sweep result (its directory, ``results.zarr`` or a ``dataset.nc``) as an
+  in-memory xarray Dataset with dims (axes..., limb, stride), as ``dataset.nc`` always had;
+  status -1 = not computed yet. ``strides=False`` reads the per-cell variables only."""
+  import xarray as xr
+  p = result_path(path)
+  if p is None:
+    raise FileNotFoundError(f"{path}: no sweep result ({ST.NAME} or dataset.nc) there")
+  if p.suffix == ".nc":
+    newer = stale_chunks(p.parent)
+    if newer:
+      warnings.warn(f"{p}: older than {len(newer)} of its chunks (e.g. {newer[0].name}); "
+                    "export it again with `mjx-mouse sweep CONFIG --resume --netcdf`",
+                    stacklevel=2)
+    ds = xr.load_dataset(p, engine="scipy")
+    return ds if strides else ds.drop_vars([v for v in STRIDE_VARS if v in ds])
+  flat = ST.open_flat(p)
+  if not strides:
+    flat = flat.drop_vars([v for v in STRIDE_VARS if v in flat]).drop_dims(["limb", "stride"],
+                                                                            errors="ignore")
+  flat = flat.load()
+  axes = list(flat.attrs["axes"])
+  return ST.to_grid(flat, _axes_of(flat.attrs["config"], axes))
+
+
+def export_netcdf(path: str | Path, dest: str | Path | None = None) -> Path:
+  """The sweep result as one netCDF file (default ``OUTPUT/dataset.nc``), via scipy: the
+  layout and attributes of the pre-issue-16 ``dataset.nc`` plus the store's."""
+  ds = load(path)
+  # netCDF 3 attributes: numbers and strings only
+  ds.attrs = {k: (int(v) if isinstance(v, bool) else json.dumps(v) if isinstance(v, (list, dict))
+                  else v) for k, v in ds.attrs.items() if v is not None}
+  p = result_path(path)
+  dest = Path(dest) if dest is not None else p.parent / "dataset.nc"
+  tmp = dest.with_name(dest.name + f".tmp{os.getpid()}")
   ds.to_netcdf(tmp, engine="scipy")
-  os.replace(tmp, path)
-  return path
-
-
-def load(path: str | Path):
-  """Opens a sweep result (``dataset.nc`` or its directory) as an xarray Dataset."""
-  import xarray as xr
-  path = Path(path)
-  if path.is_dir():
-    path = path / "dataset.nc"
-  newer = stale_chunks(path.parent)
-  if newer:
-    warnings.warn(f"{path}: older than {len(newer)} of its chunks (e.g. {newer[0].name}); "
-                  "reassemble it with `mjx-mouse sweep CONFIG --resume`", stacklevel=2)
-  return xr.load_dataset(path, engine="scipy")
+  os.replace(tmp, dest)
+  return dest
 
 
 def summary_table(ds) -> str:
@@ -512,5 +912,5 @@ def summary_table(ds) -> str:
   for c in METRICS:
     if c.endswith("_s"):
       df[c[:-2] + "_ms"] = 1000 * df.pop(c)
-  df["status"] = [STATUS[int(s)] if np.isfinite(s) else "missing" for s in df["status"]]
+  df["status"] = [STATUS[int(s)] if np.isfinite(s) and s >= 0 else "missing" for s in df["status"]]
   return df.to_string(index=False, float_format=lambda x: f"{x:.2f}")

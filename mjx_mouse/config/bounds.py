@@ -107,6 +107,8 @@ BOUNDS: dict[str, Bound] = {
                                "ls_iterations=", integer=True),
     "chunk_memory_mb": Bound(0, INF, "MiB", "memory budget per sweep chunk: [sweep] "
                              "chunk_memory_mb", lo_open=True, hi_open=True),
+    "max_chunk_cells": Bound(1, 2**24, "", "largest sweep chunk in cells: [sweep] "
+                             "max_chunk_cells", integer=True),
     "batch": Bound(1, 2**24, "", "worlds per batch: bench --batches / --cpu-batch / "
                    "--variant-batch", integer=True),
     "repeats": Bound(1, 1000, "", "timed runs: bench --repeats", integer=True),
