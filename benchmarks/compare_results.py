@@ -4,7 +4,8 @@ must not change behaviour (issue 13), or two devices.
   python benchmarks/compare_results.py OLD NEW
 
 OLD and NEW are experiment output directories (summary.csv, strides.csv) or sweep outputs
-(dataset.nc, or its directory). Prints one line per file with the number of values compared,
+(their directory, results.zarr or a dataset.nc: a pre-issue-16 dataset.nc compares with a
+results.zarr). Prints one line per file with the number of values compared,
 the number that differ and the largest difference; exit status 1 if any value differs.
 """
 
@@ -53,11 +54,20 @@ def compare_csv(a: Path, b: Path, keys: list[str], columns: list[str] | None = N
   return n, bad, worst
 
 
+def _load(p: Path):
+  """A sweep result: its directory, results.zarr or a dataset.nc (``sweep.load``)."""
+  sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+  from mjx_mouse import sweep as S
+  return S.load(p)
+
+
 def compare_dataset(a: Path, b: Path) -> list[tuple]:
-  import xarray as xr
-  da = xr.load_dataset(a if a.is_file() else a / "dataset.nc", engine="scipy")
-  db = xr.load_dataset(b if b.is_file() else b / "dataset.nc", engine="scipy")
+  da, db = _load(a), _load(b)
   out = []
+  for name in sorted(set(da.coords) & set(db.coords)):  # the axes' values, limb, stride
+    x, y = da[name].values, db[name].values
+    same = x.shape == y.shape and bool(np.all(x == y))
+    out.append((f"coordinate {name}", x.size, 0 if same else x.size, 0.0 if same else float("inf")))
   for name in sorted(set(da.data_vars) & set(db.data_vars)):
     x, y = np.asarray(da[name].values, float), np.asarray(db[name].values, float)
     if x.shape != y.shape:

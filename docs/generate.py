@@ -3,7 +3,7 @@
   python docs/generate.py EXPERIMENT_DIR [--reproducibility REPRO_DIR] [--out docs/results.md]
 
 EXPERIMENT_DIR is an `mjx-mouse experiment --out DIR` output (summary.csv, claims.json,
-run.json, sweep/dataset.nc); REPRO_DIR a `sweeps/reproducibility.py --out DIR` output
+run.json, sweep/results.zarr); REPRO_DIR a `sweeps/reproducibility.py --out DIR` output
 (reproducibility.json). Every number in the page is read from those files; the page is stamped
 with the commit and machine of each run and of this generation. Rerun it after a new run.
 """
@@ -57,15 +57,14 @@ def ci(row: dict, name: str, k: float = 1.0, sd: bool = True) -> str:
 
 
 def experiment_section(d: Path) -> tuple[list[str], dict]:
-  import xarray as xr
+  from mjx_mouse import sweep as S
   run = json.loads((d / "run.json").read_text())
   rows = list(csv.DictReader(open(d / "summary.csv", newline="")))
   tests = json.loads((d / "claims.json").read_text())["tests"]
   attrs = {}
-  nc = d / "sweep" / "dataset.nc"
-  if nc.is_file():
-    attrs = {k: v for k, v in xr.open_dataset(nc, engine="scipy").attrs.items()
-             if k not in ("config", "run_spec")}
+  if S.result_path(d / "sweep") is not None:  # results.zarr (or a dataset.nc of before issue 16)
+    attrs = {k: v for k, v in S.attributes(d / "sweep").items()
+             if k not in ("config", "run_spec", "timing_runs")}
   elif (d / "dataset_attrs.json").is_file():  # an archived copy (--archive)
     attrs = json.loads((d / "dataset_attrs.json").read_text())
   mach = run.get("machine", {})

@@ -177,11 +177,15 @@ def cmd_sweep(args) -> int:
         + " x ".join(f"{len(v)} {k}" for k, v in cfg["axes"].items()) + f"), chunks of "
         f"{pl['chunk']} on {pl['devices']} device(s): {pl['n_chunks']} chunks; about "
         f"{pl['bytes_per_cell'] / 2**20:.2f} MiB per cell, {pl['chunk'] * pl['bytes_per_cell'] / 2**30:.2f} "
-        f"GiB per chunk; {pl['steps']} steps per cell", file=msg)
+        f"GiB per chunk (budget {pl['budget_bytes'] / 2**30:.2f} GiB: {pl['budget_source']}); "
+        f"{pl['steps']} steps per cell", file=msg)
+  if args.max_chunks is not None and args.max_chunks < 1:
+    raise UsageError(f"--max-chunks = {args.max_chunks!r}: must be an integer >= 1")
   if args.dry_run:
     S.check_output(cfg, pl, resume=True)  # refuses an output holding another config's sweep
-    done = sum(S._chunk_path(out, k).exists() for k in range(pl["n_chunks"]))
-    print(f"output {out}: writable; " + (f"{done} of {pl['n_chunks']} chunks there (--resume "
+    chunk, n_chunks = S._layout(out, pl)
+    done = sum(S._marker(out, k).exists() for k in range(n_chunks))
+    print(f"output {out}: writable; " + (f"{done} of {n_chunks} chunks there (--resume "
           "computes the rest)" if done else "no chunks yet"), file=msg)
     if jax.default_backend() == "cpu":
       eta = pl["n_cells"] * pl["steps"] / CPU_STEPS_PER_S
@@ -190,13 +194,16 @@ def cmd_sweep(args) -> int:
     else:
       print("estimated time: no calibration for this backend yet", file=msg)
     return 0
-  path = S.run(cfg, resume=args.resume, progress=not args.no_progress, process=process, pl=pl)
-  if path.name != "dataset.nc":
-    print(f"this process's chunks are in {path / 'chunks'}; the dataset is assembled by the "
-          "process that finishes last (or by a later --resume)")
+  path = S.run(cfg, resume=args.resume, progress=not args.no_progress, process=process, pl=pl,
+               stop_after=args.max_chunks, log=print)
+  if path.name != S.ST.NAME:
+    print(f"this process's chunks are in {path / S.ST.NAME}; chunks of other processes (or a "
+          "later --resume) are still missing")
     return 0
   print(f"wrote {path}")
-  counts = S.status_counts(S.load(path))
+  if args.netcdf:
+    print(f"wrote {S.export_netcdf(path)}")
+  counts = S.status_counts(path)
   n = sum(counts.values())
   failed = {k: v for k, v in counts.items() if k != "ok" and v}
   if failed:
@@ -205,6 +212,31 @@ def cmd_sweep(args) -> int:
       raise ResultError(f"status: all {n} cells failed ({what}); see {path}")
     print(f"note: {sum(failed.values())} of {n} cells not ok ({what}); their metrics are NaN",
           file=sys.stderr)
+  return 0
+
+
+def cmd_launch(args) -> int:
+  params = {}
+  for kv in args.param:
+    k, eq, v = kv.partition("=")
+    if not eq or not k:
+      raise UsageError(f"--param = {kv!r}: must be KEY=VALUE (a submitit parameter)")
+    try:
+      params[k] = json.loads(v)
+    except json.JSONDecodeError:
+      params[k] = v
+  if args.tasks < 1:
+    raise UsageError(f"--tasks = {args.tasks!r}: must be an integer >= 1")
+  if args.timeout_min is not None:
+    params["timeout_min"] = args.timeout_min
+  from mjx_mouse import launch as L
+  jobs = L.submit(args.config, args.tasks, args.folder, cluster=args.cluster,
+                  resume=args.resume, **params)
+  print(f"submitted {len(jobs)} task(s): " + ", ".join(j.job_id for j in jobs)
+        + f" (logs in {args.folder})")
+  if args.wait:
+    for j in jobs:
+      print(f"task {j.job_id}: {j.result()}")
   return 0
 
 
@@ -227,21 +259,25 @@ def cmd_tune(args) -> int:
 def cmd_summarize(args) -> int:
   from mjx_mouse import sweep as S
   p = Path(args.results)
-  d = p.parent if p.is_file() else p
-  if not (p.is_file() or (p / "dataset.nc").is_file()):
-    hint = "; its chunks are there: assemble it with `mjx-mouse sweep CONFIG --resume`" if any(
-        (d / "chunks").glob("chunk_*.npz")) else ""
-    raise UsageError(f"RESULTS = {args.results!r}: no dataset.nc there{hint}")
-  newer = S.stale_chunks(d)
-  if newer:
-    raise UsageError(f"RESULTS = {args.results!r}: dataset.nc is older than {len(newer)} of its "
-                     f"chunks (e.g. {newer[0].name}); reassemble it with `mjx-mouse sweep "
-                     "CONFIG --resume`")
+  found = S.result_path(p)
+  if found is None:
+    raise UsageError(f"RESULTS = {args.results!r}: no sweep result ({S.ST.NAME} or dataset.nc) "
+                     "there")
+  if found.suffix == ".nc":
+    newer = S.stale_chunks(found.parent)
+    if newer:
+      raise UsageError(f"RESULTS = {args.results!r}: dataset.nc is older than {len(newer)} of "
+                       f"its chunks (e.g. {newer[0].name}); export it again with `mjx-mouse "
+                       "sweep CONFIG --resume --netcdf`, or summarize the directory")
   try:
-    ds = S.load(p)
-  except (OSError, ValueError, TypeError) as e:  # not netCDF, or not a sweep's
+    ds = S.load(found, strides=False)
+  except (OSError, ValueError, TypeError, KeyError) as e:  # not netCDF / Zarr, or not a sweep's
     raise UsageError(f"RESULTS = {args.results!r}: not a sweep dataset "
                      f"({str(e).strip().splitlines()[0]})") from None
+  missing = S.status_counts(ds).get("missing", 0)
+  if missing:
+    print(f"note: {missing} of {ds['status'].size} cells not computed yet (status missing); "
+          f"`mjx-mouse sweep CONFIG --resume` computes them", file=sys.stderr)
   if "status" not in ds:
     raise UsageError(f"RESULTS = {args.results!r}: not a sweep dataset (no status variable)")
   if "seed" in ds.dims and ds.sizes["seed"] > 1:
@@ -344,8 +380,9 @@ def cmd_render(args) -> int:
       raise UsageError(f"{opt} = {getattr(args, given[0])!r}: not allowed with --sweep (the "
                        "sweep cell defines the protocol)")
     p = Path(args.sweep)
-    if not (p.is_file() or (p / "dataset.nc").is_file()):
-      raise UsageError(f"--sweep = {args.sweep!r}: no dataset.nc there")
+    from mjx_mouse import sweep as S
+    if S.result_path(p) is None:
+      raise UsageError(f"--sweep = {args.sweep!r}: no sweep result (results.zarr or dataset.nc) there")
     if args.cell is None:
       raise UsageError("--cell: required with --sweep, e.g. --cell 'ratio=1.5,alpha=0.3,seed=0'")
     try:
@@ -484,6 +521,11 @@ def build_parser() -> argparse.ArgumentParser:
   w.add_argument("--process", metavar="INDEX/COUNT", default=None, help="take the share of "
                  "process INDEX of COUNT independent processes (e.g. a job array), no JAX "
                  "communication (default: all chunks)")
+  w.add_argument("--max-chunks", type=int, default=None, metavar="N", help="stop after N of "
+                 "this process's missing chunks (a time-limited job; --resume continues; "
+                 "default: all)")
+  w.add_argument("--netcdf", action="store_true", help="once the sweep is complete, also "
+                 "export OUTPUT/dataset.nc (netCDF) from the Zarr store")
   w.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
   w.set_defaults(func=cmd_sweep)
   u = add("tune", help="gradient-based tuning of controller parameters (optax) from a TOML "
@@ -497,9 +539,25 @@ def build_parser() -> argparse.ArgumentParser:
   u.add_argument("--no-check", action="store_true",
                  help="skip the final check of start and best in the ordinary rollout")
   u.set_defaults(func=cmd_tune)
+  la = add("launch", help="a sweep as a job array through submitit (Slurm, or processes on "
+           "this machine): task I of N takes the share of --process I/N")
+  la.add_argument("config", help="sweep TOML")
+  la.add_argument("--tasks", type=int, required=True, help="array tasks (processes), e.g. one "
+                  "per GPU (required, no default)")
+  la.add_argument("--cluster", choices=["slurm", "local", "debug"], default=None,
+                  help="submitit executor (default: Slurm where available, else local)")
+  la.add_argument("--folder", default="runs/submitit", help="submitit's logs and job files")
+  la.add_argument("--timeout-min", type=int, default=None, help="per task: the Slurm time "
+                  "limit, minutes (default: submitit's)")
+  la.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                  help="a submitit parameter, e.g. slurm_partition=gpu, gpus_per_node=1, "
+                  "cpus_per_task=8, slurm_array_parallelism=16 (repeatable; default: none)")
+  la.add_argument("--resume", action="store_true", help="continue an output that has results")
+  la.add_argument("--wait", action="store_true", help="wait for every task and print its result")
+  la.set_defaults(func=cmd_launch)
   m = add("summarize", help="print the per-cell summary table of a sweep result (with a "
           "seed axis: mean [95 % CI] n over the seeds)")
-  m.add_argument("results", help="sweep output directory or its dataset.nc")
+  m.add_argument("results", help="sweep output directory, its results.zarr or a dataset.nc")
   m.set_defaults(func=cmd_summarize)
   b = add("bench", help="throughput: closed loop vs bare MJX vs MuJoCo C")
   b.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16],
@@ -536,7 +594,8 @@ def build_parser() -> argparse.ArgumentParser:
   v.add_argument("--fast-side", choices=["left", "right"], default=None,
                  help="fast belt (default: right)")
   v.add_argument("--sweep", default=None, metavar="RESULTS",
-                 help="re-simulate one cell of this sweep result, directory or dataset.nc "
+                 help="re-simulate one cell of this sweep result, directory, results.zarr or "
+                 "dataset.nc "
                  "(default: the protocol options)")
   v.add_argument("--cell", default=None, metavar="NAME=V,...",
                  help="the cell, e.g. 'ratio=1.5,alpha=0.2895,seed=0' (axis names or their "

@@ -483,13 +483,14 @@ def select_cell(coords: dict[str, np.ndarray], wanted: dict[str, float]) -> dict
 
 
 def sweep_cell(results: str | Path, cell: str) -> dict:
-  """Rebuilds the params of one cell of a sweep result (``dataset.nc`` or its directory).
+  """Rebuilds the params of one cell of a sweep result (its directory, ``results.zarr`` or a
+  ``dataset.nc``).
 
   Returns {"params", "duration" (s), "index" (axis -> index), "values" (axis -> value),
   "status" (sweep.STATUS name)}. ValueError for a bad cell description.
   """
   from mjx_mouse import sweep as S
-  ds = S.load(results)
+  ds = S.load(results, strides=False)
   spec = S.stored_spec(ds)
   axes = list(ds["status"].dims)
   coords = {a: np.asarray(ds[a].values, float) for a in axes}
@@ -498,4 +499,4 @@ def sweep_cell(results: str | Path, cell: str) -> dict:
   status = int(ds["status"].isel({a: i for a, i in idx.items()}).values)
   return {"spec": spec, "duration": spec.protocol.duration_s,
           "index": idx, "values": {a: float(coords[a][i]) for a, i in idx.items()},
-          "status": S.STATUS[status]}
+          "status": S.STATUS[status] if status >= 0 else "not computed"}

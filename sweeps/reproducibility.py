@@ -11,7 +11,7 @@ Compositions (every cell is one (ratio, cerebellum, seed) of the experiment; see
 - ``batch6``: the same cells in one batch (the six runs of the one-seed experiment);
 - ``batch64``: all N-seed cells plus filler cells (seeds N+1, ...) to 64 in one batch;
 - ``chunk<C>``: the sweep engine with chunks of C cells over seeds 1..``--chunk-seeds``;
-- ``experiment``: the experiment's own sweep (``--experiment DIR``, its ``sweep/dataset.nc``;
+- ``experiment``: the experiment's own sweep (``--experiment DIR``, its ``sweep/results.zarr``;
   the sweep engine's memory-budget chunking, one chunk of all its cells), or the same run here.
 - with ``--x64``: ``x64_batch1`` and ``x64_batch6``, the seed-1 cells in float64 (``[sim] x64``).
 
@@ -93,7 +93,7 @@ def main(argv=None) -> int:
   ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
   ap.add_argument("--config", default=str(ROOT / "sweeps" / "paper.toml"))
   ap.add_argument("--experiment", default=None, help="an experiment output of the same config "
-                  "(its sweep/dataset.nc is the 'experiment' composition)")
+                  "(its sweep/results.zarr is the 'experiment' composition)")
   ap.add_argument("--out", default="runs/reproducibility")
   ap.add_argument("--seeds", type=int, default=8)
   ap.add_argument("--chunk-seeds", type=int, default=4)
@@ -203,7 +203,7 @@ def main(argv=None) -> int:
   # the experiment's own sweep
   exp_ds = None
   if a.experiment:
-    p = Path(a.experiment) / "sweep" / "dataset.nc"
+    p = Path(a.experiment) / "sweep"  # its results.zarr (or a dataset.nc of before issue 16)
     exp_ds = S.load(p)
     want = X.sweep_config(dict(cfg, runs=dict(cfg["runs"], seeds=a.seeds)), out / "experiment_check")
     if _cells_of(exp_ds.attrs["config"]) != _cells_of(want["text"]):
