@@ -1,5 +1,5 @@
-"""Hard edges: a corrupt chunk is named and recomputed on --resume, `summarize` refuses a dataset
-older than its chunks, unwritable outputs and `run --timestep 0.01` are refused before any
+"""Hard edges: a corrupt chunk region is named and recomputed on --resume, `summarize` refuses a
+netCDF export older than its chunks, unwritable outputs and `run --timestep 0.01` are refused before any
 work, failed results exit 3, the warp import lines are silenced, and the render tests skip
 (naming libosmesa6) without a GL backend except under CI=true."""
 
@@ -64,41 +64,81 @@ def finished(tmp_path_factory):
   return path, tmp / "done", ds
 
 
-def test_corrupt_chunk_is_named_and_recomputed_on_resume(finished, capsys):
-  path, out, ds_full = finished
-  chunks = sorted((out / "chunks").glob("chunk_*.npz"))
-  assert len(chunks) >= 2
-  bad, good = chunks[1], chunks[0]
-  size = bad.stat().st_size
-  with open(bad, "r+b") as fh:  # truncated, as by a full disk or a killed copy
-    fh.truncate(size // 2)
+def _copy(finished, tmp_path, name):
+  """A copy of the finished sweep at tmp_path/name with its config pointing there."""
+  path, out, _ = finished
+  dst = tmp_path / name
+  shutil.copytree(out, dst)
+  text = (dst / "config.toml").read_text().replace(str(out), str(dst))
+  (dst / "config.toml").write_text(text)
+  cfg = tmp_path / f"{name}.toml"
+  cfg.write_text(text)
+  return cfg, dst
+
+
+def _region_file(dst, var, k):
+  """The file of variable ``var`` holding chunk k's region (one zarr chunk / shard)."""
+  import zarr
+  a = zarr.open_array(str(dst / S.ST.NAME / var), mode="r")
+  return dst / S.ST.NAME / var / a.metadata.encode_chunk_key((k,) + (0,) * (a.ndim - 1))
+
+
+@pytest.mark.parametrize("how", ["truncated", "rewritten", "deleted"])
+def test_corrupt_chunk_is_named_and_recomputed_on_resume(finished, tmp_path, capsys, how):
+  """A chunk's region of results.zarr damaged after its marker was written (truncated by a full
+  disk or a killed copy, overwritten with other values, a file lost) no longer matches the
+  checksums in its marker: --resume names it and recomputes that chunk alone."""
+  import zarr
+  _, _, ds_full = finished
+  path, dst = _copy(finished, tmp_path, how)
+  markers = sorted((dst / "chunks").glob("chunk_*.done"))
+  assert len(markers) >= 2
+  bad, good = markers[1], markers[0]
+  f = _region_file(dst, "t_touchdown", 1)
+  if how == "truncated":
+    size = f.stat().st_size
+    with open(f, "r+b") as fh:
+      fh.truncate(size // 2)
+  elif how == "rewritten":  # valid zarr, other numbers: only the checksum can tell
+    a = zarr.open_array(str(dst / S.ST.NAME / "late_split_asym_s"), mode="r+")
+    lo = 1 * S.ST.chunk_cells(dst / S.ST.NAME)
+    a[lo] = a[lo] + 1e-3
+    bad_var = "late_split_asym_s"
+  else:
+    f.unlink()
   good_mtime = good.stat().st_mtime_ns
-  with pytest.raises(S.ChunkError, match="unreadable"):
-    S.read_chunk(bad, [(0, 0)])
+  with pytest.raises(S.ChunkError, match="unreadable|differs"):
+    lo = S.ST.chunk_cells(dst / S.ST.NAME)
+    S.read_chunk(dst, 1, lo, 2 * lo)
   rc, _, err, _ = _cli(["sweep", path, "--resume", "--no-progress"], capsys)
   assert rc == 0, err
-  assert re.search(rf"{bad.name}: unreadable \(.*\); recomputing it", err), err
-  assert bad.stat().st_size == size            # recomputed whole
-  assert good.stat().st_mtime_ns == good_mtime  # the readable chunk was kept
-  ds = S.load(out)
+  what = ("its region of results.zarr is unreadable" if how == "truncated" else
+          f"its region of results.zarr differs from what was written ({bad_var})" if how == "rewritten"
+          else "its region of results.zarr differs from what was written (t_touchdown)")
+  assert f"sweep: {dst / 'chunks'}/{bad.name}: {what}" in err, err
+  assert err.count("recomputing it") == 1, err
+  assert good.stat().st_mtime_ns == good_mtime  # the intact chunk was kept
+  ds = S.load(dst)
   for v in ds.data_vars:
     np.testing.assert_array_equal(ds[v].values, ds_full[v].values, err_msg=v)
 
 
-def test_summarize_refuses_a_dataset_older_than_its_chunks(finished, tmp_path, capsys):
-  _, out, _ = finished
-  copy = tmp_path / "copy"
-  shutil.copytree(out, copy)
-  rc, table, err, _ = _cli(["summarize", copy], capsys)
+def test_summarize_refuses_a_netcdf_export_older_than_its_chunks(finished, tmp_path, capsys):
+  cfg, copy = _copy(finished, tmp_path, "copy")
+  rc, _, err, _ = _cli(["sweep", cfg, "--resume", "--no-progress", "--netcdf"], capsys)
+  assert rc == 0 and (copy / "dataset.nc").is_file(), err
+  rc, table, err, _ = _cli(["summarize", copy / "dataset.nc"], capsys)
   assert rc == 0 and "status" in table, err
-  chunk = sorted((copy / "chunks").glob("chunk_*.npz"))[0]
+  marker = sorted((copy / "chunks").glob("chunk_*.done"))[0]
   t = (copy / "dataset.nc").stat().st_mtime + 5
-  os.utime(chunk, (t, t))  # a chunk rewritten after the dataset was assembled
-  rc, _, err, _ = _cli(["summarize", copy], capsys)
+  os.utime(marker, (t, t))  # a chunk rewritten after the export
+  rc, _, err, _ = _cli(["summarize", copy / "dataset.nc"], capsys)
   assert rc == 2
-  assert err.count("\n") == 1 and f"{chunk.name}" in err and "--resume" in err, err
+  assert err.count("\n") == 1 and f"{marker.name}" in err and "--netcdf" in err, err
   with pytest.warns(UserWarning, match="older than 1 of its chunks"):
-    S.load(copy)
+    S.load(copy / "dataset.nc")
+  rc, table2, err, _ = _cli(["summarize", copy], capsys)  # the store itself is current
+  assert rc == 0 and table2 == table, err
 
 
 def test_sweep_whose_every_cell_fails_exits_3(tmp_path, capsys):
@@ -107,7 +147,7 @@ def test_sweep_whose_every_cell_fails_exits_3(tmp_path, capsys):
   assert rc == cli.EXIT_FAILED
   assert err.strip().splitlines()[-1] == (
       f"mjx-mouse sweep: failed: status: all 4 cells failed (4 diverged); see "
-      f"{tmp_path / 'diverging' / 'dataset.nc'}")
+      f"{tmp_path / 'diverging' / 'results.zarr'}")
   assert S.status_counts(S.load(tmp_path / "diverging"))["diverged"] == 4
 
 

@@ -112,7 +112,7 @@ def test_belt_cue_moves_on_the_belt_pixels(gl, replay):
     (["--ratio", "0.5"], "--ratio = 0.5: must be >= 1 and <= 10"),
     (["--start", "3", "--end", "2"], "--end = 2.0: must be above --start = 3.0"),
     (["--protocol", "tied", "--t-split", "1"], "--t-split = 1.0: only with --protocol split"),
-    (["--sweep", "nowhere", "--cell", "ratio=1"], "--sweep = 'nowhere': no dataset.nc there"),
+    (["--sweep", "nowhere", "--cell", "ratio=1"], "--sweep = 'nowhere': no sweep result (results.zarr or dataset.nc) there"),
     (["--cell", "ratio=1.5"], "--cell = 'ratio=1.5': only with --sweep RESULTS"),
     (["--playback", "0.001", "--end", "100"], "at most 20000"),
 ])

@@ -162,11 +162,11 @@ def test_resume_after_kill_gives_identical_dataset(tmp_path, full_run):
                           stderr=subprocess.DEVNULL)
   chunks = tmp_path / "killed" / "chunks"
   deadline = time.time() + 300
-  while time.time() < deadline and not (chunks.exists() and any(chunks.glob("chunk_*.npz"))):
+  while time.time() < deadline and not (chunks.exists() and any(chunks.glob("chunk_*.done"))):
     time.sleep(0.2)
   proc.send_signal(signal.SIGKILL)
   proc.wait()
-  done = sorted(chunks.glob("chunk_*.npz"))
+  done = sorted(chunks.glob("chunk_*.done"))
   n_chunks = S.plan(S.load_config(path))["n_chunks"]
   assert n_chunks >= 2 and 1 <= len(done) < n_chunks, "the kill should land mid-sweep"
   before = {p.name: p.stat().st_mtime_ns for p in done}
@@ -175,22 +175,23 @@ def test_resume_after_kill_gives_identical_dataset(tmp_path, full_run):
   ds = S.load(S.run(cfg, resume=True, progress=False))
   for p in done:  # nothing already computed was computed again
     assert p.stat().st_mtime_ns == before[p.name]
-  assert len(list(chunks.glob("chunk_*.npz"))) == n_chunks
+  assert len(list(chunks.glob("chunk_*.done"))) == n_chunks
   for v in ds.data_vars:
     np.testing.assert_array_equal(ds[v].values, ds_full[v].values, err_msg=v)
 
 
 def test_processes_share_the_chunks_and_the_last_assembles(tmp_path, full_run):
   """Two processes of a job (index k of 2, as jax.distributed or a job array would number them)
-  take alternate chunks of one output; the second to finish assembles the same dataset."""
+  take alternate chunks of one output's store; once the second has finished it holds the same
+  dataset."""
   cfg_full, ds_full = full_run
   cfg = S.load_config(_config(tmp_path, name="shared"))
   n_chunks = S.plan(cfg)["n_chunks"]
   assert n_chunks >= 2
   out = S.run(cfg, progress=False, process=(1, 2))
-  chunks = sorted(p.name for p in (out / "chunks").glob("chunk_*.npz"))
-  assert chunks == [f"chunk_{k:05d}.npz" for k in range(1, n_chunks, 2)]
-  assert not (out / "dataset.nc").exists()
+  chunks = sorted(p.name for p in (out / "chunks").glob("chunk_*.done"))
+  assert chunks == [f"chunk_{k:05d}.done" for k in range(1, n_chunks, 2)]
+  assert out.name != S.ST.NAME  # not complete: the output directory is returned
   ds = S.load(S.run(cfg, progress=False, process=(0, 2)))
   for v in ds.data_vars:
     np.testing.assert_array_equal(ds[v].values, ds_full[v].values, err_msg=v)
@@ -202,7 +203,7 @@ def test_processes_share_the_chunks_and_the_last_assembles(tmp_path, full_run):
 def test_distributed_initialises_before_jax_is_used(tmp_path):
   """`--distributed` must call jax.distributed.initialize() before any JAX backend use (JAX
   refuses it afterwards, and loading a config creates arrays): a one-process job runs the
-  sweep to its dataset."""
+  sweep to its store."""
   path = _config(tmp_path, name="dist")
   code = ("import socket, sys, jax\n"
           "s = socket.socket(); s.bind(('localhost', 0)); port = s.getsockname()[1]; s.close()\n"
@@ -214,7 +215,7 @@ def test_distributed_initialises_before_jax_is_used(tmp_path):
           "sys.exit(rc)\n")
   r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
   assert r.returncode == 0, r.stderr[-2000:]
-  assert "4 cells" in r.stdout and (tmp_path / "dist" / "dataset.nc").is_file()
+  assert "4 cells" in r.stdout and (tmp_path / "dist" / "results.zarr" / "zarr.json").is_file()
 
 
 def test_diverging_cell_is_flagged_and_neighbours_unchanged(tmp_path):
