@@ -258,14 +258,17 @@ def _plan(cfg: dict, chunk_size: int | None) -> dict:
   cap = cfg["raw"]["sweep"].get("max_chunk_cells")
   if cap is not None and cap < largest:
     largest, source = max(n_dev, cap // n_dev * n_dev), "sweep.max_chunk_cells"
+  # a chunk sized by the device's memory or max_chunk_cells (issue 16) is a multiple of the
+  # store's read unit once it is that large; chunk_memory_mb keeps the chunks it always gave
+  unit = math.lcm(n_dev, ST.CELLS_PER_READ)
+  rounded = not source.startswith("sweep.chunk_memory_mb") and largest >= unit
+  if rounded:
+    largest = largest // unit * unit
   n_chunks = math.ceil(n_cells / largest)
-  # equal chunks (the last one padded by at most n_dev - 1 + rounding), a multiple of n_dev;
-  # a chunk sized by the device's memory or max_chunk_cells (issue 16) also a multiple of the
-  # store's read unit once it is that large (chunk_memory_mb keeps the chunks it always gave)
+  # equal chunks (the last one shorter by at most the rounding), a multiple of n_dev
   chunk = math.ceil(math.ceil(n_cells / n_chunks) / n_dev) * n_dev
-  if not source.startswith("sweep.chunk_memory_mb") and chunk >= ST.CELLS_PER_READ:
-    unit = math.lcm(n_dev, ST.CELLS_PER_READ)
-    chunk = math.ceil(chunk / unit) * unit
+  if rounded and chunk >= unit:
+    chunk = math.ceil(chunk / unit) * unit  # <= largest, itself a multiple of unit
   if chunk_size is not None:
     _check(isinstance(chunk_size, int) and chunk_size >= 1 and chunk_size % n_dev == 0,
            "chunk", chunk_size, f"must be a positive multiple of the {n_dev} device(s)")
@@ -629,6 +632,7 @@ def _run(cfg, resume, progress, stop_after, process, pl, log) -> Path:
         bar.update(n * s)
     jax.block_until_ready(q.get())
     events[k]["ready"] = time.perf_counter() - t0
+    say(f"chunk {k}: device done {_fmt_s(events[k]['ready'])}")
 
   def launch(k):
     """In the dispatcher thread: builds chunk k's params and enqueues it."""
@@ -639,6 +643,7 @@ def _run(cfg, resume, progress, stop_after, process, pl, log) -> Path:
     t = time.perf_counter()
     params = chunk_params(cfg, base, lo, hi, size=batch)
     ev = events[k] = {"params_s": time.perf_counter() - t, "dispatch": time.perf_counter() - t0}
+    say(f"chunk {k}: dispatched {_fmt_s(ev['dispatch'])} (cells {lo}..{hi})")
     q = queue.SimpleQueue()
     th = threading.Thread(target=watch, args=(k, q, hi - lo), daemon=True)
     th.start()
