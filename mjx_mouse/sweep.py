@@ -517,12 +517,6 @@ def analysis_workers() -> int:
   return max(0, min(32, cores - 2))
 
 
-def _timed_analysis(*args):
-  """(``cells.analyse_batch(*args)``, its CPU seconds): what a worker runs."""
-  t = time.process_time()
-  return AC.analyse_batch(*args), time.process_time() - t
-
-
 def _fmt_s(x: float) -> str:
   return f"{x:7.1f} s"
 
@@ -600,7 +594,7 @@ def _run(cfg, resume, progress, stop_after, process, pl, log) -> Path:
   if workers:
     pool = concurrent.futures.ProcessPoolExecutor(
         workers, mp_context=multiprocessing.get_context("spawn"))
-    warm = [pool.submit(time.sleep, 0) for _ in range(workers)]  # start while compiling
+    warm = [pool.submit(AC.warm_up) for _ in range(workers)]  # start them while compiling
   eng = _Engine(hl, sim, batch, base)
   steps = eng.steps
   timing = {"process": f"{index}/{count}", "device": str(jax.devices()[0].device_kind),
@@ -657,9 +651,9 @@ def _run(cfg, resume, progress, stop_after, process, pl, log) -> Path:
     args = lambda a, b: ({f: rec[f][a:b] for f in _FETCH}, finite[a:b], pr["fast"][a:b],
                          pr["t_split"][a:b], pr["t_post"][a:b], pr["e_max"][a:b], duration)
     if pool is None:
-      res, cpu = _timed_analysis(*args(0, n))
+      res, cpu = AC.timed_analyse_batch(*args(0, n))
       return res, cpu
-    parts = [pool.submit(_timed_analysis, *args(a, b)) for a, b in AC.slices(n, 4 * workers)]
+    parts = [pool.submit(AC.timed_analyse_batch, *args(a, b)) for a, b in AC.slices(n, 4 * workers)]
     done = [f.result() for f in parts]
     return AC.merge([r for r, _ in done]), sum(c for _, c in done)
 

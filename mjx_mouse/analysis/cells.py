@@ -11,7 +11,6 @@ NumPy, SciPy and ``gait`` only, never JAX) while the device computes the next ch
 
 from __future__ import annotations
 
-import math
 import types
 
 import numpy as np
@@ -87,6 +86,21 @@ def analyse_batch(rec: dict, finite: np.ndarray, fast: np.ndarray, t_split: np.n
   return {"status": st_all, **res, **strides}
 
 
+def warm_up() -> None:
+  """Imports what :func:`analyse_batch` imports on first use (SciPy's least squares and
+  statistics), so that a worker process started early is ready for the first chunk."""
+  import scipy.optimize  # noqa: F401
+  import scipy.stats  # noqa: F401
+
+
+def timed_analyse_batch(*args) -> tuple[dict, float]:
+  """(:func:`analyse_batch` of ``args``, its CPU seconds): what a worker process runs (defined
+  here, so that unpickling it imports this module, never JAX)."""
+  import time
+  t = time.process_time()
+  return analyse_batch(*args), time.process_time() - t
+
+
 def merge(parts: list[dict]) -> dict:
   """:func:`analyse_batch` results of consecutive slices -> one result."""
   return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
@@ -97,7 +111,3 @@ def slices(n: int, parts: int) -> list[tuple[int, int]]:
   parts = max(1, min(parts, n))
   edges = [round(i * n / parts) for i in range(parts + 1)]
   return [(a, b) for a, b in zip(edges, edges[1:]) if b > a]
-
-
-def nan_like_metrics() -> dict:
-  return {name: math.nan for name in METRICS}
