@@ -629,10 +629,15 @@ def _run(cfg, resume, progress, stop_after, process, pl, log) -> Path:
     say(f"chunk {k}: device done {_fmt_s(events[k]['ready'])}")
 
   def launch(k):
-    """In the dispatcher thread: builds chunk k's params and enqueues it."""
+    """In the dispatcher thread: builds chunk k's params and enqueues it (in the sweep's
+    precision: ``jax.enable_x64`` is per thread)."""
     slots.acquire()
     if abort.is_set():
       return None
+    with precision(cfg):
+      return _launch(k)
+
+  def _launch(k):
     lo, hi = k * chunk, k * chunk + cells_of(k)
     t = time.perf_counter()
     params = chunk_params(cfg, base, lo, hi, size=batch)

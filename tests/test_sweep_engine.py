@@ -131,6 +131,28 @@ def test_analysis_in_worker_processes_equals_the_main_process(tmp_path, one_proc
   assert all(m["analysis_cpu_s"] > 0 for m in _markers(tmp_path / "workers"))
 
 
+def test_x64_sweep_runs_its_chunks_in_float64(tmp_path):
+  """``jax.enable_x64`` is per thread: the dispatcher thread enters the sweep's precision, so
+  an x64 sweep's chunks run in float64 and equal the pre-issue-16 engine's, cell by cell."""
+  text = (CONFIG.replace("[fixed]", "[sim]\nx64 = true\n[fixed]")
+          .replace("t_split_s = 2.0", "t_split_s = 0.5").replace("t_post_s = 3.5", "t_post_s = 1.0")
+          .replace("duration_s = 5.0", "duration_s = 1.5")
+          .replace('"protocol.ratio" = {{ list = [1.5, 2.0] }}', '"protocol.ratio" = {{ list = [2.0] }}'))
+  cfg = S.load_config(_config(tmp_path, "x64", text))
+  path = S.run(cfg, progress=False)
+  flat = S.open_store(path).load()
+  pl = S.plan(cfg)
+  assert pl["n_chunks"] == 2
+  with S.precision(cfg):
+    f = jax.jit(jax.vmap(functools.partial(R.rollout, pl["hindlimb"], pl["sim"])))
+    for c, idx in enumerate(S.cells(cfg)):
+      state, _ = f(P.stack([S.cell_params(cfg, pl["base"], idx)]))
+      td = np.asarray(state.recorder.td_t[0])
+      assert td.dtype == np.float64 and np.isfinite(td).sum() >= 4
+      s = gait.recorder_strides(jax.tree.map(lambda x: np.asarray(x[0]), state.recorder), fast=1)
+      np.testing.assert_array_equal(flat["t_touchdown"].values[c], s["t_touchdown"])
+
+
 # --- chunk params as arrays -------------------------------------------------------------
 
 @pytest.mark.parametrize("extra", ["", "[individuals]\nsd = 0.05\n", "[sim]\nx64 = true\n"])
