@@ -5,8 +5,10 @@
 # mujoco-mjx==3.17.0 trimesh glfw pyopengl websockets zarr==3.1.6 numcodecs==0.16.6 donfig
 # google-crc32c; carry .whl (git-excluded). WHL names the wheel folder (default .whl).
 # Usage on the device machine: bash benchmarks/gpu_run.sh STAGE...
-#   issue 16: bench16 (closed loop at the 4096 sweep's batch, 2048), sweep4096 (the shipped
-#   sweeps/ratio_x_learning_rate_4096.toml: two chunks of 2048, its per-chunk timeline),
+#   issue 16: bench16 (closed loop at the 4096 sweep's batch, 2048), sweep4096s (its grid and
+#   chunks with a 5 s protocol, benchmarks/sweep_4096_5s.toml: the timeline at a tenth of the
+#   device time), sweep4096 (the shipped sweeps/ratio_x_learning_rate_4096.toml: two chunks of
+#   2048, its per-chunk timeline),
 #   bench100k (closed loop at the 100k sweep's chunk, 7744), sweep100k (CHUNKS_100K chunks of
 #   sweeps/ratio_x_learning_rate_100k.toml, --resume);
 #   issue 5: bench, check, sweep512, variants, ab.
@@ -33,6 +35,9 @@ for stage in "$@"; do
   case $stage in
     bench16) mm bench --kinds closed --batches 2048 --duration 0.5 --out "$OUT/bench16"; rc=$? ;;
     bench100k) mm bench --kinds closed --batches 7744 --duration 0.5 --out "$OUT/bench100k"; rc=$? ;;
+    sweep4096s) rm -rf runs/sweep_4096_5s
+      timeout -s KILL "$(left)" python3 -m mjx_mouse.cli sweep benchmarks/sweep_4096_5s.toml
+      rc=$?; meta sweep_4096_5s ;;
     sweep4096) rm -rf runs/ratio_x_learning_rate_4096
       timeout -s KILL "$(left)" python3 -m mjx_mouse.cli sweep sweeps/ratio_x_learning_rate_4096.toml
       rc=$?; meta ratio_x_learning_rate_4096 ;;
