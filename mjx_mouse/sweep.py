@@ -608,6 +608,13 @@ def _run(cfg, resume, progress, stop_after, process, pl, log) -> Path:
       + f"; host analysis in {workers or 'no'} worker process(es))")
   if pool is not None:
     concurrent.futures.wait(warm)
+    bad = next((f.exception() for f in warm if f.exception() is not None), None)
+    if bad is not None:  # e.g. a script without an `if __name__ == "__main__":` guard
+      say(f"note: the analysis worker processes did not start ({type(bad).__name__}: "
+          f"{str(bad).splitlines()[0] if str(bad) else ''}); analysing in this process")
+      pool.shutdown(wait=False, cancel_futures=True)
+      pool, workers = None, 0
+      timing["analysis_workers"] = 0
   bar = tqdm(total=n_mine * steps, initial=done_before * steps, unit="env-step", unit_scale=True,
              disable=not progress, mininterval=1.0 if sys.stderr.isatty() else 30.0,
              desc=cfg["raw"]["sweep"]["name"] + (f" [process {index}/{count}]" if count > 1
