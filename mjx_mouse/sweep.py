@@ -57,7 +57,7 @@ _TABLES = {"sweep": {"name": str, "output": str, "chunk_memory_mb": float,
                      "max_chunk_cells": int},
            "protocol": PROTOCOL_SCHEMA, "fixed": None, "axes": None,
            "sim": {"timestep_s": float, "muscle_substeps": int, "scan_unroll": int,
-                   "x64": bool},
+                   "x64": bool, "solver_iterations": int, "ls_iterations": int},
            "controller": {"file": str}, "individuals": {"sd": float}}
 _SIM_OPTIONAL = {f"sim.{k}" for k in _TABLES["sim"]}
 MAX_TIMESTEP_S = B.BOUNDS["timestep_s"].hi  # s; above it contacts and muscles are not resolved
@@ -120,6 +120,9 @@ def load_config(path: str | Path) -> dict:
   for k in ("timestep_s", "muscle_substeps", "scan_unroll"):
     if k in sim:
       B.check(k, sim[k], f"sim.{k}", ConfigError)
+  for k in ("solver_iterations", "ls_iterations"):
+    if k in sim:
+      B.check("solver_iterations", sim[k], f"sim.{k}", ConfigError)
   if "sd" in raw.get("individuals", {}):
     B.check("individual_sd", raw["individuals"]["sd"], "individuals.sd", ConfigError)
   B.check("chunk_memory_mb", raw["sweep"].get("chunk_memory_mb", 1024.0), "sweep.chunk_memory_mb",
@@ -145,13 +148,16 @@ def load_config(path: str | Path) -> dict:
 
 def base_spec(cfg: dict) -> SP.RunSpec:
   """The run specification every cell starts from: the config's protocol (ratio 1 until an
-  axis sets it), ``[sim]`` (``x64 = true``: the float64 reference mode), ``[controller]``,
+  axis sets it), ``[sim]`` (``x64 = true``: the float64 reference mode; ``solver_iterations`` /
+  ``ls_iterations``: MJX's constraint solver, default the model file's), ``[controller]``,
   ``[fixed]`` and ``[individuals] sd`` (the parameter jitter of each seed)."""
   raw = cfg["raw"]
   sim = dict(raw.get("sim", {}))
   return SP.RunSpec(
       protocol=protocol_spec(raw["protocol"]),
-      model=SP.ModelSpec(timestep_s=sim.pop("timestep_s", None), x64=sim.pop("x64", False)),
+      model=SP.ModelSpec(timestep_s=sim.pop("timestep_s", None), x64=sim.pop("x64", False),
+                         solver_iterations=sim.pop("solver_iterations", None),
+                         ls_iterations=sim.pop("ls_iterations", None)),
       controller=SP.ControllerSpec(file=raw.get("controller", {}).get("file")),
       sim=SP.SimSpec(**sim), fixed=tuple(raw.get("fixed", {}).items()),
       individual_sd=float(raw.get("individuals", {}).get("sd", 0.0)))
