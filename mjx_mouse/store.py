@@ -16,7 +16,7 @@ temporary directory and renamed into place, so exactly one creation wins and eve
 sees the same arrays; each sweep chunk is one shard-aligned region that exactly one process
 writes, and every file is written atomically (zarr's local store writes a temporary file and
 renames it). Which chunks are done is recorded outside the store, by the caller's markers, with
-:func:`checksums` of what was written (``sweep`` checks them on resume).
+the :func:`checksums` of the files written (``sweep`` checks them on resume).
 """
 
 from __future__ import annotations
@@ -94,10 +94,37 @@ def chunk_cells(path: Path) -> int:
   return int(zarr.open_array(str(path / "status"), mode="r").chunks[0])
 
 
-def checksums(data: dict[str, np.ndarray]) -> dict[str, str]:
-  """CRC-32 of each array's values (C order, its dtype), as hex: what a chunk's marker holds,
-  to recognise its region when it is read back."""
-  return {k: f"{zlib.crc32(np.ascontiguousarray(v).tobytes()):08x}" for k, v in data.items()}
+def region_files(path: Path, name: str, start: int, n: int) -> list[Path]:
+  """The files of variable ``name`` that hold cells [start, start + n) (whole zarr chunks, or
+  shards, along ``cell``)."""
+  import json
+  meta = json.loads((path / name / "zarr.json").read_text())  # cheaper than opening the array
+  grid, enc = meta["chunk_grid"], meta["chunk_key_encoding"]
+  if grid["name"] != "regular" or enc["name"] != "default":
+    raise ValueError(f"{path / name}: not a layout of this module ({grid}, {enc})")
+  sep = enc.get("configuration", {}).get("separator", "/")
+  step = grid["configuration"]["chunk_shape"][0]  # the shard's, with sharding
+  rest = [0] * (len(meta["shape"]) - 1)
+  return [path / name / sep.join(["c"] + [str(i) for i in [k] + rest])
+          for k in range(start // step, (start + n - 1) // step + 1)]
+
+
+def checksums(path: Path, names, start: int, n: int) -> dict[str, str]:
+  """CRC-32 (hex) of the bytes of the files holding cells [start, start + n) of each variable
+  in ``names``, ``"absent"`` for a file zarr did not write (all fill values): what a chunk's
+  marker holds, to recognise its region later without decoding it."""
+  out = {}
+  for name in names:
+    crc, parts = 0, []
+    for f in region_files(path, name, start, n):
+      try:
+        crc = zlib.crc32(f.read_bytes(), crc)
+        parts.append("")
+      except FileNotFoundError:
+        parts.append("absent")
+    out[name] = "absent" if parts and all(parts) else f"{crc:08x}" + "".join(
+        f"/{i}" for i, p in enumerate(parts) if p)
+  return out
 
 
 def write_region(path: Path, start: int, data: dict[str, np.ndarray]) -> None:
@@ -109,18 +136,9 @@ def write_region(path: Path, start: int, data: dict[str, np.ndarray]) -> None:
   import zarr
   root = zarr.open_group(str(path), mode="r+")
   for name, values in data.items():
-    a = root[name]
-    clear_region(path, name, a, start, len(values))
-    a[start:start + len(values)] = values
-
-
-def clear_region(path: Path, name: str, a, start: int, n: int) -> None:
-  """Deletes the files of variable ``name`` (zarr array ``a``) holding cells [start, start+n)."""
-  step = (a.shards or a.chunks)[0]
-  first, last = start // step, (start + n - 1) // step
-  for k in range(first, last + 1):
-    key = a.metadata.encode_chunk_key((k,) + (0,) * (a.ndim - 1))
-    (path / name / key).unlink(missing_ok=True)
+    for f in region_files(path, name, start, len(values)):
+      f.unlink(missing_ok=True)
+    root[name][start:start + len(values)] = values
 
 
 def read_region(path: Path, start: int, stop: int, names) -> dict[str, np.ndarray]:

@@ -312,18 +312,20 @@ def status_counts(ds) -> dict[str, int]:
 
 def _marker(out: Path, k: int) -> Path:
   """Written (atomically) once chunk k's region of the store is complete: its timeline, cell
-  range and the checksums of what was written (``store.checksums``)."""
+  range and the checksums of the files written (``store.checksums``)."""
   return out / "chunks" / f"chunk_{k:05d}.done"
 
 
 class ChunkError(ValueError):
-  """A chunk whose region of the store cannot be read, or does not hold what its marker
-  says was written."""
+  """A chunk whose marker cannot be read, or whose region of the store no longer holds the
+  files its marker says were written."""
 
 
-def read_chunk(out: Path, k: int, lo: int, hi: int) -> dict[str, np.ndarray]:
-  """Chunk k's region [lo, hi) of ``OUTPUT/results.zarr``, checked against its marker (the
-  cell range and the checksum of every variable); ChunkError (one line) otherwise."""
+def check_chunk(out: Path, k: int, lo: int, hi: int) -> None:
+  """Checks chunk k's region [lo, hi) of ``OUTPUT/results.zarr`` against its marker: the cell
+  range and the checksum of the files of every variable (``store.checksums``: a truncated,
+  rewritten or lost file no longer matches, and nothing is decoded); ChunkError (one line)
+  otherwise."""
   name = _marker(out, k).name
   try:
     m = json.loads(_marker(out, k).read_text())
@@ -333,18 +335,11 @@ def read_chunk(out: Path, k: int, lo: int, hi: int) -> dict[str, np.ndarray]:
     raise ChunkError(f"{name}: marks cells {m.get('lo')}..{m.get('hi')}, not {lo}..{hi} of "
                      "this config (or has no checksums)")
   want = ("status",) + METRICS + STRIDE_VARS
-  try:
-    data = ST.read_region(out / ST.NAME, lo, hi, want)
-  except Exception as e:  # noqa: BLE001 - a truncated or missing shard: all unreadable
-    raise ChunkError(f"{name}: its region of {ST.NAME} is unreadable "
-                     f"({type(e).__name__}: {str(e).strip().splitlines()[0] if str(e) else ''})"
-                     ) from None
-  got = ST.checksums(data)
+  got = ST.checksums(out / ST.NAME, want, lo, hi - lo)
   bad = [v for v in want if got[v] != m["checksums"].get(v)]
   if bad:
     raise ChunkError(f"{name}: its region of {ST.NAME} differs from what was written "
                      f"({', '.join(bad[:3])}{', ...' if len(bad) > 3 else ''})")
-  return data
 
 
 def check_output(cfg: dict, pl: dict, resume: bool, process: tuple[int, int] = (0, 1)) -> Path:
@@ -539,9 +534,8 @@ def run(cfg: dict, resume: bool = False, progress: bool = True, stop_after: int 
   the host fetches and writes the last one, so the device keeps computing while the host
   analyses and writes. Each chunk's region of the store is written, then its marker
   ``chunks/chunk_K.done`` (its timeline and checksums); a killed sweep rerun with ``resume``
-  checks every marked region against its checksums (a region that no longer reads back as
-  written is named on stderr and recomputed) and computes only the chunks without a valid
-  marker. A timeline line is logged per chunk, and the run's wall time split (compile, device,
+  checks every marked region against its checksums (a region whose files no longer match is
+  named on stderr and recomputed) and computes only the chunks without a valid marker. A timeline line is logged per chunk, and the run's wall time split (compile, device,
   host analysis, writing) and sustained env-steps/s at the end (also in ``OUTPUT/timing/`` and,
   once complete, the store's attributes).
 
@@ -581,7 +575,7 @@ def _run(cfg, resume, progress, stop_after, process, pl, log) -> Path:
   for k in mine:  # --resume keeps only regions that read back as written; the rest is redone
     if _marker(out, k).exists():
       try:
-        read_chunk(out, k, k * chunk, k * chunk + cells_of(k))
+        check_chunk(out, k, k * chunk, k * chunk + cells_of(k))
       except ChunkError as e:
         print(f"sweep: {out / 'chunks'}/{e}; recomputing it", file=sys.stderr, flush=True)
         _marker(out, k).unlink()
@@ -697,7 +691,7 @@ def _run(cfg, resume, progress, stop_after, process, pl, log) -> Path:
     ev["written"] = time.perf_counter() - t0
     counts = {s: int(np.sum(data["status"] == i)) for i, s in enumerate(STATUS)}
     ev.update(chunk=k, lo=lo, hi=hi, cells=n, status=counts, process=f"{index}/{count}")
-    ev["checksums"] = ST.checksums(data)
+    ev["checksums"] = ST.checksums(path, list(data), lo, n)
     ev["marked"] = time.perf_counter() - t0
     tmp = _marker(out, k).with_suffix(f".partial{index}")
     tmp.write_text(json.dumps(ev))

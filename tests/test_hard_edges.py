@@ -107,14 +107,13 @@ def test_corrupt_chunk_is_named_and_recomputed_on_resume(finished, tmp_path, cap
   else:
     f.unlink()
   good_mtime = good.stat().st_mtime_ns
-  with pytest.raises(S.ChunkError, match="unreadable|differs"):
+  with pytest.raises(S.ChunkError, match="differs from what was written"):
     lo = S.ST.chunk_cells(dst / S.ST.NAME)
-    S.read_chunk(dst, 1, lo, 2 * lo)
+    S.check_chunk(dst, 1, lo, 2 * lo)
   rc, _, err, _ = _cli(["sweep", path, "--resume", "--no-progress"], capsys)
   assert rc == 0, err
-  what = ("its region of results.zarr is unreadable" if how == "truncated" else
-          f"its region of results.zarr differs from what was written ({bad_var})" if how == "rewritten"
-          else "its region of results.zarr differs from what was written (t_touchdown)")
+  what = ("its region of results.zarr differs from what was written "
+          f"({bad_var if how == 'rewritten' else 't_touchdown'})")
   assert f"sweep: {dst / 'chunks'}/{bad.name}: {what}" in err, err
   assert err.count("recomputing it") == 1, err
   assert good.stat().st_mtime_ns == good_mtime  # the intact chunk was kept

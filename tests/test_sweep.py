@@ -66,6 +66,7 @@ def _config(tmp_path, name="out", text=CONFIG, **edits):
     ("[fixed]", "[sim]\nmuscle_substeps = 0\n[fixed]", "sim.muscle_substeps = 0: must be an integer >= 1"),
     ("[fixed]", "[sim]\nmuscle_substeps = 2.5\n[fixed]", "sim.muscle_substeps = 2.5: must be an int"),
     ("[fixed]", "[sim]\nx64 = 1\n[fixed]", "sim.x64 = 1: must be a bool"),
+    ("[fixed]", "[sim]\nsolver_iterations = 0\n[fixed]", "sim.solver_iterations = 0: must be an integer >= 1 and <= 100"),
     ("[fixed]", "[individuals]\nsd = 0.3\n[fixed]", "individuals.sd = 0.3: must be >= 0 and <= 0.2"),
     ("[fixed]", "[individuals]\nspread = 0.1\n[fixed]", "individuals.spread = 0.1: unknown key"),
     ('"cerebellum.enabled" = true', '"cerebellum.enabled" = true\n"cerebellum.e_max" = nan', "cerebellum.e_max = nan: must be > 0 s, or inf"),
