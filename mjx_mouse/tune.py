@@ -418,8 +418,7 @@ GAIT_CHECK_KEYS = ("finite", "stride_frequency_hz", "duty_factor_left", "duty_fa
 def hard_check(cfg: dict, x: dict, duration: float | None = None) -> dict:
   """The free values x (bounded, {name: array}) in the ordinary ``rollout``: :func:`hard_checks`
   of one point. One belt speed: its summary dict; several: ``{"per_speed": [...], "finite"}``."""
-  out = hard_checks(cfg, {n: np.asarray(v)[None] for n, v in x.items()}, duration)[0]
-  return out
+  return hard_checks(cfg, {n: np.asarray(v)[None] for n, v in x.items()}, duration)[0]
 
 
 def hard_checks(cfg: dict, xs: dict, duration: float | None = None) -> list[dict]:
@@ -524,6 +523,7 @@ class _Record:
     self.own_x: list = [None] * n               # per start: its point (bounded values)
     self.hist, self.terms, self.rollouts, self.phase, self.events = [], [], [], [], []
     self.spent = 0                              # rollouts per start so far
+    self.backtracks = 0                         # steps undone (tune.backtrack)
 
   def add(self, loss, terms, point, cost: int, phase: str, active=None) -> None:
     """One iteration: loss (S,) and terms of the evaluated points ``point`` (z, batched)."""
@@ -607,7 +607,7 @@ def _descend(cfg: dict, setup: dict, z: dict, n_steps: int, rec: _Record, phase:
       # at most the learning rate)
       worse = active & ~better
       scale = np.where(worse, 0.5 * scale, np.minimum(1.0, 1.5 * scale))  # grow on success
-      rec.backtracks = getattr(rec, "backtracks", 0) + int(worse.sum())
+      rec.backtracks += int(worse.sum())
     sel = lambda m, a, b: jnp.where(jnp.asarray(m).reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
     own_z = jax.tree.map(lambda a, b: sel(better, a, b), z, own_z)
     own_g = jax.tree.map(lambda a, b: sel(better, a, b), g, own_g)
@@ -727,7 +727,7 @@ def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
                  "terms": best.get("terms")},
              "initial_terms_start0": {n: v[0] for n, v in rec.terms[0].items()},
              "reduction": 1.0 - best["loss"] / loss0 if loss0 > 0 else float("nan"),
-             "nonfinite_events": rec.events, "backtracks": getattr(rec, "backtracks", 0),
+             "nonfinite_events": rec.events, "backtracks": rec.backtracks,
              "rollouts_per_start": rec.spent, "physics_steps_per_rollout": rollout_steps,
              "start_best_loss": [float(v) if np.isfinite(v) else None for v in rec.own_best],
              "mode": t["mode"], "precision": t["precision"],

@@ -212,6 +212,25 @@ def test_first_nonfinite_flags_each_start():
   assert TU.first_nonfinite(loss, g).tolist() == [False, True, True]
 
 
+def _nan_gradient_at_call(monkeypatch, n: int):
+  """tune.value_and_grad whose n-th call (from 0) returns a NaN in start 1's onset gradient."""
+  calls = []
+  real_vg = TU.value_and_grad
+
+  def vg(setup, mode, *args):
+    f = real_vg(setup, mode, *args)
+
+    def g(z, key):
+      (v, terms), grad, point = f(z, key)
+      if len(calls) == n:
+        grad = {**grad, "cpg.onset": grad["cpg.onset"].at[1, 0].set(jnp.nan)}
+      calls.append(1)
+      return (v, terms), grad, point
+    return g
+
+  monkeypatch.setattr(TU, "value_and_grad", vg)
+
+
 def test_driver_reports_nonfinite_gradient_and_keeps_best_on_disk(tmp_path, monkeypatch):
   """A cheap quadratic loss stands in for the rollout; the driver, optax, the safeguards and
   the files are the real ones. Start 1's gradient is made NaN at step 2."""
@@ -229,23 +248,8 @@ def test_driver_reports_nonfinite_gradient_and_keeps_best_on_disk(tmp_path, monk
     setup["loss"] = loss
     return setup
 
-  calls = []
-  real_vg = TU.value_and_grad
-
-  def vg(setup, mode, *args):
-    f = real_vg(setup, mode, *args)
-
-    def g(z, key):
-      (v, terms), grad, point = f(z, key)
-      if len(calls) == 2:
-        grad = {**grad, "cpg.onset": grad["cpg.onset"].at[1, 0].set(jnp.nan)}
-      calls.append(1)
-      return (v, terms), grad, point
-
-    return g
-
   monkeypatch.setattr(TU, "build", build)
-  monkeypatch.setattr(TU, "value_and_grad", vg)
+  _nan_gradient_at_call(monkeypatch, 2)
   lines = []
   summary = TU.run(cfg, steps=3, progress=lines.append, validate=False)
   assert summary["nonfinite_events"] == [
@@ -283,21 +287,7 @@ def test_backtracking_undoes_a_nonfinite_step_instead_of_freezing(tmp_path, monk
       "learning_rate = 0.1", "learning_rate = 0.3")
   cfg = TU.load_config(_write(tmp_path, text))
   _stand_in(monkeypatch, _bowl)
-  calls = []
-  real_vg = TU.value_and_grad
-
-  def vg(setup, mode, *args):
-    f = real_vg(setup, mode, *args)
-
-    def g(z, key):
-      (v, terms), grad, point = f(z, key)
-      if len(calls) == 2:
-        grad = {**grad, "cpg.onset": grad["cpg.onset"].at[1, 0].set(jnp.nan)}
-      calls.append(1)
-      return (v, terms), grad, point
-    return g
-
-  monkeypatch.setattr(TU, "value_and_grad", vg)
+  _nan_gradient_at_call(monkeypatch, 2)
   lines = []
   summary = TU.run(cfg, steps=8, progress=lines.append, validate=False)
   assert [(e["start"], e["step"], e["frozen"]) for e in summary["nonfinite_events"]] == [
