@@ -9,8 +9,9 @@
 #   chunks with a 5 s protocol, benchmarks/sweep_4096_5s.toml: the timeline at a tenth of the
 #   device time), sweep4096 (the shipped sweeps/ratio_x_learning_rate_4096.toml: two chunks of
 #   2048, its per-chunk timeline),
-#   bench100k (closed loop at the 100k sweep's chunk, 7744), sweep100k (CHUNKS_100K chunks of
-#   sweeps/ratio_x_learning_rate_100k.toml, --resume);
+#   bench100k (closed loop at the 100k sweep's chunk, 12500, with MuJoCo C), sweep100k
+#   (CHUNKS_100K chunks of sweeps/ratio_x_learning_rate_100k.toml, --resume; PROCESS=I/N takes
+#   chunk share I of N, so a fresh machine can compute a chunk that another call did not);
 #   issue 18: backends (JAX vs Warp at 16384 and 65536 worlds);
 #   issue 5: bench, check, sweep512, variants, ab.
 # Output under $OUT (or runs/gpu when unset); each sweep stage leaves OUT/NAME_meta.tgz (its
@@ -35,7 +36,11 @@ for stage in "$@"; do
   rc=0
   case $stage in
     bench16) mm bench --kinds closed --batches 2048 --duration 0.5 --out "$OUT/bench16"; rc=$? ;;
-    bench100k) mm bench --kinds closed --batches 7744 --duration 0.5 --out "$OUT/bench100k"; rc=$? ;;
+    bench100k) # the 100k sweep's chunk (12500) and MuJoCo C on all host threads; variants: the
+        # accuracy study's 1 / 4 solver iterations and its 0.125 ms reference timestep
+        mm bench --kinds closed mujoco_c --batches 12500 --duration 0.5 --cpu-batch 256 \
+          --variant-batch 12500 --variant it1:iterations=1,ls_iterations=4 \
+          --variant dt0125:timestep=0.000125 --out "$OUT/bench100k"; rc=$? ;;
     sweep4096s) rm -rf runs/sweep_4096_5s
       timeout -s KILL "$(left)" python3 -m mjx_mouse.cli sweep benchmarks/sweep_4096_5s.toml
       rc=$?; meta sweep_4096_5s ;;
@@ -43,7 +48,8 @@ for stage in "$@"; do
       timeout -s KILL "$(left)" python3 -m mjx_mouse.cli sweep sweeps/ratio_x_learning_rate_4096.toml
       rc=$?; meta ratio_x_learning_rate_4096 ;;
     sweep100k) timeout -s KILL "$(left)" python3 -m mjx_mouse.cli sweep \
-        sweeps/ratio_x_learning_rate_100k.toml --resume --max-chunks "${CHUNKS_100K:-1}"
+        sweeps/ratio_x_learning_rate_100k.toml --resume --max-chunks "${CHUNKS_100K:-1}" \
+        ${PROCESS:+--process "$PROCESS"}
       rc=$?; meta ratio_x_learning_rate_100k ;;
     backends) # issue 18: the closed loop with MJX's JAX and then its Warp backend, same device
         # (two processes: a Warp failure leaves the JAX table); needs the mujoco 4.1 wheels and
