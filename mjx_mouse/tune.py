@@ -521,6 +521,7 @@ class _Record:
     self.best = {"loss": math.inf, "step": -1, "start": -1}
     self.own_best = np.full(n, np.inf)          # per start: best loss so far
     self.own_x: list = [None] * n               # per start: its point (bounded values)
+    self.own_step = [-1] * n                    # per start: the iteration of that point
     self.hist, self.terms, self.rollouts, self.phase, self.events = [], [], [], [], []
     self.spent = 0                              # rollouts per start so far
     self.backtracks = 0                         # steps undone (tune.backtrack)
@@ -543,6 +544,7 @@ class _Record:
       for i in np.flatnonzero(improved):
         self.own_best[i] = ok[i]
         self.own_x[i] = {n: np.asarray(v[i], float) for n, v in x.items()}
+        self.own_step[i] = len(self.hist) - 1
     i = int(np.argmin(ok))
     if ok[i] < self.best["loss"]:
       self.best = {"loss": float(ok[i]), "step": len(self.hist) - 1, "start": i,
@@ -758,6 +760,12 @@ def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
                             "rate": float(np.mean([bool(j["reached"]) for j in judged]))}
       progress(f"success: {sum(bool(j['reached']) for j in judged)} of {t['starts']} starts "
                f"reach the [success] criteria in the ordinary rollout")
+  for i, x in enumerate(rec.own_x):  # every start's best, as a controller file (screens)
+    if x is not None:
+      (out / "starts").mkdir(exist_ok=True)
+      _write_best(cfg, setup, {"loss": float(rec.own_best[i]), "step": rec.own_step[i],
+                               "start": i, "x": x}, rec.names, out / "starts",
+                  controller_only=f"start_{i}.toml")
   (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
   progress(f"best loss {best['loss']:.4g} (start {best['start']}, iteration {best['step']}); "
            f"initial {loss0:.4g}; {len(rec.hist) - 1} iterations, {rec.spent} rollouts per "
@@ -768,7 +776,10 @@ def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
   return summary
 
 
-def _write_best(cfg: dict, setup: dict, best: dict, names, out: Path) -> None:
+def _write_best(cfg: dict, setup: dict, best: dict, names, out: Path,
+                controller_only: str | None = None) -> None:
+  """Writes ``tuned.toml``, ``fixed.toml`` and ``best.json`` for ``best``; with
+  ``controller_only`` only the controller file, under that name."""
   import jax.numpy as jnp
   from mjx_mouse.core import params as P
   params = setup["assemble"]({n: jnp.asarray(v, setup["dtype"]) for n, v in best["x"].items()})
@@ -779,7 +790,11 @@ def _write_best(cfg: dict, setup: dict, best: dict, names, out: Path) -> None:
             "the experiment switches it per run"]
   tuned = {"objective": cfg["raw"]["tune"]["objective"], "loss": best["loss"],
            "step": float(best["step"]), "start": float(best["start"])}
-  atomic_write(out / "tuned.toml", P.controller_text(params, names, header, tuned, setup["sim"]))
+  text = P.controller_text(params, names, header, tuned, setup["sim"])
+  if controller_only:
+    atomic_write(out / controller_only, text)
+    return
+  atomic_write(out / "tuned.toml", text)
   fixed = ["# tuned values as a sweep [fixed] table (paste into a sweep config)", "[fixed]"]
   fixed += [f'"{KNOBS.get(n, n)}" = {P._fmt(v) if np.asarray(v).ndim < 2 else json.dumps(np.round(np.asarray(v), 6).tolist())}'
             for n, v in best["x"].items()]

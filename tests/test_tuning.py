@@ -526,6 +526,13 @@ def test_each_method_lowers_the_loss_and_counts_its_rollouts(tmp_path, monkeypat
   with jax.enable_x64(True):  # the tuning's precision
     x = {n: jnp.asarray(v, jnp.float64) for n, v in best["x"].items()}
     assert float(_bowl(x)) == pytest.approx(best["loss"], rel=1e-9)
+  # every start's best as a controller file; the overall best's is tuned.toml's controller
+  files = sorted((tmp_path / "out" / "starts").glob("start_*.toml"))
+  assert [f.name for f in files] == ["start_0.toml", "start_1.toml"]
+  names = muscles.load_params(P.MODELS_DIR / "muscles.toml")[1]
+  got = P.load_controller(tmp_path / "out" / "starts" / f"start_{best['start']}.toml", names)
+  want = P.load_controller(tmp_path / "out" / "tuned.toml", names)
+  assert jax.tree.all(jax.tree.map(lambda a, b: bool(np.array_equal(a, b)), got, want))
 
 
 def test_cma_es_on_the_real_rollout_lowers_the_gait_loss(tmp_path):

@@ -1,0 +1,133 @@
+"""Pre-screen of controller files on the split-belt experiment (issue 17, problem 3).
+
+Each controller TOML gets the experiment's runs (ratios x cerebellum x seeds of the experiment
+TOML, its learning rule, cells built by the sweep's own ``chunk_params``); controllers whose
+``[sim]`` tables agree run as one batch (the CPU cost is set by the number of physics steps more
+than by the batch). Prints the checks of shared/checks/experiment_summary.py on each controller's
+seed means. A screen only: the result to report comes from ``mjx-mouse experiment`` and the
+shared checker.
+
+  python sweeps/tuning/screen_claims.py A.toml B.toml --t-split 2 --t-post 22 --duration 24 \
+      --seeds 1 --out screen.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from mjx_mouse import experiment as X, sweep as S  # noqa: E402
+from mjx_mouse.analysis import gait  # noqa: E402
+from mjx_mouse.core import rollout as R  # noqa: E402
+
+KEYS = ("early_split_asym_s", "late_split_asym_s", "aftereffect_s", "strides_to_adapt")
+
+
+def claims(rows: list[dict]) -> tuple[list[str], list[float]]:
+  """The checks of shared/checks/experiment_summary.py on per-condition rows (seed means)."""
+  by = {(round(r["ratio"], 2), r["cerebellum"]): r for r in rows}
+  bad, strides = [], []
+  for q in (1.5, 1.7, 2.0):
+    off, on = by[(q, False)], by[(q, True)]
+    e0, e1 = off["early_split_asym_s"], off["late_split_asym_s"]
+    if not abs(e1 - e0) <= 0.2 * abs(e0):
+      bad.append(f"{q}x without: late {e1:.4f} not within 20% of early {e0:.4f}")
+    l0, l1 = on["early_split_asym_s"], on["late_split_asym_s"]
+    if not abs(l1) <= 0.5 * abs(l0):
+      bad.append(f"{q}x with: |late| {abs(l1):.4f} > 0.5 |early| {abs(l0):.4f}")
+    if not on["aftereffect_s"] * l0 < 0:
+      bad.append(f"{q}x with: after-effect {on['aftereffect_s']:.4f} not opposite to {l0:.4f}")
+    strides.append(on["strides_to_adapt"])
+  if not strides[0] < strides[1] < strides[2]:
+    bad.append(f"strides to adapt not increasing with ratio: {strides}")
+  return bad, strides
+
+
+def main(argv=None) -> int:
+  ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  ap.add_argument("controllers", nargs="+", help="controller TOML files")
+  ap.add_argument("--config", default=str(ROOT / "sweeps" / "paper.toml"))
+  ap.add_argument("--t-split", type=float, default=None)
+  ap.add_argument("--t-post", type=float, default=None)
+  ap.add_argument("--duration", type=float, default=None)
+  ap.add_argument("--seeds", type=int, default=1)
+  ap.add_argument("--out", default=None, help="JSON with every controller's rows")
+  a = ap.parse_args(argv)
+  cfg = X.load_config(a.config)
+  pr = cfg["protocol"]
+  for k, v in (("t_split_s", a.t_split), ("t_post_s", a.t_post), ("duration_s", a.duration)):
+    if v is not None:
+      pr[k] = v
+  cfg["runs"]["seeds"] = a.seeds
+  fast = X.FAST_SIDES.index(pr["fast_side"])
+  e_max = float(cfg["cerebellum"].get("e_max", float("inf")))
+  groups: dict = {}  # sim config -> [(file, sweep cfg, params batch)]
+  with tempfile.TemporaryDirectory() as tmp:
+    for i, f in enumerate(a.controllers):
+      c = {**cfg, "controller": {"file": str(Path(f).resolve())}}
+      scfg = X.sweep_config(c, Path(tmp) / str(i))
+      hl, sim = S.simulation(scfg)
+      sim = dataclasses.replace(sim, record_every=0)
+      n = int(np.prod([len(v) for v in scfg["axes"].values()]))
+      with S.precision(scfg):
+        batch = S.chunk_params(scfg, S.base_params(scfg), 0, n)
+      groups.setdefault(repr(sim), (hl, sim, []))[2].append((f, scfg, batch, n))
+  out = {}
+  for hl, sim, members in groups.values():
+    batch = jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]),
+                         *[m[2] for m in members])
+    t0 = time.time()
+    state, _ = jax.jit(jax.vmap(functools.partial(R.rollout, hl, sim)))(batch)
+    jax.block_until_ready(state)
+    wall = time.time() - t0
+    print(f"{len(members)} controller(s) x {members[0][3]} runs, {pr['duration_s']:g} s: "
+          f"{wall:.0f} s on {jax.devices()[0]}", flush=True)
+    rec = jax.tree.map(np.asarray, state.recorder)
+    finite = np.asarray(state.finite)
+    i = 0
+    for f, scfg, _, n in members:
+      runs = []
+      for idx in S.cells(scfg):
+        lab = {name: vals[j] for (name, vals), j in zip(scfg["axes"].items(), idx)}
+        one = jax.tree.map(lambda x: x[i], rec)
+        s = gait.recorder_strides(one, fast=fast)
+        m = gait.split_metrics(s, 1, pr["t_split_s"], pr["t_post_s"], e_max=e_max)
+        runs.append({"ratio": float(lab["protocol.ratio"]),
+                     "cerebellum": bool(lab["cerebellum.enabled"]), "seed": int(lab["seed"]),
+                     "finite": bool(finite[i]), **{k: float(m[k]) for k in KEYS}})
+        i += 1
+      rows = []
+      for q in cfg["runs"]["ratio"]:
+        for on in cfg["runs"]["cerebellum"]:
+          sel = [r for r in runs if r["ratio"] == float(q) and r["cerebellum"] == bool(on)]
+          rows.append({"ratio": float(q), "cerebellum": bool(on),
+                       **{k: float(np.nanmean([r[k] for r in sel])) for k in KEYS}})
+      bad, strides = claims(rows)
+      out[f] = {"rows": rows, "runs": runs, "failures": bad, "wall_s": wall}
+      print(f"{f}: strides to adapt {strides}; without e_t early/late (ms) "
+            + ", ".join(f"{r['early_split_asym_s'] * 1e3:.0f}/{r['late_split_asym_s'] * 1e3:.0f}"
+                        for r in rows if not r["cerebellum"])
+            + "; with " + ", ".join(f"{r['early_split_asym_s'] * 1e3:.0f}/"
+                                    f"{r['late_split_asym_s'] * 1e3:.1f} ae "
+                                    f"{r['aftereffect_s'] * 1e3:.1f}" for r in rows if r["cerebellum"])
+            + (f"; FAIL {bad}" if bad else "; all claims pass"), flush=True)
+  if a.out:
+    Path(a.out).write_text(json.dumps({"argv": sys.argv[1:], "protocol": pr, "seeds": a.seeds,
+                                       "controllers": out}, indent=1, default=float))
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
