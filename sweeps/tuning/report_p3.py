@@ -1,0 +1,141 @@
+"""The problem-3 section of docs/tuning.md from its output files (issue 17).
+
+Reads DIR (docs/tuning/benchmark_cpu_p3): benchmark.json / benchmark.md, p3_cma_es/summary.json
+(every start's ordinary-rollout check), screen.json (screen_claims.py), clean_swing.json
+(clean_swing.py) and experiment/ (summary.csv, claims.json of `mjx-mouse experiment`, the shared
+checker's output in experiment/check.txt); replaces the text between ``<!-- p3 -->`` and
+``<!-- /p3 -->`` of the doc (or prints it).
+
+  python sweeps/tuning/report_p3.py docs/tuning/benchmark_cpu_p3 --doc docs/tuning.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+
+def f(x, fmt=".3f"):
+  return "-" if x is None or x != x else format(x, fmt)
+
+
+def section(d: Path) -> str:
+  out = []
+  bench = json.loads((d / "benchmark.json").read_text())
+  md = (d / "benchmark.md").read_text().strip()
+  out += [f"From `{d}/benchmark.md` (benchmark.json: commit `{bench['meta']['commit'][:7]}`, "
+          f"host {bench['meta']['host']}, {bench['meta']['created']}):", "", md, ""]
+  for sdir in sorted(d.glob("p3_*")):
+    s = json.loads((sdir / "summary.json").read_text())
+    reached = s["success"]["starts_reached"]
+    out += [f"Every start's best in the ordinary rollout (`{sdir.name}/summary.json`, 4 s, "
+            "measured after 1 s; success: duty 0.60-0.70 both legs, phase pi +- 0.05 rad, toe "
+            "speed ratio 1 +- 0.1, 2.0-3.4 Hz):", "",
+            "| start | best loss | stride frequency (Hz) | duty factor L / R | phase (rad) | "
+            "toe speed ratio L / R | resets per stride | success |", "|---|---|---|---|---|---|---|---|"]
+    for i, (c, loss) in enumerate(zip(s["check_starts"], s["start_best_loss"])):
+      out.append(f"| {i} | {f(loss, '.4f')} | {f(c['stride_frequency_hz'])} | "
+                 f"{f(c['duty_factor_left'])} / {f(c['duty_factor_right'])} | "
+                 f"{f(c['relative_phase_rad'])} | {f(c['stance_toe_speed_ratio_left'])} / "
+                 f"{f(c['stance_toe_speed_ratio_right'])} | {f(c['resets_per_stride'], '.2f')} | "
+                 f"{'yes' if reached[i] else 'no'} |")
+    c = s["check_start"]
+    out += ["", f"The start (models/controller.toml, smooth pulses): {f(c['stride_frequency_hz'])} Hz, "
+            f"duty {f(c['duty_factor_left'])} / {f(c['duty_factor_right'])}, phase "
+            f"{f(c['relative_phase_rad'])} rad, toe {f(c['stance_toe_speed_ratio_left'])}, resets "
+            f"per stride {f(c['resets_per_stride'], '.2f')}.", ""]
+  sc = d / "screen.json"
+  if sc.is_file():
+    j = json.loads(sc.read_text())
+    p = j["protocol"]
+    out += [f"Pre-screen of the successful starts (`screen.json`, `screen_claims.py`): {j['seeds']} "
+            f"seed, tied to {p['t_split_s']:g} s, split to {p['t_post_s']:g} s, tied to "
+            f"{p['duration_s']:g} s, learning rule of sweeps/paper.toml; the shared checker's tests "
+            "on the seed's values:", "",
+            "| controller | no-cerebellum e_t early / late (ms), 1.5 / 1.7 / 2.0x | late e_t with (ms) "
+            "| strides to adapt | after-effect (ms) | fails |", "|---|---|---|---|---|---|"]
+    for name, c in j["controllers"].items():
+      rows = c["rows"]
+      off = [r for r in rows if not r["cerebellum"]]
+      on = [r for r in rows if r["cerebellum"]]
+      out.append(f"| `{Path(name).name}` | " + ", ".join(
+          f"{r['early_split_asym_s'] * 1e3:.0f} / {r['late_split_asym_s'] * 1e3:.0f}" for r in off)
+          + " | " + " / ".join(f"{r['late_split_asym_s'] * 1e3:.1f}" for r in on) + " | "
+          + " / ".join(f(r["strides_to_adapt"], ".0f") for r in on) + " | "
+          + " / ".join(f"{r['aftereffect_s'] * 1e3:.1f}" for r in on) + " | "
+          + ("; ".join(c["failures"]) or "none") + " |")
+    out.append(f"\n({next(iter(j['controllers'].values()))['wall_s']:.0f} s for the batch.)\n")
+  cs = d / "clean_swing.json"
+  if cs.is_file():
+    j = json.loads(cs.read_text())
+    out += [f"Clean swing at tied speeds (`clean_swing.json`, `clean_swing.py`, {j['duration_s']:g} s "
+            f"trials measured after {j['settle_s']:g} s; flk: contact runs < 8 ms per stride, worst "
+            "leg; clearance: lowest toe height in the middle half of the swings; lead: shortest F "
+            "onset to liftoff, negative = toe left first; tests/test_gait_range.py asks flk 0, "
+            "clearance > 1 mm, lead 5-50 ms):", "",
+            "| controller | speed (m/min) | frequency (Hz) | duty L / R | phase (rad) | toe ratio | "
+            "flk per stride | clearance (mm) | lead (ms) | resets per stride |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, c in j["controllers"].items():
+      for v, g in c["speeds"].items():
+        out.append(f"| `{Path(name).name}` | {v} | {f(g['stride_frequency_hz'])} | "
+                   f"{f(g['duty_factor_left'])} / {f(g['duty_factor_right'])} | "
+                   f"{f(g['relative_phase_rad'])} | {f(g['stance_toe_speed_ratio_left'])} | "
+                   f"{f(g['flickers_per_stride'], '.2f')} | {f(g['clearance_min_mm'], '.2f')} | "
+                   f"{f(g['lead_min_ms'], '.0f')} | {f(g['resets_per_stride'], '.2f')} |")
+    out.append("")
+  ex = d / "experiment"
+  if (ex / "summary.csv").is_file():
+    rows = list(csv.DictReader(open(ex / "summary.csv")))
+    run = json.loads((ex / "run_meta.json").read_text()) if (ex / "run_meta.json").is_file() else {}
+    out += [f"The experiment (`experiment/`, `mjx-mouse experiment`, sweeps/paper.toml's protocol "
+            f"and learning rule{run.get('note', '')}), seed means [95 % CI]:", "",
+            "| ratio | cerebellum | ok / seeds | early split e_t (ms) | late split e_t (ms) | "
+            "strides to adapt | after-effect (ms) |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+      cell = lambda k, s=1e3: (f"{float(r[k + '_mean']) * s:.1f} [{float(r[k + '_ci_low']) * s:.1f}, "
+                               f"{float(r[k + '_ci_high']) * s:.1f}]")
+      out.append(f"| {r['ratio']} | {'on' if r['cerebellum'] == 'True' else 'off'} | "
+                 f"{r['n_ok']} / {r['n_seeds']} | {cell('early_split_asym_s')} | "
+                 f"{cell('late_split_asym_s')} | {cell('strides_to_adapt', 1)} | "
+                 f"{cell('aftereffect_s')} |")
+    if (ex / "check.txt").is_file():
+      out += ["", "`python /work/shared/checks/experiment_summary.py experiment/summary.csv`:", "",
+              "```", (ex / "check.txt").read_text().strip(), "```"]
+    if (ex / "claims.json").is_file():
+      cl = json.loads((ex / "claims.json").read_text())
+      out += ["", "`claims.json` (`mjx_mouse/analysis/claims.py`; holds: p < 0.05):", "",
+              "| claim | ratio | estimate [95 % CI] | n | p | holds |", "|---|---|---|---|---|---|"]
+      for t in cl["tests"]:
+        out.append(f"| `{t['claim']}` | {t.get('ratio', '')} | {t['estimate']:.4g} "
+                   f"[{t['ci_low']:.4g}, {t['ci_high']:.4g}] {t['unit']} | {t['n']} | "
+                   f"{t['p_value']:.3g} | {'yes' if t['holds'] else '**no**'} |")
+    out.append("")
+  return "\n".join(out)
+
+
+def main(argv=None) -> int:
+  ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  ap.add_argument("dir")
+  ap.add_argument("--doc", default=None)
+  a = ap.parse_args(argv)
+  text = section(Path(a.dir))
+  if not a.doc:
+    print(text)
+    return 0
+  doc = Path(a.doc).read_text()
+  lo, hi = "<!-- p3 -->", "<!-- /p3 -->"
+  if lo not in doc or hi not in doc:
+    print(f"report_p3.py: error: {a.doc} has no {lo} ... {hi} markers", file=sys.stderr)
+    return 2
+  head, rest = doc.split(lo, 1)
+  _, tail = rest.split(hi, 1)
+  Path(a.doc).write_text(f"{head}{lo}\n{text}\n{hi}{tail}")
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
