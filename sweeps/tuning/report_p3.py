@@ -2,7 +2,7 @@
 
 Reads DIR (docs/tuning/benchmark_cpu_p3): benchmark.json / benchmark.md, p3_cma_es/summary.json
 (every start's ordinary-rollout check), screen.json (screen_claims.py), clean_swing.json
-(clean_swing.py) and experiment/ (summary.csv, claims.json of `mjx-mouse experiment`, the shared
+(clean_swing.py), run/ (the shared gait checks' outputs) and experiment/ (summary.csv, claims.json of `mjx-mouse experiment`, the shared
 checker's output in experiment/check.txt); replaces the text between ``<!-- p3 -->`` and
 ``<!-- /p3 -->`` of the doc (or prints it).
 
@@ -87,6 +87,16 @@ def section(d: Path) -> str:
                    f"{f(g['flickers_per_stride'], '.2f')} | {f(g['clearance_min_mm'], '.2f')} | "
                    f"{f(g['lead_min_ms'], '.0f')} | {f(g['resets_per_stride'], '.2f')} |")
     out.append("")
+  rd = d / "run"
+  if rd.is_dir():
+    out += ["The shared gait checks on `mjx-mouse run --controller models/controller_p3.toml "
+            "--duration 8 --json` at 6 and 12 m/min (`run/`):", "", "```"]
+    for name, cmd in (("gait_summary.txt", "gait_summary.py run6.json run12.json"),
+                      ("contact_flicker_6.txt", "contact_flicker.py (6 m/min trace.npz)"),
+                      ("contact_flicker_12.txt", "contact_flicker.py (12 m/min trace.npz)")):
+      if (rd / name).is_file():
+        out += [f"$ {cmd}", (rd / name).read_text().strip()]
+    out += ["```", ""]
   ex = d / "experiment"
   if (ex / "summary.csv").is_file():
     rows = list(csv.DictReader(open(ex / "summary.csv")))
@@ -96,7 +106,8 @@ def section(d: Path) -> str:
             "| ratio | cerebellum | ok / seeds | early split e_t (ms) | late split e_t (ms) | "
             "strides to adapt | after-effect (ms) |", "|---|---|---|---|---|---|---|"]
     for r in rows:
-      cell = lambda k, s=1e3: (f"{float(r[k + '_mean']) * s:.1f} [{float(r[k + '_ci_low']) * s:.1f}, "
+      cell = lambda k, s=1e3: ("n/a" if float(r[k + "_mean"]) != float(r[k + "_mean"]) else
+                               f"{float(r[k + '_mean']) * s:.1f} [{float(r[k + '_ci_low']) * s:.1f}, "
                                f"{float(r[k + '_ci_high']) * s:.1f}]")
       out.append(f"| {r['ratio']} | {'on' if r['cerebellum'] == 'True' else 'off'} | "
                  f"{r['n_ok']} / {r['n_seeds']} | {cell('early_split_asym_s')} | "
@@ -107,9 +118,10 @@ def section(d: Path) -> str:
               "```", (ex / "check.txt").read_text().strip(), "```"]
     if (ex / "claims.json").is_file():
       cl = json.loads((ex / "claims.json").read_text())
-      out += ["", "`claims.json` (`mjx_mouse/analysis/claims.py`; holds: p < 0.05):", "",
+      out += ["", "`claims.json` (`mjx_mouse/analysis/claims.py`; holds: p < 0.05; the descriptive "
+              "period-2 rows left out):", "",
               "| claim | ratio | estimate [95 % CI] | n | p | holds |", "|---|---|---|---|---|---|"]
-      for t in cl["tests"]:
+      for t in [t for t in cl["tests"] if t["p_value"] == t["p_value"]]:  # period2: no test
         out.append(f"| `{t['claim']}` | {t.get('ratio', '')} | {t['estimate']:.4g} "
                    f"[{t['ci_low']:.4g}, {t['ci_high']:.4g}] {t['unit']} | {t['n']} | "
                    f"{t['p_value']:.3g} | {'yes' if t['holds'] else '**no**'} |")
