@@ -679,7 +679,8 @@ def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
   ``fixed.toml`` (the tuned values as a sweep ``[fixed]`` table), ``history.json`` (loss and
   terms per iteration and start, the rollouts spent per start, non-finite events),
   ``loss.png`` / ``loss.pdf``, ``summary.json`` (before/after: soft terms, the ordinary-rollout
-  check of the start and of every start's best, and ``success`` against ``[success]``).
+  check of the start and of every start's best, and ``success`` against ``[success]``),
+  ``starts/start_I.toml`` (every start's best as a controller file, written at the end).
   ``steps`` overrides ``tune.steps`` (gradient steps, or CMA-ES generations for ``cma_es``).
   """
   import jax

@@ -261,8 +261,9 @@ def test_driver_reports_nonfinite_gradient_and_keeps_best_on_disk(tmp_path, monk
   assert hist[3, 1] == hist[2, 1]                  # start 1 frozen after step 2
   out = tmp_path / "out"
   assert sorted(p.name for p in out.iterdir()) == sorted(
-      ["best.json", "fixed.toml", "history.json", "loss.pdf", "loss.png", "summary.json",
-       "tuned.toml"])
+      ["best.json", "fixed.toml", "history.json", "loss.pdf", "loss.png", "starts",
+       "summary.json", "tuned.toml"])
+  assert sorted(p.name for p in (out / "starts").iterdir()) == ["start_0.toml", "start_1.toml"]
   best = json.loads((out / "best.json").read_text())
   assert best["loss"] == pytest.approx(float(np.nanmin(hist)))
   # the tuned file is a controller that the loaders accept
