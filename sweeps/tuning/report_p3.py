@@ -47,6 +47,22 @@ def section(d: Path) -> str:
             f"duty {f(c['duty_factor_left'])} / {f(c['duty_factor_right'])}, phase "
             f"{f(c['relative_phase_rad'])} rad, toe {f(c['stance_toe_speed_ratio_left'])}, resets "
             f"per stride {f(c['resets_per_stride'], '.2f')}.", ""]
+  cmp = d / "compare"
+  if (cmp / "benchmark.md").is_file():
+    out += ["Two methods on a smaller budget (`compare/benchmark.md`; every start's best in the "
+            "ordinary rollout from `compare/p3_*/summary.json`):", "",
+            (cmp / "benchmark.md").read_text().strip(), "",
+            "| method | start | best loss | stride frequency (Hz) | duty factor L / R | phase (rad) | "
+            "toe speed ratio L / R | success |", "|---|---|---|---|---|---|---|---|"]
+    for sdir in sorted(cmp.glob("p3_*")):
+      s = json.loads((sdir / "summary.json").read_text())
+      for i, (c, loss) in enumerate(zip(s["check_starts"], s["start_best_loss"])):
+        out.append(f"| {s['method']} | {i} | {f(loss, '.4f')} | {f(c['stride_frequency_hz'])} | "
+                   f"{f(c['duty_factor_left'])} / {f(c['duty_factor_right'])} | "
+                   f"{f(c['relative_phase_rad'])} | {f(c['stance_toe_speed_ratio_left'])} / "
+                   f"{f(c['stance_toe_speed_ratio_right'])} | "
+                   f"{'yes' if s['success']['starts_reached'][i] else 'no'} |")
+    out.append("")
   sc = d / "screen.json"
   if sc.is_file():
     j = json.loads(sc.read_text())
