@@ -187,3 +187,29 @@ def test_summarize_reduces_a_seed_axis(tmp_path, capsys):
   assert "mean [95 % percentile bootstrap of the mean over seeds" in out
   d = stats.describe(m[1, :3])
   assert f"{d['mean']:.3g} [{d['ci_low']:.3g}, {d['ci_high']:.3g}] n=3" in out
+
+
+def _mean_rows(change):
+  """Seed-mean rows that pass every point check; ``change`` = {(ratio, on): {key: value}}."""
+  rows = []
+  for q in (1.5, 1.7, 2.0):
+    for on in (False, True):
+      r = {"ratio": q, "cerebellum": on, "early_split_asym_s": 0.05 * q,
+           "late_split_asym_s": 0.05 * q if not on else 0.002, "aftereffect_s": -0.03,
+           "strides_to_adapt": 20.0 * q}
+      r.update(change.get((q, on), {}))
+      rows.append(r)
+  return rows
+
+
+@pytest.mark.parametrize("change, failed", [
+    ({}, []),
+    ({(1.7, False): {"late_split_asym_s": 0.05 * 1.7 * 1.25}}, ["1.7x without"]),
+    ({(2.0, True): {"late_split_asym_s": 0.06}}, ["2.0x with: |late|"]),
+    ({(1.5, True): {"aftereffect_s": 0.01}}, ["1.5x with: after-effect"]),
+    ({(2.0, True): {"strides_to_adapt": 30.0}}, ["strides to adapt not increasing"]),
+])
+def test_mean_checks_are_the_shared_checkers_point_checks(change, failed):
+  bad, strides = C.mean_checks(_mean_rows(change))
+  assert [b[:len(f)] for b, f in zip(bad, failed)] == failed and len(bad) == len(failed)
+  assert len(strides) == 3

@@ -45,6 +45,29 @@ FIELDS = ("claim", "ratio", "cerebellum", "period", "statistic", "unit", "estima
           "ci_high", "n", "test", "p_value", "p_holm", "holds", "note")
 
 
+def mean_checks(rows: list[dict], ratios=(1.5, 1.7, 2.0)) -> tuple[list[str], list[float]]:
+  """The point checks of ``shared/checks/experiment_summary.py`` on seed means (a screen, no
+  test): ``rows`` one dict per (``ratio``, ``cerebellum``) with ``early_split_asym_s``,
+  ``late_split_asym_s``, ``aftereffect_s``, ``strides_to_adapt``. Returns the failed checks,
+  one line each, and the strides to adapt per ratio with the cerebellum."""
+  by = {(round(float(r["ratio"]), 2), bool(r["cerebellum"])): r for r in rows}
+  bad, strides = [], []
+  for q in ratios:
+    off, on = by[(q, False)], by[(q, True)]
+    e0, e1 = off["early_split_asym_s"], off["late_split_asym_s"]
+    if not abs(e1 - e0) <= EQUIVALENCE * abs(e0):
+      bad.append(f"{q}x without: late {e1:.4f} not within 20% of early {e0:.4f}")
+    l0, l1 = on["early_split_asym_s"], on["late_split_asym_s"]
+    if not abs(l1) <= FALL_RATIO * abs(l0):
+      bad.append(f"{q}x with: |late| {abs(l1):.4f} > 0.5 |early| {abs(l0):.4f}")
+    if not on["aftereffect_s"] * l0 < 0:
+      bad.append(f"{q}x with: after-effect {on['aftereffect_s']:.4f} not opposite to {l0:.4f}")
+    strides.append(on["strides_to_adapt"])
+  if not all(a < b for a, b in zip(strides, strides[1:])):
+    bad.append(f"strides to adapt not increasing with ratio: {strides}")
+  return bad, strides
+
+
 def _ok(r) -> bool:
   return r.get("status", "ok") == "ok"
 

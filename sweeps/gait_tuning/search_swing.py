@@ -54,6 +54,7 @@ import search_range as S  # noqa: E402
 from search import PULSE  # noqa: E402
 
 from mjx_mouse.analysis import gait  # noqa: E402
+from mjx_mouse.analysis.claims import mean_checks  # noqa: E402
 from mjx_mouse.core import model, muscles, params as P, protocol, rollout as R  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -315,22 +316,10 @@ def screen(base: P.Params, cands: list[dict], names: list[str], a, log=print) ->
 
 
 def shared_check(means: dict) -> list[str]:
-  """shared/checks/experiment_summary.py on seed means."""
-  bad, strides = [], []
-  for q in (1.5, 1.7, 2.0):
-    off, on = means[f"{q}_off"], means[f"{q}_on"]
-    e0, e1 = off["early_split_asym_s"], off["late_split_asym_s"]
-    if not abs(e1 - e0) <= 0.2 * abs(e0):
-      bad.append(f"{q} const")
-    l0, l1 = on["early_split_asym_s"], on["late_split_asym_s"]
-    if not abs(l1) <= 0.5 * abs(l0):
-      bad.append(f"{q} falls")
-    if not on["aftereffect_s"] * l0 < 0:
-      bad.append(f"{q} aftereffect")
-    strides.append(on["strides_to_adapt"])
-  if not strides[0] < strides[1] < strides[2]:
-    bad.append("strides order")
-  return bad
+  """shared/checks/experiment_summary.py on seed means keyed "RATIO_on" / "RATIO_off"."""
+  rows = [{"ratio": q, "cerebellum": on, **means[f"{q}_{'on' if on else 'off'}"]}
+          for q in (1.5, 1.7, 2.0) for on in (False, True)]
+  return mean_checks(rows)[0]
 
 
 # --- driver ---------------------------------------------------------------------------------

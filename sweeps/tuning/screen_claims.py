@@ -30,29 +30,10 @@ sys.path.insert(0, str(ROOT))
 
 from mjx_mouse import experiment as X, sweep as S  # noqa: E402
 from mjx_mouse.analysis import gait  # noqa: E402
+from mjx_mouse.analysis.claims import mean_checks  # noqa: E402
 from mjx_mouse.core import rollout as R  # noqa: E402
 
 KEYS = ("early_split_asym_s", "late_split_asym_s", "aftereffect_s", "strides_to_adapt")
-
-
-def claims(rows: list[dict]) -> tuple[list[str], list[float]]:
-  """The checks of shared/checks/experiment_summary.py on per-condition rows (seed means)."""
-  by = {(round(r["ratio"], 2), r["cerebellum"]): r for r in rows}
-  bad, strides = [], []
-  for q in (1.5, 1.7, 2.0):
-    off, on = by[(q, False)], by[(q, True)]
-    e0, e1 = off["early_split_asym_s"], off["late_split_asym_s"]
-    if not abs(e1 - e0) <= 0.2 * abs(e0):
-      bad.append(f"{q}x without: late {e1:.4f} not within 20% of early {e0:.4f}")
-    l0, l1 = on["early_split_asym_s"], on["late_split_asym_s"]
-    if not abs(l1) <= 0.5 * abs(l0):
-      bad.append(f"{q}x with: |late| {abs(l1):.4f} > 0.5 |early| {abs(l0):.4f}")
-    if not on["aftereffect_s"] * l0 < 0:
-      bad.append(f"{q}x with: after-effect {on['aftereffect_s']:.4f} not opposite to {l0:.4f}")
-    strides.append(on["strides_to_adapt"])
-  if not strides[0] < strides[1] < strides[2]:
-    bad.append(f"strides to adapt not increasing with ratio: {strides}")
-  return bad, strides
 
 
 def main(argv=None) -> int:
@@ -114,7 +95,7 @@ def main(argv=None) -> int:
           sel = [r for r in runs if r["ratio"] == float(q) and r["cerebellum"] == bool(on)]
           rows.append({"ratio": float(q), "cerebellum": bool(on),
                        **{k: float(np.nanmean([r[k] for r in sel])) for k in KEYS}})
-      bad, strides = claims(rows)
+      bad, strides = mean_checks(rows)
       out[f] = {"rows": rows, "runs": runs, "failures": bad, "wall_s": wall}
       print(f"{f}: strides to adapt {strides}; without e_t early/late (ms) "
             + ", ".join(f"{r['early_split_asym_s'] * 1e3:.0f}/{r['late_split_asym_s'] * 1e3:.0f}"
