@@ -33,12 +33,18 @@ PAPER_CONFIG = SWEEPS_DIR / "paper.toml"  # the six runs
 _SCHEMA = {
     "protocol": PROTOCOL_SCHEMA,
     "runs": {"ratio": list, "cerebellum": list, "seeds": int},
-    "cerebellum": {"alpha": float, "y_max": float, "signed_ds": bool, "e_max": float},
+    "cerebellum": {"alpha": float, "y_max": float, "signed_ds": bool, "e_max": float,
+                   "rule": str, "retention": float, "alpha_slow": float,
+                   "retention_slow": float, "normalise": bool, "t_ref": float,
+                   "split_flexion": float, "split_e1": float, "once_per_stride": bool},
     "controller": {"file": str},  # optional: a controller TOML instead of models/controller.toml
     "individuals": {"sd": float},  # optional: parameter jitter of each seed (RunSpec.individual_sd)
     "sim": {"x64": bool},          # optional: the float64 reference mode
 }
-_OPTIONAL = {"cerebellum.e_max", "controller.file", "runs.seeds", "individuals.sd", "sim.x64"}
+_RULE_KEYS = ("retention", "alpha_slow", "retention_slow", "normalise", "t_ref", "split_flexion",
+              "split_e1", "once_per_stride")  # config/learning.py SHAPE_KEYS but e_max
+_OPTIONAL = {"cerebellum.e_max", "cerebellum.rule", "cerebellum.alpha",
+             *(f"cerebellum.{k}" for k in _RULE_KEYS), "controller.file", "runs.seeds", "individuals.sd", "sim.x64"}
 DEFAULT_SEEDS = 8  # individuals per condition when neither --seeds nor [runs] seeds says
 
 
@@ -57,7 +63,16 @@ def load_config(path: str | Path) -> dict:
   resolve_controller(raw, path)
   p, c, r = raw["protocol"], raw["cerebellum"], raw["runs"]
   check_protocol(p)
-  B.check("alpha_rad_per_s", c["alpha"], "cerebellum.alpha", ConfigError)
+  from mjx_mouse.config import learning as L
+  _check("alpha" in c or "rule" in c, "cerebellum.alpha", None,
+         "required (unless cerebellum.rule names a rule)")
+  if "rule" in c:
+    L.check_rule(c["rule"], "cerebellum.rule")
+  for k in _RULE_KEYS:
+    if k in c:
+      L.check_key(k, c[k], "cerebellum")
+  if "alpha" in c:
+    B.check("alpha_rad_per_s", c["alpha"], "cerebellum.alpha", ConfigError)
   B.check("y_max_rad", c["y_max"], "cerebellum.y_max", ConfigError)
   if "e_max" in c:  # omitted: the paper's linear rule
     B.check("e_max_s", c["e_max"], "cerebellum.e_max", ConfigError)
@@ -81,8 +96,14 @@ def sweep_config(cfg: dict, out: str | Path) -> dict:
   from mjx_mouse import sweep as S
   out = Path(out)
   cb = cfg["cerebellum"]
-  fixed = {"cerebellum.alpha": cb["alpha"], "cerebellum.y_max": cb["y_max"],
-           "cerebellum.signed": cb["signed_ds"], "cerebellum.e_max": cb.get("e_max", math.inf)}
+  # a named rule first, then the explicit keys; without a rule an omitted e_max is the paper's
+  # linear rule (inf), with one it is the rule's
+  fixed = {"cerebellum.rule": cb["rule"]} if "rule" in cb else {}
+  fixed.update({f"cerebellum.{k}": cb[k] for k in ("alpha",) if k in cb})
+  fixed.update({"cerebellum.y_max": cb["y_max"], "cerebellum.signed": cb["signed_ds"]})
+  if "e_max" in cb or "rule" not in cb:
+    fixed["cerebellum.e_max"] = cb.get("e_max", math.inf)
+  fixed.update({f"cerebellum.{k}": cb[k] for k in _RULE_KEYS if k in cb})
   raw = {"sweep": {"name": "experiment", "output": str(out / "sweep")},
          "protocol": dict(cfg["protocol"]), "fixed": fixed,
          "axes": {"protocol.ratio": {"list": [float(q) for q in cfg["runs"]["ratio"]]},

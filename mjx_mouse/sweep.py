@@ -28,6 +28,7 @@ from mjx_mouse.core import model, params as P, rollout as R
 
 from mjx_mouse.analysis import gait
 from mjx_mouse.config import bounds as B
+from mjx_mouse.config import learning as L
 from mjx_mouse.config import spec as SP
 from mjx_mouse.config.errors import ConfigError
 from mjx_mouse.config.tables import (PROTOCOL_SCHEMA, check as _check, check_tables,
@@ -58,6 +59,7 @@ _TABLES = {"sweep": {"name": str, "output": str, "chunk_memory_mb": float},
                    "x64": bool},
            "controller": {"file": str}, "individuals": {"sd": float}}
 _SIM_OPTIONAL = {f"sim.{k}" for k in _TABLES["sim"]}
+RULE = "cerebellum.rule"  # axis / [fixed] name of a named learning rule (config/learning.py)
 MAX_TIMESTEP_S = B.BOUNDS["timestep_s"].hi  # s; above it contacts and muscles are not resolved
 
 
@@ -82,6 +84,9 @@ def _axis_values(name: str, spec) -> list:
 def _check_value(name: str, value, base: P.Params):
   if name == "seed":
     B.check("seed", value, error=ConfigError)
+    return
+  if name == RULE:
+    L.check_rule(value, name)
     return
   try:
     leaf = P.get(base, name)
@@ -178,6 +183,8 @@ def cell_params(cfg: dict, base: P.Params, idx: tuple) -> P.Params:
     if name == "seed":
       seed = int(v)
       p = P.replace(p, "phase0", SP.seed_phase0(v))
+    elif name == RULE:
+      p = L.apply_rule(p, v)
     else:
       p = P.replace(p, name, v)
   return SP.apply_individual(p, seed, cfg["spec"].individual_sd)
@@ -470,12 +477,18 @@ def assemble(cfg: dict, out: Path, pl: dict, tag: str = "0", wall_s: float = flo
         K = a.shape[-1]
         strides[n] = np.full(shape + (2, K), np.nan)
       strides[n][idx] = a
-  coords = {n: np.asarray(v, float) for n, v in cfg["axes"].items()}
+  coords = {n: np.asarray(v) if n == RULE else np.asarray(v, float)
+            for n, v in cfg["axes"].items()}
+  vector = [n for n, c in coords.items() if c.ndim > 1]  # e.g. cerebellum.y0 = [[-v, v], ...]
+  for n in vector:  # labelled by the value's index; the values in the coordinate's attrs
+    coords[n] = np.arange(len(cfg["axes"][n]), dtype=float)
   coords.update(limb=["slow", "fast"], stride=np.arange(K))
   data = {n: (names, metrics[n]) for n in METRICS}
   data["status"] = (names, metrics["status"].astype(np.int8))
   data.update({n: (names + ["limb", "stride"], strides[n]) for n in STRIDE_VARS})
   ds = xr.Dataset(data, coords=coords)
+  for n in vector:
+    ds[n].attrs["values"] = json.dumps(np.asarray(cfg["axes"][n], float).tolist())
   ds["status"].attrs["meaning"] = ", ".join(f"{i} = {s}" for i, s in enumerate(STATUS))
   ds.attrs.update({
       "config": cfg["text"], "run_spec": json.dumps(cfg["spec"].to_dict()), "mjx_mouse_version": _package_version(),

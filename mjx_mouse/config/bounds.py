@@ -92,11 +92,17 @@ BOUNDS: dict[str, Bound] = {
                          "tune [sim] speed_ratio"),
     # learning rule
     "alpha_rad_per_s": Bound(0, 100, "rad/s", "learning rate alpha: render --alpha, "
-                             "[cerebellum] alpha"),
+                             "[cerebellum] alpha / alpha_slow"),
     "y_max_rad": Bound(0, 10, "rad", "bound of the cerebellar output y: [cerebellum] y_max",
                        lo_open=True),
     "e_max_s": Bound(0, INF, "s", "bound of the teaching signal: [cerebellum] e_max (inf or "
                      "omitted: the paper's linear rule)", lo_open=True),
+    "retention": Bound(0, 1, "", "retention a of a learning process per update (1: no "
+                       "forgetting): [cerebellum] retention / retention_slow", lo_open=True),
+    "t_ref_s": Bound(0, 10, "s", "reference stride period of the normalised error: "
+                     "[cerebellum] t_ref", lo_open=True),
+    "split_share": Bound(-2, 2, "", "share of the cerebellar output y added to the flexion "
+                         "duration / E1 onset: [cerebellum] split_flexion / split_e1"),
     # numerics
     "muscle_substeps": Bound(1, 64, "", "l_CE sub-steps per physics step: [sim] "
                              "muscle_substeps, bench --variant muscle_substeps=", integer=True),
@@ -145,6 +151,12 @@ PARAMS: dict[str, Bound] = {
     "cerebellum.alpha": BOUNDS["alpha_rad_per_s"],
     "cerebellum.y_max": BOUNDS["y_max_rad"],
     "cerebellum.e_max": BOUNDS["e_max_s"],
+    "cerebellum.retention": BOUNDS["retention"],
+    "cerebellum.retention_slow": BOUNDS["retention"],
+    "cerebellum.alpha_slow": BOUNDS["alpha_rad_per_s"],
+    "cerebellum.t_ref": BOUNDS["t_ref_s"],
+    "cerebellum.split_flexion": BOUNDS["split_share"],
+    "cerebellum.split_e1": BOUNDS["split_share"],
     "cerebellum.y0": Bound(-10, 10, "rad", "initial cerebellar output"),
     "cpg.omega": Bound(1e-3, 200, "rad/s", "CPG intrinsic frequency"),
     "cpg.k_phi": Bound(0, 200, "rad/s", "CPG phase coupling"),

@@ -142,19 +142,43 @@ class ProtocolSpec:
 
 @dataclasses.dataclass(frozen=True)
 class LearningSpec:
-  """The cerebellar learning rule (None = the controller file's value)."""
+  """The cerebellar learning rule (None = the controller file's value): a named ``rule`` of
+  ``models/learning_rules.toml`` (applied first), then the explicit fields
+  (``core/cerebellum.py`` and docs/learning.md say what each does)."""
   enabled: bool | None = None
-  alpha: float | None = None      # rad/s, learning rate alpha*
+  alpha: float | None = None      # rad/s, learning rate alpha* (b of the first process)
   y_max: float | None = None      # rad, bound on |y|
   signed_ds: bool | None = None   # signed DS (Appendix A)
   e_max: float | None = None      # s, saturation of the teaching signal; inf = linear rule
+  rule: str | None = None         # a rule of models/learning_rules.toml
+  retention: float | None = None  # a of the first process per update, (0, 1]
+  alpha_slow: float | None = None  # rad/s, b of the second (slow) process; 0 = one state
+  retention_slow: float | None = None  # a of the second process, (0, 1]
+  normalise: bool | None = None   # error as a fraction of the stride period
+  t_ref: float | None = None      # s, reference stride period of the normalised error
+  split_flexion: float | None = None  # share of y added to the flexion duration
+  split_e1: float | None = None   # share of y added to the E1 onset
+  once_per_stride: bool | None = None  # update only at the end of the fast leg's DS
 
   def __post_init__(self):
+    from mjx_mouse.config import learning as L
     _flag("learning.enabled", self.enabled, optional=True)
     _bound("alpha_rad_per_s", "learning.alpha", self.alpha)
     _bound("y_max_rad", "learning.y_max", self.y_max)
     _flag("learning.signed_ds", self.signed_ds, optional=True)
     _bound("e_max_s", "learning.e_max", self.e_max)
+    if self.rule is not None:
+      L.check_rule(self.rule, "learning.rule")
+    for key in L.SHAPE_KEYS:
+      if key != "e_max" and getattr(self, key) is not None:
+        L.check_key(key, getattr(self, key), "learning")
+
+  def leaves(self) -> dict:
+    """{CerebellumParams leaf: value} of the set fields (the rule excluded)."""
+    from mjx_mouse.config import learning as L
+    names = {"signed_ds": "signed", **{k: v[0] for k, v in L.SHAPE_KEYS.items()}}
+    return {names.get(f.name, f.name): getattr(self, f.name) for f in dataclasses.fields(self)
+            if f.name != "rule" and getattr(self, f.name) is not None}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -347,7 +371,7 @@ def resolve(spec: RunSpec) -> Resolved:
   """The one resolver: RunSpec -> (Hindlimb, SimConfig, Params).
 
   Order: the controller and muscle files, the controller's ``[sim]`` table with the spec's
-  ``sim`` overrides, the protocol, the learning rule, the reset switch, the seed's initial
+  ``sim`` overrides, the protocol, the learning rule (a named ``learning.rule``, then the explicit fields), the reset switch, the seed's initial
   phases, then ``fixed`` (dotted names), then the individual's parameter jitter
   (``individual_sd``); float64 with ``model.x64``. Raises ConfigError naming
   the field for anything the files or the overrides refuse.
@@ -374,19 +398,21 @@ def resolve(spec: RunSpec) -> Resolved:
   v = pr.base_speed_m_per_min * P.M_PER_MIN
   prot = (protocol.tied(v) if pr.ratio == 1.0 and pr.t_split_s == pr.t_post_s == 0.0 else
           protocol.split_belt(v, pr.ratio, pr.t_split_s, pr.t_post_s, pr.fast_index))
+  from mjx_mouse.config import learning as L
+  if spec.learning.rule is not None:
+    params = L.apply_rule(params, spec.learning.rule)
   cb = params.cerebellum
-  lr = spec.learning
-  for field, leaf, conv in (("enabled", "enabled", jnp.asarray), ("alpha", "alpha", jnp.float32),
-                            ("y_max", "y_max", jnp.float32), ("signed_ds", "signed", jnp.asarray),
-                            ("e_max", "e_max", jnp.float32)):
-    if getattr(lr, field) is not None:
-      cb = cb._replace(**{leaf: conv(getattr(lr, field))})
+  for leaf, v in spec.learning.leaves().items():
+    cb = cb._replace(**{leaf: jnp.asarray(v, jnp.asarray(getattr(cb, leaf)).dtype)})
   params = params._replace(protocol=prot, cerebellum=cb,
                            reset_enabled=jnp.asarray(spec.controller.reset_enabled))
   if spec.model.x64:  # before the values below, so that they are set in float64 (as a sweep's)
     params = P.cast(params, jnp.float64)
   params = P.replace(params, "phase0", seed_phase0(spec.seed))  # seed 0: [0, pi], as the files'
   for name, value in spec.fixed:
+    if name == "cerebellum.rule":  # a named rule (config/learning.py)
+      params = L.apply_rule(params, L.check_rule(value, "fixed.cerebellum.rule"))
+      continue
     try:
       params = P.replace(params, name, _plain(value))
     except (KeyError, ValueError) as e:

@@ -1,4 +1,4 @@
-"""Cerebellar-like module: online double-support estimate, error and learning rule.
+"""Cerebellar-like module: online double-support estimate, error and learning rules.
 
 Jensen et al. 2020 (shared/reference/cpg_cerebellum_gait.md §4):
 - inferior olive: each double-support (DS) period is timed from the debounced, back-dated
@@ -11,10 +11,26 @@ Jensen et al. 2020 (shared/reference/cpg_cerebellum_gait.md §4):
 - error e_t = DS_s - DS_f (slow minus fast), from the latest DS of each leg;
 - Purkinje output, at the end of every DS period: y_s <- y_s - alpha e_t, y_f <- y_f + alpha e_t
   (alpha = the paper's alpha*, rad/s), clipped to [-y_max, y_max]; y is added to the flexion
-  duration and to the E1 onset of that leg's CPG (``cpg.pulse_onsets_durations``);
-- optional saturation of the teaching signal (``e_max``, not in the paper): the update uses
-  e_max tanh(e_t / e_max), equal to e_t for |e_t| << e_max and bounded by e_max, as the
-  climbing-fibre signal of the inferior olive is bounded (docs/parameters.md).
+  duration and to the E1 onset of that leg's CPG (``cpg.pulse_onsets_durations``).
+
+The learning rules (docs/learning.md) are one graph with batchable parameters, so that every
+rule runs in the same compiled sweep; each neutral value gives the paper's rule back exactly:
+
+1. teaching signal: e = e_t, or with ``normalise`` e = e_t t_ref / T, the error as a fraction of
+   the stride T (the mean of both legs' latest stride periods; DS in % of the stride, as mouse
+   studies give it) expressed in seconds at the reference period ``t_ref``; then, with a finite
+   ``e_max`` (not in the paper), the bounded signal e_max tanh(e / e_max), equal to e for
+   |e| << e_max and bounded by e_max, as the climbing-fibre signal of the inferior olive is;
+2. state: y = y0 + x_1 + x_2 per leg, two processes x_k <- a_k x_k -/+ b_k e (slow leg -, fast
+   leg +): x_1 with b_1 = ``alpha``, a_1 = ``retention`` (1: no forgetting), x_2 with
+   b_2 = ``alpha_slow`` (0: one state), a_2 = ``retention_slow``. a_1 < 1 alone is the retention
+   rule y <- a y -/+ alpha e (forgetting toward y0); both is the two-rate model of Smith et al.
+   2006 (reference parameters in the reference file §8). Each x_k and y are clipped so that
+   |y| <= y_max;
+3. when: at the end of every DS period, or with ``once_per_stride`` only at the end of the fast
+   leg's DS (one update per stride);
+4. where: the flexion duration moves by ``split_flexion`` y and the E1 onset by ``split_e1`` y
+   (the paper: 1 and 1, keeping the F -> E1 spacing): :func:`pattern_shift`.
 """
 
 from __future__ import annotations
@@ -26,12 +42,20 @@ import jax.numpy as jnp
 
 
 class CerebellumParams(NamedTuple):
-  alpha: jax.Array    # () rad/s, learning rate alpha*
+  alpha: jax.Array    # () rad/s, learning rate alpha* (b_1 of the first process)
   enabled: jax.Array  # () bool, learning on/off (the DS estimate always runs)
   y_max: jax.Array    # () rad, bound on |y|
   signed: jax.Array   # () bool, signed DS (Appendix A; negative = both feet up) instead of 0
   e_max: jax.Array = float("inf")  # () s, saturation of the olivary error (inf = linear rule)
   y0: jax.Array | None = None  # (2,) rad, initial output (left, right); None = zeros
+  retention: jax.Array = 1.0        # () a_1 per update, in (0, 1] (1 = no forgetting)
+  alpha_slow: jax.Array = 0.0       # () rad/s, b_2 of the second (slow) process (0 = one state)
+  retention_slow: jax.Array = 1.0   # () a_2 per update, in (0, 1]
+  normalise: jax.Array = False      # () bool, error as a fraction of the stride period
+  t_ref: jax.Array = 1.0            # () s, reference stride period of the normalised error
+  split_flexion: jax.Array = 1.0    # () share of y added to the flexion (F) duration
+  split_e1: jax.Array = 1.0         # () share of y added to the E1 onset
+  once_per_stride: jax.Array = False  # () bool, update only at the end of the fast leg's DS
 
 
 class CerebellumState(NamedTuple):
@@ -41,16 +65,25 @@ class CerebellumState(NamedTuple):
   e_t: jax.Array           # () s, latest error
   y: jax.Array             # (2,) rad, per-leg output (left, right)
   n_updates: jax.Array     # () int32
+  x: jax.Array             # (2, 2) rad, processes (x_1, x_2) x leg; y = clip(y0 + x_1 + x_2)
+  td_prev: jax.Array       # (2,) s, each leg's latest touchdown (-inf before any)
+  period: jax.Array        # (2,) s, each leg's latest stride period (0 = none yet)
+
+
+def _y0(params: CerebellumParams, dtype) -> jax.Array:
+  if params.y0 is None:
+    return jnp.zeros(2, dtype)
+  return jnp.broadcast_to(jnp.asarray(params.y0, dtype), (2,))
 
 
 def init(params: CerebellumParams) -> CerebellumState:
   """Initial state; y starts at ``params.y0`` (e.g. tuned knobs), clipped to +/- y_max."""
   dtype = jnp.asarray(params.y_max).dtype  # float32, or float64 for an x64 run
-  y = jnp.zeros(2, dtype) if params.y0 is None else jnp.clip(
-      jnp.broadcast_to(jnp.asarray(params.y0, dtype), (2,)), -params.y_max, params.y_max)
+  y = jnp.clip(_y0(params, dtype), -params.y_max, params.y_max)
   return CerebellumState(ds=jnp.zeros(2, dtype), have_ds=jnp.zeros(2, bool),
                          pending=jnp.zeros(2, bool), e_t=jnp.zeros((), dtype), y=y,
-                         n_updates=jnp.int32(0))
+                         n_updates=jnp.int32(0), x=jnp.zeros((2, 2), dtype),
+                         td_prev=jnp.full(2, -jnp.inf, dtype), period=jnp.zeros(2, dtype))
 
 
 def double_support(liftoff: jax.Array, last_td: jax.Array, last_lo: jax.Array,
@@ -86,11 +119,47 @@ def teaching_signal(e_t: jax.Array, e_max: jax.Array) -> jax.Array:
   return jnp.where(finite, scale * jnp.tanh(e_t / scale), e_t)
 
 
+def stride_scale(params: CerebellumParams, period: jax.Array) -> jax.Array:
+  """t_ref / T with T the mean of the legs' known stride periods (2,) s (0 = not yet known);
+  1 without ``normalise`` or before any period is known."""
+  known = period > 0
+  n = jnp.sum(known)
+  t = jnp.sum(jnp.where(known, period, 0.0)) / jnp.maximum(n, 1)
+  use = jnp.asarray(params.normalise) & (n > 0)
+  return jnp.where(use, params.t_ref / jnp.where(use, t, 1.0), 1.0)
+
+
+def signal(params: CerebellumParams, e_t: jax.Array, period: jax.Array) -> jax.Array:
+  """The teaching signal e (s) of error e_t: normalised (``normalise``), then bounded (``e_max``)."""
+  return teaching_signal(e_t * stride_scale(params, period), params.e_max)
+
+
 def update(y: jax.Array, e_t: jax.Array, alpha: jax.Array, slow: jax.Array, fast: jax.Array,
            y_max: jax.Array, e_max: jax.Array = float("inf")) -> jax.Array:
-  """y_s <- y_s - alpha e, y_f <- y_f + alpha e, clipped to +/- y_max; e = teaching_signal(e_t)."""
+  """The paper's one-state rule: y_s <- y_s - alpha e, y_f <- y_f + alpha e, clipped to
+  +/- y_max; e = teaching_signal(e_t)."""
   sign = jnp.zeros(2).at[slow].set(-1.0).at[fast].set(1.0)
   return jnp.clip(y + sign * alpha * teaching_signal(e_t, e_max), -y_max, y_max)
+
+
+def update_states(params: CerebellumParams, x: jax.Array, e: jax.Array, slow: jax.Array,
+                  fast: jax.Array) -> tuple[jax.Array, jax.Array]:
+  """One update of the processes x (2, 2) [process, leg] with teaching signal e (s):
+  x_k <- a_k x_k + s b_k e (s = -1 slow leg, +1 fast leg), each clipped so that y0 + x_k stays
+  within +/- y_max; returns (x, y = clip(y0 + x_1 + x_2, +/- y_max))."""
+  y0 = _y0(params, x.dtype)
+  sign = jnp.zeros(2, x.dtype).at[slow].set(-1.0).at[fast].set(1.0)
+  lo, hi = -params.y_max - y0, params.y_max - y0
+  x1 = jnp.clip(params.retention * x[0] + sign * params.alpha * e, lo, hi)
+  x2 = jnp.clip(params.retention_slow * x[1] + sign * params.alpha_slow * e, lo, hi)
+  y = jnp.clip(y0 + x1 + x2, -params.y_max, params.y_max)
+  return jnp.stack([x1, x2]), y
+
+
+def pattern_shift(params: CerebellumParams, y: jax.Array) -> tuple[jax.Array, jax.Array]:
+  """(flexion-duration shift, E1-onset shift) (2,) rad each of output y: ``split_flexion`` y and
+  ``split_e1`` y (the paper: y and y)."""
+  return params.split_flexion * y, params.split_e1 * y
 
 
 def step(params: CerebellumParams, state: CerebellumState, liftoff: jax.Array,
@@ -99,7 +168,7 @@ def step(params: CerebellumParams, state: CerebellumState, liftoff: jax.Array,
   """Processes this step's confirmed liftoffs and touchdowns (2,) bool.
 
   Returns (state, ended (2,) bool: the legs whose DS value was completed at this step). Each
-  completed DS updates e_t and, if enabled, y.
+  completed DS updates e_t and, if enabled, y (with ``once_per_stride`` only the fast leg's).
   """
   ds_lo, pend = double_support(liftoff, last_td, last_lo, params.signed)
   closes = state.pending & touchdown[::-1]      # the other foot has landed
@@ -110,11 +179,17 @@ def step(params: CerebellumParams, state: CerebellumState, liftoff: jax.Array,
   pending = (state.pending & ~closes & ~liftoff) | pend
   have = state.have_ds | ended
   e_t = error(ds, slow, fast)
+  # stride periods from consecutive touchdowns of each leg (for the normalised error)
+  period = jnp.where(touchdown & jnp.isfinite(state.td_prev), last_td - state.td_prev,
+                     state.period)
+  td_prev = jnp.where(touchdown, last_td, state.td_prev)
   ready = jnp.any(ended) & have[0] & have[1]
-  learn = ready & params.enabled
-  y = jnp.where(learn, update(state.y, e_t, params.alpha, slow, fast, params.y_max,
-                                      params.e_max), state.y)
+  when = jnp.where(jnp.asarray(params.once_per_stride), ended[fast], True)
+  learn = ready & params.enabled & when
+  x_new, y_new = update_states(params, state.x, signal(params, e_t, period), slow, fast)
   new = CerebellumState(ds=ds, have_ds=have, pending=pending,
-                        e_t=jnp.where(ready, e_t, state.e_t), y=y,
-                        n_updates=state.n_updates + learn.astype(jnp.int32))
+                        e_t=jnp.where(ready, e_t, state.e_t),
+                        y=jnp.where(learn, y_new, state.y),
+                        n_updates=state.n_updates + learn.astype(jnp.int32),
+                        x=jnp.where(learn, x_new, state.x), td_prev=td_prev, period=period)
   return new, ended

@@ -73,8 +73,21 @@ def load_controller(path: str | Path, muscle_names: tuple[str, ...]
                                         y_max=_f32(cb.get("y_max", 1.0)),
                                         signed=jnp.asarray(bool(cb.get("signed_ds", True))),
                                         e_max=_f32(cb.get("e_max", float("inf"))),
-                                        y0=_f32(np.broadcast_to(cb.get("y0", 0.0), (2,))))
+                                        y0=_f32(np.broadcast_to(cb.get("y0", 0.0), (2,))),
+                                        **rule_leaves(cb))
   return params, cparams, raw.get("sim", {})
+
+
+# The learning-rule leaves of ``[cerebellum]`` beyond the paper's (cerebellum.py, docs/learning.md)
+# and their neutral values: absent keys give the paper's rule back exactly.
+RULE_NEUTRAL = {"retention": 1.0, "alpha_slow": 0.0, "retention_slow": 1.0, "normalise": False,
+                "t_ref": 1.0, "split_flexion": 1.0, "split_e1": 1.0, "once_per_stride": False}
+
+
+def rule_leaves(table: dict) -> dict:
+  """CerebellumParams leaves of the rule keys of a ``[cerebellum]`` table (neutral if absent)."""
+  return {k: (jnp.asarray(bool(table.get(k, v))) if isinstance(v, bool) else
+              _f32(table.get(k, v))) for k, v in RULE_NEUTRAL.items()}
 
 
 def load_knobs(path: str | Path) -> cpg.LegOffsets:
@@ -186,6 +199,12 @@ def controller_text(params, muscle_names, header: list[str], tuned: dict, sim) -
             f"signed_ds = {str(bool(cb.signed)).lower()}"]
   if math.isfinite(float(getattr(cb, "e_max", math.inf))):
     lines.append(f"e_max = {_fmt(cb.e_max)}")
+  for k, neutral in RULE_NEUTRAL.items():  # the rule keys that differ from the paper's rule
+    v = getattr(cb, k, neutral)
+    if isinstance(neutral, bool) and bool(v) != neutral:
+      lines.append(f"{k} = {str(bool(v)).lower()}")
+    elif not isinstance(neutral, bool) and float(v) != neutral:
+      lines.append(f"{k} = {_fmt(v)}")
   lines.append(f"y0 = {_fmt(cb.y0)}  # rad (left, right): the tuned knob.y as initial output")
   lines += ["", "[knobs]", "# per-leg pattern offsets, rad (left, right)"]
   lines += [f"{k} = {_fmt(getattr(params.knobs, k))}" for k in params.knobs._fields]

@@ -179,7 +179,11 @@ def step(hl: Hindlimb, cfg: SimConfig, params: Params, state: State) -> tuple[St
     rec = recorder.record_learning(rec, ended, cb.ds, cb.e_t, cb.y)
   cs = cpg.step(params.cpg, state.cpg, ang[:, 0], dt, params.reset_enabled,
                 interpolate=cfg.reset == "interpolated")
-  pulse = cpg.pulses(params.cpg, cs.phase, cb.y, cfg.smooth_pulses, params.knobs)
+  # the cerebellar output moves the F duration and the E1 onset (cerebellum.pattern_shift)
+  shift_f, shift_e1 = cerebellum.pattern_shift(params.cerebellum, cb.y)
+  offsets = cpg.LegOffsets(flexion_duration=params.knobs.flexion_duration + shift_f,
+                           e1_onset=params.knobs.e1_onset + shift_e1)
+  pulse = cpg.pulses(params.cpg, cs.phase, jnp.zeros_like(cb.y), cfg.smooth_pulses, offsets)
   stim = muscles.stimulation(params.muscle, cpg.motor_command(params.cpg, pulse))
   l_mtu = muscles.mtu_length(params.muscle, ang)
   ms, force = muscles.step(params.muscle, state.muscle, stim, l_mtu, dt, cfg.muscle_substeps)
