@@ -56,7 +56,7 @@ STRIDE_VARS = gait.STRIDE_FIELDS
 _TABLES = {"sweep": {"name": str, "output": str, "chunk_memory_mb": float},
            "protocol": PROTOCOL_SCHEMA, "fixed": None, "axes": None,
            "sim": {"timestep_s": float, "muscle_substeps": int, "scan_unroll": int,
-                   "x64": bool},
+                   "x64": bool, "max_strides": int, "segment_s": float, "stream_strides": int},
            "controller": {"file": str}, "individuals": {"sd": float}}
 _SIM_OPTIONAL = {f"sim.{k}" for k in _TABLES["sim"]}
 RULE = "cerebellum.rule"  # axis / [fixed] name of a named learning rule (config/learning.py)
@@ -376,7 +376,7 @@ def _run(cfg, resume, progress, stop_after, process, pl) -> Path:
   duration = cfg["raw"]["protocol"]["duration_s"]
   mesh = jax.sharding.Mesh(np.array(jax.local_devices()), ("batch",))
   shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
-  fn = jax.jit(jax.vmap(functools.partial(R.rollout, hl, sim)))
+  fn = R.runner(hl, sim, batched=True)  # [sim] segment_s > 0: strides streamed out (long runs)
   todo = [k for k in mine if not _chunk_path(out, k).exists()]
   n_mine = sum(len(grid[k * pl["chunk"]:(k + 1) * pl["chunk"]]) for k in mine)
   bar = tqdm(total=n_mine, initial=n_mine - sum(

@@ -192,7 +192,9 @@ class SimSpec:
   smooth_pulses: bool | None = None
   contact_threshold_m: float | None = None
   debounce_s: float | None = None
-  max_strides: int | None = None
+  max_strides: int | None = None       # per leg (while streaming: kept on the host)
+  segment_s: float | None = None       # s, stream the strides out every segment (0 = one scan)
+  stream_strides: int | None = None    # per-leg device ring while streaming
   reset: str | None = None             # "hard" | "interpolated"
   events: bool | None = None
   checkpoint: bool | None = None
@@ -207,6 +209,8 @@ class SimSpec:
     _number("sim.contact_threshold_m", self.contact_threshold_m, 0.0, 1e-2, optional=True)
     _number("sim.debounce_s", self.debounce_s, 0.0, 0.1, optional=True)
     _number("sim.max_strides", self.max_strides, 1, 100_000, integer=True, optional=True)
+    _number("sim.segment_s", self.segment_s, 0.0, 1000.0, optional=True)
+    _number("sim.stream_strides", self.stream_strides, 2, 100_000, integer=True, optional=True)
     if self.reset is not None:
       _choice("sim.reset", self.reset, ("hard", "interpolated"))
     _flag("sim.events", self.events, optional=True)

@@ -11,6 +11,12 @@ transition that persists, whatever ``n_debounce`` is, as long as every such run 
 than it and the stance and swing runs are longer. Memory is fixed by ``max_strides`` and does
 not grow with the number of steps; events past the buffer end are dropped and flagged.
 
+The buffers are a ring: stride k lives in slot k mod K. ``n_drained`` (2,) counts the strides
+a host has already copied out (``rollout.run`` streams them out between segments of the scan,
+:func:`release`); a stride is written only while it lies within K strides of the oldest one not
+drained, so without draining (``n_drained`` = 0) the slots are the strides 0..K-1 and later
+ones are dropped and flagged, as above.
+
 Per leg and stride k (k-th touchdown of that leg): touchdown time and toe x (own and other
 leg), the liftoff ending that stance (time, toe x), and, written at that liftoff by the
 rollout, the cerebellum's DS estimate, e_t and y.
@@ -46,6 +52,7 @@ class RecorderState(NamedTuple):
   e_t: jax.Array          # (2, K) s, error after liftoff k
   y: jax.Array            # (2, K) rad, this leg's y after liftoff k
   overflow: jax.Array     # () bool
+  n_drained: jax.Array    # (2,) int32 strides already copied out by a host (release)
 
 
 def init(max_strides: int, dtype=jnp.float32) -> RecorderState:
@@ -57,16 +64,33 @@ def init(max_strides: int, dtype=jnp.float32) -> RecorderState:
                        armed=jnp.zeros(2, bool), pending_t=jnp.zeros(2, dtype),
                        pending_x=jnp.zeros((2, 2), dtype), last_td=never, last_lo=never, n_td=z2, n_lo=z2, td_t=nan, td_x=nan,
                        td_x_other=nan, lo_t=nan, lo_x=nan, ds=nan, e_t=nan, y=nan,
-                       overflow=jnp.asarray(False))
+                       overflow=jnp.asarray(False), n_drained=z2)
 
 
-def _write(buf: jax.Array, idx: jax.Array, mask: jax.Array, value: jax.Array) -> jax.Array:
-  """buf[leg, idx[leg]] = value[leg] where mask[leg] (and idx in range)."""
+def _write(buf: jax.Array, idx: jax.Array, mask: jax.Array, value: jax.Array,
+           drained: jax.Array) -> jax.Array:
+  """buf[leg, idx[leg] mod K] = value[leg] where mask[leg] and stride idx lies within the K
+  strides from the oldest not yet drained (``drained`` (2,))."""
   k = buf.shape[1]
-  ok = mask & (idx < k)
-  cols = jnp.clip(idx, 0, k - 1)
+  ok = mask & (idx >= 0) & (idx - drained < k)
+  cols = jnp.mod(jnp.maximum(idx, 0), k)
   rows = jnp.arange(2)
   return buf.at[rows, cols].set(jnp.where(ok, value, buf[rows, cols]))
+
+
+BUFFERS = ("td_t", "td_x", "td_x_other", "lo_t", "lo_x", "ds", "e_t", "y")  # (2, K) per stride
+
+
+def release(state: RecorderState, n_new: jax.Array) -> RecorderState:
+  """Marks strides below ``n_new`` (2,) as drained (copied out by a host): their slots are
+  cleared (NaN) for the strides that will reuse them. Jittable and vmappable."""
+  k = state.td_t.shape[1]
+  slot = jnp.arange(k)
+  last = state.n_td[:, None] - 1                      # latest stride of each leg
+  j = slot[None, :] + k * jnp.floor_divide(last - slot[None, :], k)  # stride now in each slot
+  clear = (j >= state.n_drained[:, None]) & (j < n_new[:, None]) & (j >= 0)
+  bufs = {n: jnp.where(clear, jnp.nan, getattr(state, n)) for n in BUFFERS}
+  return state._replace(n_drained=jnp.maximum(state.n_drained, n_new), **bufs)
 
 
 def step(state: RecorderState, raw_contact: jax.Array, t: jax.Array, toe_x: jax.Array,
@@ -96,16 +120,17 @@ def step(state: RecorderState, raw_contact: jax.Array, t: jax.Array, toe_x: jax.
   s = state._replace(contact=contact, pending=pending, agree=agree, armed=armed,
                      pending_t=pending_t, pending_x=pending_x)
   # Touchdowns open stride n_td; liftoffs close the stance of the latest touchdown.
-  s = s._replace(td_t=_write(s.td_t, s.n_td, td, pending_t),
-                 td_x=_write(s.td_x, s.n_td, td, pending_x[:, 0]),
-                 td_x_other=_write(s.td_x_other, s.n_td, td, pending_x[:, 1]))
+  dr = s.n_drained
+  s = s._replace(td_t=_write(s.td_t, s.n_td, td, pending_t, dr),
+                 td_x=_write(s.td_x, s.n_td, td, pending_x[:, 0], dr),
+                 td_x_other=_write(s.td_x_other, s.n_td, td, pending_x[:, 1], dr))
   n_td = s.n_td + td.astype(jnp.int32)
   lo_idx = n_td - 1  # a liftoff before any touchdown is dropped (index -1)
   lo_ok = lo & (lo_idx >= 0)
-  s = s._replace(lo_t=_write(s.lo_t, lo_idx, lo_ok, pending_t),
-                 lo_x=_write(s.lo_x, lo_idx, lo_ok, pending_x[:, 0]))
+  s = s._replace(lo_t=_write(s.lo_t, lo_idx, lo_ok, pending_t, dr),
+                 lo_x=_write(s.lo_x, lo_idx, lo_ok, pending_x[:, 0], dr))
   k = s.td_t.shape[1]
-  overflow = s.overflow | jnp.any(td & (s.n_td >= k))
+  overflow = s.overflow | jnp.any(td & (s.n_td - dr >= k))
   s = s._replace(n_td=n_td, n_lo=s.n_lo + lo_ok.astype(jnp.int32), overflow=overflow,
                  last_td=jnp.where(td, pending_t, s.last_td),
                  last_lo=jnp.where(lo_ok, pending_t, s.last_lo))
@@ -118,6 +143,7 @@ def record_learning(state: RecorderState, ended: jax.Array, ds: jax.Array, e_t: 
   DS was completed at this step (``ended``: the leg has lifted off, so that stance is its
   latest)."""
   idx = state.n_td - 1
-  return state._replace(ds=_write(state.ds, idx, ended, ds),
-                        e_t=_write(state.e_t, idx, ended, jnp.broadcast_to(e_t, (2,))),
-                        y=_write(state.y, idx, ended, y))
+  dr = state.n_drained
+  return state._replace(ds=_write(state.ds, idx, ended, ds, dr),
+                        e_t=_write(state.e_t, idx, ended, jnp.broadcast_to(e_t, (2,)), dr),
+                        y=_write(state.y, idx, ended, y, dr))

@@ -30,6 +30,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from mjx_mouse.core import cerebellum, cpg, muscles, protocol, recorder
 from mjx_mouse.core.model import (Hindlimb, cast, clearance_offset, drive_belts, initial_data,
@@ -52,7 +53,9 @@ class SimConfig:
   smooth_pulses: bool = False
   contact_threshold: float = 1e-5  # m
   debounce_s: float = 0.01         # s a contact change must persist to count as an event
-  max_strides: int = 512           # per-leg stride buffer length
+  max_strides: int = 512           # per-leg stride buffer length (with segments: on the host)
+  segment_s: float = 0.0           # s, stream the strides out every segment (0 = one scan)
+  stream_strides: int = 256        # per-leg device ring of strides while streaming
   scan_unroll: int = 1             # lax.scan unroll factor (a speed knob; results unchanged)
   reset: str = "hard"              # "hard" | "interpolated" phase reset (cpg.step)
   events: bool = True              # event recorder + cerebellum; False: y held at y0
@@ -94,6 +97,10 @@ class SimConfig:
       raise ValueError(f"max_strides = {self.max_strides!r}: must be an integer >= 1")
     if not (isinstance(self.scan_unroll, int) and self.scan_unroll >= 1):
       raise ValueError(f"scan_unroll = {self.scan_unroll!r}: must be an integer >= 1")
+    if not (math.isfinite(self.segment_s) and self.segment_s >= 0):
+      raise ValueError(f"segment_s = {self.segment_s!r}: must be >= 0 s (0 = one scan)")
+    if not (isinstance(self.stream_strides, int) and self.stream_strides >= 2):
+      raise ValueError(f"stream_strides = {self.stream_strides!r}: must be an integer >= 2")
     if self.reset not in RESETS:
       raise ValueError(f"reset = {self.reset!r}: must be one of {list(RESETS)}")
     if not (math.isfinite(self.truncate_s) and self.truncate_s >= 0):
@@ -101,6 +108,11 @@ class SimConfig:
 
   def n_debounce(self, dt: float) -> int:
     return max(1, int(round(self.debounce_s / dt)))
+
+  def device_strides(self) -> int:
+    """Per-leg stride slots of the recorder on the device: ``stream_strides`` while streaming
+    (``segment_s`` > 0), else ``max_strides``."""
+    return self.stream_strides if self.segment_s > 0 else self.max_strides
 
 
 class State(NamedTuple):
@@ -145,7 +157,7 @@ def init(hl: Hindlimb, params: Params, cfg: SimConfig | None = None) -> State:
   return State(data=d, muscle=ms, cpg=cs, step=jnp.int32(0), finite=jnp.asarray(True),
                n_resets=jnp.zeros(2, jnp.int32), contact=jnp.zeros(2, bool),
                cerebellum=cerebellum.init(params.cerebellum),
-               recorder=recorder.init(cfg.max_strides if cfg.events else 1, d.qpos.dtype),
+               recorder=recorder.init(cfg.device_strides() if cfg.events else 1, d.qpos.dtype),
                force=jnp.zeros_like(ms.act))
 
 
@@ -265,3 +277,83 @@ def rollout(hl: Hindlimb, cfg: SimConfig, params: Params,
   if rest:
     state, _ = scan(one, state, None, length=rest)
   return state, trace
+
+
+# --- Long protocols: the scan in segments, the strides streamed out between them -----------
+
+def runner(hl: Hindlimb, cfg: SimConfig, batched: bool = False):
+  """``params -> (State, Trace | None)`` over ``cfg.duration``, jitted (vmapped over a leading
+  batch axis of ``params`` with ``batched``).
+
+  With ``cfg.segment_s`` = 0 it is ``jax.jit(partial(rollout, hl, cfg))`` (asynchronous). With
+  ``segment_s`` > 0 the scan runs in segments of that length (one compiled segment, plus one for
+  a shorter last segment): after each, the host copies the strides recorded since the last copy
+  out of the device's ring of ``cfg.stream_strides`` slots per leg and releases their slots
+  (``recorder.release``), so the device memory per simulation does not depend on the protocol's
+  length and up to ``cfg.max_strides`` strides per leg are kept on the host. The returned
+  state's recorder is then a NumPy ``RecorderState`` with buffers of ``max_strides`` (the
+  layout of an unsegmented run; ``overflow`` also when a leg made more strides than that), its
+  trace the segments' traces concatenated. The physics steps are the same as in one scan.
+  """
+  if cfg.segment_s <= 0:
+    fn = functools.partial(rollout, hl, cfg)
+    return jax.jit(jax.vmap(fn) if batched else fn)
+  dt = hl.timestep
+  n = cfg.n_steps(dt)
+  seg = max(1, int(round(cfg.segment_s / dt)))
+  if cfg.record_every > 0 and seg % cfg.record_every:
+    raise ValueError(f"segment_s = {cfg.segment_s!r}: must be a multiple of the record interval "
+                     f"({cfg.record_every} steps of {dt} s)")
+  sizes = [seg] * (n // seg) + ([n % seg] if n % seg else [])
+  vm = jax.vmap if batched else (lambda f: f)
+  init_fn = jax.jit(vm(lambda p: init(hl, p, cfg)))
+  seg_fns = {m: jax.jit(vm(functools.partial(rollout, hl, dataclasses.replace(
+      cfg, duration=m * dt)))) for m in set(sizes)}  # (params, state) -> m steps on
+  release = jax.jit(vm(recorder.release))
+
+  def run(params):
+    state = init_fn(params)
+    host = None
+    traces = []
+    for m in sizes:
+      state, trace = seg_fns[m](params, state)
+      rec = jax.device_get(state.recorder)
+      if host is None:
+        host = {b: np.full(rec.td_t.shape[:-1] + (cfg.max_strides,), np.nan, rec.td_t.dtype)
+                for b in recorder.BUFFERS}
+      n_new = _drain(rec, host)
+      state = state._replace(recorder=release(state.recorder, n_new))
+      if trace is not None:
+        traces.append(jax.device_get(trace))
+    rec = jax.device_get(state.recorder)
+    full = np.asarray(rec.n_td) > cfg.max_strides
+    out = rec._replace(**host, overflow=np.asarray(rec.overflow) | np.any(full, axis=-1))
+    trace = None
+    if traces:
+      axis = 1 if batched else 0
+      trace = jax.tree.map(lambda *xs: np.concatenate(xs, axis=axis), *traces)
+    return state._replace(recorder=out), trace
+
+  return run
+
+
+def _drain(rec, host: dict) -> np.ndarray:
+  """Copies the strides ``n_drained`` .. ``n_td - 1`` of the device ring ``rec`` (NumPy, leading
+  batch axes) into the host buffers (index = stride number, those past their length dropped);
+  returns the new ``n_drained``: every stride but the latest of each leg, which may still get
+  its liftoff and learning values (it is copied again next time)."""
+  k = rec.td_t.shape[-1]
+  cap = next(iter(host.values())).shape[-1]
+  lo = np.asarray(rec.n_drained).reshape(-1)
+  hi = np.asarray(rec.n_td).reshape(-1)
+  width = int(np.max(hi - lo, initial=0))
+  if width > 0:
+    j = lo[:, None] + np.arange(width)[None, :]
+    ok = (j < hi[:, None]) & (j < cap)
+    rows = np.broadcast_to(np.arange(lo.size)[:, None], j.shape)[ok]
+    j = j[ok]
+    for b in recorder.BUFFERS:
+      dst = host[b].reshape(-1, cap)
+      dst[rows, j] = np.asarray(getattr(rec, b)).reshape(-1, k)[rows, j % k]
+  n_new = np.maximum(np.asarray(rec.n_td) - 1, np.asarray(rec.n_drained))
+  return np.maximum(n_new, 0).astype(np.int32)

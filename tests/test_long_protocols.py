@@ -1,0 +1,160 @@
+"""Long protocols: the recorder's ring with strides streamed out between segments of the scan
+(``rollout.runner`` with ``segment_s`` > 0). Memory on the device does not depend on the
+protocol's length or on how many strides the host keeps; streamed results equal one scan value
+by value; short-protocol results equal main's (f4bfaf4) value by value."""
+
+import dataclasses
+import functools
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_mouse.config import spec as SP
+from mjx_mouse.core import recorder
+from mjx_mouse.core import rollout as R
+
+DATA = Path(__file__).parent / "data"
+FIELDS = recorder.BUFFERS + ("n_td", "n_lo", "overflow")
+
+
+def _spec(duration=4.0, rule=None, sim=None, **learning):
+  return SP.RunSpec(protocol=SP.ProtocolSpec(duration_s=duration, ratio=2.0, t_split_s=1.0,
+                                             t_post_s=duration - 1.0),
+                    learning=SP.LearningSpec(enabled=True, rule=rule, **learning), seed=3,
+                    sim=sim or SP.SimSpec(max_strides=32))
+
+
+def _nbytes(tree) -> int:
+  return int(sum(np.prod(x.shape) * x.dtype.itemsize for x in jax.tree.leaves(tree)))
+
+
+def test_short_protocols_equal_main_value_by_value():
+  """tests/data/main_f4bfaf4_short.npz: recorder buffers, final qpos and y of three 4-s runs
+  (bounded, linear alpha 1, off; 2.0x split, seed 3) computed on main at f4bfaf4
+  (tests/data/make_main_reference.py): every value is the same."""
+  ref = np.load(DATA / "main_f4bfaf4_short.npz")
+  for name, lr in (("bounded", {}), ("linear", dict(e_max=float("inf"), alpha=1.0)),
+                   ("off", dict(enabled=False))):
+    learning = dict(enabled=True) | lr
+    spec = SP.RunSpec(protocol=SP.ProtocolSpec(duration_s=4.0, ratio=2.0, t_split_s=1.0,
+                                               t_post_s=3.0),
+                      learning=SP.LearningSpec(**learning), seed=3, sim=SP.SimSpec(max_strides=32))
+    r = SP.resolve(spec)
+    s, _ = jax.jit(functools.partial(R.rollout, r.hindlimb, r.sim))(r.params)
+    for f in FIELDS:
+      np.testing.assert_array_equal(np.asarray(getattr(s.recorder, f)), ref[f"{name}.{f}"],
+                                    err_msg=f"{name}.{f}")
+    np.testing.assert_array_equal(np.asarray(s.data.qpos), ref[f"{name}.qpos"])
+    np.testing.assert_array_equal(np.asarray(s.cerebellum.y), ref[f"{name}.cb_y"])
+
+
+def test_streamed_run_equals_one_scan_value_by_value():
+  """Segments of 0.5 s and a device ring of 8 strides (fewer than the run's ~13 per leg, so
+  slots are reused) give the same strides, counts and final state as one scan; traces too."""
+  one = SP.resolve(_spec(sim=SP.SimSpec(max_strides=64, record_every_s=0.01)))
+  seg = SP.resolve(_spec(sim=SP.SimSpec(max_strides=64, record_every_s=0.01, segment_s=0.5,
+                                        stream_strides=8)))
+  a, ta = R.runner(one.hindlimb, one.sim)(one.params)
+  b, tb = R.runner(seg.hindlimb, seg.sim)(seg.params)
+  assert int(np.max(a.recorder.n_td)) > 8 and not bool(b.recorder.overflow)
+  assert b.recorder.td_t.shape == (2, 64)
+  for f in FIELDS:
+    np.testing.assert_array_equal(np.asarray(getattr(a.recorder, f)),
+                                  np.asarray(getattr(b.recorder, f)), err_msg=f)
+  np.testing.assert_array_equal(np.asarray(a.data.qpos), np.asarray(b.data.qpos))
+  np.testing.assert_array_equal(np.asarray(a.cerebellum.x), np.asarray(b.cerebellum.x))
+  for x, y in zip(jax.tree.leaves(ta), jax.tree.leaves(tb)):
+    np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_streamed_batch_equals_single_runs():
+  seg = SP.resolve(_spec(duration=3.0, sim=SP.SimSpec(max_strides=40, segment_s=0.75,
+                                                      stream_strides=6)))
+  from mjx_mouse.core import params as P
+  plist = [seg.params, P.replace(seg.params, "protocol.ratio", 1.5)]
+  batch, _ = R.runner(seg.hindlimb, seg.sim, batched=True)(P.stack(plist))
+  for c, p in enumerate(plist):
+    one, _ = R.runner(seg.hindlimb, seg.sim)(p)
+    np.testing.assert_array_equal(batch.recorder.n_td[c], one.recorder.n_td)
+    for f in ("td_t", "lo_t"):  # batched vs single: event times within one timestep
+      np.testing.assert_allclose(getattr(batch.recorder, f)[c], getattr(one.recorder, f),
+                                 atol=2.6e-4, err_msg=f)
+
+
+def test_device_memory_is_flat_in_protocol_length_and_host_capacity():
+  """While streaming, the device state holds a ring of ``stream_strides``: its size does not
+  change with the host's ``max_strides`` (512 or 8192) or the duration (3 s or 900 s), and the
+  compiled segments are the same (one length); without streaming the buffers are on the device
+  (the check can fail)."""
+  def device_bytes(max_strides, duration, segment_s):
+    r = SP.resolve(_spec(duration=duration, sim=SP.SimSpec(max_strides=max_strides,
+                                                           segment_s=segment_s)))
+    return _nbytes(jax.eval_shape(lambda p: R.init(r.hindlimb, p, r.sim), r.params)), r
+  b1, r1 = device_bytes(512, 3.0, 1.0)
+  b2, r2 = device_bytes(8192, 900.0, 1.0)
+  assert b1 == b2
+  n1, _ = device_bytes(512, 3.0, 0.0)
+  n2, _ = device_bytes(8192, 3.0, 0.0)
+  assert n2 > n1 > b1
+  # the one compiled segment: same length, same argument and temporary sizes
+  mem = []
+  for r in (r1, r2):
+    seg = dataclasses.replace(r.sim, duration=1.0)
+    state = R.init(r.hindlimb, r.params, r.sim)
+    c = jax.jit(functools.partial(R.rollout, r.hindlimb, seg)).lower(r.params, state).compile()
+    m = c.memory_analysis()
+    mem.append((m.argument_size_in_bytes, m.output_size_in_bytes, m.temp_size_in_bytes))
+  assert mem[0] == mem[1]
+
+
+def test_ring_holds_4500_strides_per_leg_through_a_small_device_buffer():
+  """4500 synthetic strides per leg (1 ms steps, 8-step cycle) through the recorder with a ring
+  of 64 slots, drained every 400 steps as ``rollout.runner`` does: every stride reaches the
+  host buffer of 5000 with its own touchdown and liftoff time, no overflow."""
+  cycle = np.array([[1, 1], [1, 0], [1, 0], [1, 1], [1, 1], [0, 1], [0, 1], [1, 1]], bool)
+  n_strides, seg = 4500, 400  # 50 strides per segment, within the ring of 64
+  contact = np.tile(cycle, (n_strides + 1, 1))
+  steps = len(contact)
+
+  @jax.jit
+  def segment(rec, start):
+    def body(r, i):
+      r, _, _ = recorder.step(r, jnp.asarray(contact_dev)[i], i.astype(jnp.float32) * 1e-3,
+                              jnp.zeros(2), 1)
+      return r, None
+    return jax.lax.scan(body, rec, start + jnp.arange(seg))[0]
+
+  contact_dev = jnp.asarray(np.concatenate([contact, np.zeros((seg, 2), bool)]))
+  rec = recorder.init(64)
+  host = {b: np.full((2, 5000), np.nan, np.float32) for b in recorder.BUFFERS}
+  release = jax.jit(recorder.release)
+  for start in range(0, steps, seg):
+    rec = segment(rec, jnp.int32(start))
+    n_new = R._drain(jax.device_get(rec), host)
+    rec = release(rec, jnp.asarray(n_new))
+  R._drain(jax.device_get(rec), host)
+  assert not bool(rec.overflow) and rec.td_t.shape == (2, 64)
+  n = np.asarray(rec.n_td)
+  assert np.all(n >= n_strides)
+  td = host["td_t"][:, :n_strides]
+  assert np.all(np.isfinite(td))
+  np.testing.assert_allclose(np.diff(td[:, 1:], axis=1), 8e-3, atol=2e-5)  # a stride per 8 steps
+  lo = host["lo_t"][:, :n_strides]
+  assert np.all(np.isfinite(lo)) and np.all(lo > td)
+  # the same ring without draining keeps only its first 64 strides and flags the rest
+  rec = segment(segment(recorder.init(64), jnp.int32(0)), jnp.int32(seg))  # 100 strides
+  assert bool(rec.overflow) and np.all(np.isfinite(np.asarray(rec.td_t)))
+
+
+def test_bad_stream_settings_are_refused():
+  from mjx_mouse.config.errors import ConfigError
+  with pytest.raises(ConfigError, match="sim.segment_s = -1.0: must be >= 0"):
+    SP.SimSpec(segment_s=-1.0)
+  with pytest.raises(ConfigError, match="sim.stream_strides = 1: must be >= 2"):
+    SP.SimSpec(stream_strides=1)
+  r = SP.resolve(_spec(sim=SP.SimSpec(segment_s=0.0105, record_every_s=0.01)))
+  with pytest.raises(ValueError, match="segment_s = 0.0105: must be a multiple of the record"):
+    R.runner(r.hindlimb, r.sim)
