@@ -34,7 +34,7 @@ from mjx_mouse.config import spec as SP  # noqa: E402
 from mjx_mouse.core import params as P, rollout as R  # noqa: E402
 
 
-def measure(trace, fast: int, t0: float, window_lo: float) -> dict:
+def measure(trace, fast: int, t0: float, window_lo: float, thr: float) -> dict:
   t = np.asarray(trace.time)
   keep = t >= t0
   out = {}
@@ -58,6 +58,11 @@ def measure(trace, fast: int, t0: float, window_lo: float) -> dict:
     wraps = wraps[t[wraps] >= t0]
     missed = np.setdiff1d(wraps, fired)                        # wrapped without a reset
     hip = np.asarray(trace.angles)[:, leg, 0]
+    # downward crossings of the hip threshold: the phase the leg had then (a crossing before
+    # the window opens cannot reset the phase: the reset is edge-triggered)
+    cross = np.flatnonzero((hip[:-1] >= thr) & (hip[1:] < thr)) + 1
+    cross = cross[t[cross] >= t0]
+    ph_cross = ph[cross - 1]
     out[limb] = {
         "stance_s": float(np.mean(stance)), "swing_s": float(np.mean(swing)),
         "stride_s": float(np.mean(stride)), "n_strides": int(len(stride)),
@@ -69,6 +74,9 @@ def measure(trace, fast: int, t0: float, window_lo: float) -> dict:
         "hip_at_touchdown_rad": float(np.mean(hip[td])),
         "hip_at_liftoff_rad": float(np.mean(hip[lo])),
         "duty": float(np.mean(stance[:-1] / stride)) if len(stride) else float("nan"),
+        "hip_crossings_per_stride": float(len(cross) / max(1, len(stride))),
+        "phase_at_hip_crossing_rad": float(np.mean(ph_cross)) if len(cross) else float("nan"),
+        "crossing_before_window": float(np.mean(ph_cross < window_lo)) if len(cross) else float("nan"),
     }
   return out
 
@@ -80,35 +88,42 @@ def main(argv=None) -> int:
                   help="RATIO=D pairs (D = y_fast - y_slow, rad)")
   ap.add_argument("--duration", type=float, default=9.0)
   ap.add_argument("--window", type=float, default=4.0)
-  ap.add_argument("--seed", type=int, default=1)
+  ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
   a = ap.parse_args(argv)
   pairs = [tuple(float(x) for x in s.split("=")) for s in a.d]
   spec = SP.RunSpec(protocol=SP.ProtocolSpec(duration_s=a.duration, ratio=2.0, t_split_s=1.0,
                                              t_post_s=a.duration),
-                    learning=SP.LearningSpec(enabled=False), seed=a.seed,
+                    learning=SP.LearningSpec(enabled=False),
                     sim=SP.SimSpec(record_every=2))
   r = SP.resolve(spec)
-  plist = [P.replace(P.replace(r.params, "protocol.ratio", q), "cerebellum.y0", [-d / 2, d / 2])
-           for q, d in pairs]
+  plist, seeds = [], []
+  for seed in a.seeds:
+    base = P.replace(r.params, "phase0", SP.seed_phase0(seed))
+    for q, d in pairs:
+      plist.append(P.replace(P.replace(base, "protocol.ratio", q), "cerebellum.y0", [-d / 2, d / 2]))
+      seeds.append(seed)
+  pairs = pairs * len(a.seeds)
   t0 = time.time()
   state, trace = R.runner(r.hindlimb, r.sim, batched=True)(P.stack(plist))
   jax.block_until_ready(state.data.qpos)
   wall = time.time() - t0
   lo = float(np.asarray(r.params.cpg.reset_window)[0])
+  thr = float(r.params.cpg.hip_threshold)
   rows = []
   for c, (q, d) in enumerate(pairs):
     one = jax.tree.map(lambda x: np.asarray(x)[c], trace)
-    rows.append({"ratio": q, "d_rad": d, **measure(one, 1, a.duration - a.window, lo)})
+    rows.append({"ratio": q, "d_rad": d, "seed": seeds[c],
+                 **measure(one, 1, a.duration - a.window, lo, thr)})
   from mjx_mouse import experiment as X, sweep as S
   res = {"rows": rows, "reset_window_rad": np.asarray(r.params.cpg.reset_window).tolist(),
-         "hip_threshold_rad": float(r.params.cpg.hip_threshold), "seed": a.seed,
+         "hip_threshold_rad": thr, "seeds": a.seeds,
          "duration_s": a.duration, "window_s": a.window, "commit": S._git_commit(),
          "machine": X.machine_info(wall_s=round(wall, 1)),
          "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
   a.out.parent.mkdir(parents=True, exist_ok=True)
   a.out.write_text(json.dumps(res, indent=1))
   for row in rows:
-    print(row["ratio"], row["d_rad"], {k: {kk: round(vv, 4) for kk, vv in v.items()}
+    print(row["ratio"], row["d_rad"], row["seed"], {k: {kk: round(vv, 4) for kk, vv in v.items()}
                                        for k, v in row.items() if isinstance(v, dict)})
   return 0
 
