@@ -23,6 +23,7 @@ import csv
 import json
 import math
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -106,11 +107,12 @@ def rule_tables(path: Path, commit: str | None) -> dict:
 
 
 def sensitivity_tables(path: Path, commit: str | None, alpha: float = 0.6,
-                       updates_per_stride: float = 2.0) -> dict:
+                       updates_per_stride: float = 2.0, e_max: float = 0.01) -> dict:
   """e_t(d) per ratio (mean over seeds), d* (linear interpolation of the first sign change of
   the mean), mean slope e_0 / d*, local slope g* (least squares over the points within 0.25 rad
   of d*), and the linear rule's predicted strides to adapt
-  N = ln(tol / e_0) / ln(1 - 2 alpha g*) / updates_per_stride (the reference file §7)."""
+  N = ln(tol / e_0) / ln(1 - 2 alpha g*) / updates_per_stride (the reference file §7); and the
+  bounded rule's ramp d* / (2 alpha e_max) / updates_per_stride (its tail near d* left out)."""
   ds = S.load(path)
   prov = provenance(ds, path, commit)
   y0 = np.array(json.loads(ds["cerebellum.y0"].attrs["values"]), float)
@@ -131,7 +133,8 @@ def sensitivity_tables(path: Path, commit: str | None, alpha: float = 0.6,
     dd, mm = d[pos], m[pos]
     cross = np.flatnonzero((mm[:-1] > 0) & (mm[1:] <= 0))
     row = {"ratio": q, "e0_s": e0, "d_star_rad": float("nan"), "g_mean_s_per_rad": float("nan"),
-           "g_local_s_per_rad": float("nan"), "n_linear_pred": float("nan")}
+           "g_local_s_per_rad": float("nan"), "n_linear_pred": float("nan"),
+           "n_bounded_ramp": float("nan")}
     if cross.size and e0 > TOL_S:  # (tied belts: no error to learn)
       k = cross[0]
       ds_ = float(dd[k] + mm[k] * (dd[k + 1] - dd[k]) / (mm[k] - mm[k + 1]))
@@ -140,10 +143,11 @@ def sensitivity_tables(path: Path, commit: str | None, alpha: float = 0.6,
       lam = 1 - 2 * alpha * g
       n = (math.log(TOL_S / e0) / math.log(abs(lam)) / updates_per_stride
            if 0 < abs(lam) < 1 else float("nan"))
-      row.update(d_star_rad=ds_, g_mean_s_per_rad=e0 / ds_, g_local_s_per_rad=g, n_linear_pred=n)
+      row.update(d_star_rad=ds_, g_mean_s_per_rad=e0 / ds_, g_local_s_per_rad=g, n_linear_pred=n,
+                 n_bounded_ramp=ds_ / (2 * alpha * e_max) / updates_per_stride)
     rows.append(row)
   return {"provenance": prov, "rows": rows, "curves": curves, "alpha": alpha,
-          "updates_per_stride": updates_per_stride}
+          "updates_per_stride": updates_per_stride, "e_max": e_max}
 
 
 def _write_csv(path: Path, rows: list[dict]) -> None:
@@ -163,14 +167,16 @@ def markdown(rules: dict | None, sens: dict | None) -> str:
             f"10 split strides, mean over seeds. d* = zero crossing; mean slope e_0 / d*; local slope "
             f"g* at d*; predicted strides to adapt of the linear rule (alpha {sens['alpha']:g} rad/s, "
             f"{sens['updates_per_stride']:g} updates per stride, tolerance {TOL_S * 1e3:g} ms): "
-            "ln(tol / e_0) / ln(1 - 2 alpha g*) / 2.", "",
-            "| ratio | e_0 (ms) | d* (rad) | e_0 / d* (ms/rad) | g* (ms/rad) | 2 alpha g* | predicted strides to adapt |",
-            "|---|---|---|---|---|---|---|"]
+            "ln(tol / e_0) / ln(1 - 2 alpha g*) / 2; of the bounded rule (e_max "
+            f"{sens['e_max'] * 1e3:g} ms), the ramp alone: d* / (2 alpha e_max) / 2.", "",
+            "| ratio | e_0 (ms) | d* (rad) | e_0 / d* (ms/rad) | g* (ms/rad) | 2 alpha g* | predicted strides to adapt, linear | ramp strides, bounded |",
+            "|---|---|---|---|---|---|---|---|"]
     for r in sens["rows"]:
       f = lambda v, s=1.0, p=3: "-" if not math.isfinite(v) else f"{v * s:.{p}g}"
       out.append(f"| {r['ratio']:g} | {f(r['e0_s'], 1e3)} | {f(r['d_star_rad'])} | "
                  f"{f(r['g_mean_s_per_rad'], 1e3)} | {f(r['g_local_s_per_rad'], 1e3)} | "
-                 f"{f(2 * sens['alpha'] * r['g_local_s_per_rad'])} | {f(r['n_linear_pred'])} |")
+                 f"{f(2 * sens['alpha'] * r['g_local_s_per_rad'])} | {f(r['n_linear_pred'])} | "
+                 f"{f(r['n_bounded_ramp'])} |")
     out.append("")
   if rules:
     out += ["### Strides to adapt per rule and ratio", "", _source(rules["provenance"]), "",
@@ -226,6 +232,7 @@ def main(argv=None) -> int:
   ap.add_argument("--sensitivity", type=Path)
   ap.add_argument("--out", type=Path, default=REPO / "docs" / "learning")
   ap.add_argument("--commit")
+  ap.add_argument("--doc", type=Path, help="also write this Markdown document (docs/learning.md)")
   a = ap.parse_args(argv)
   a.out.mkdir(parents=True, exist_ok=True)
   rules = rule_tables(a.rules, a.commit) if a.rules else None
@@ -241,7 +248,149 @@ def main(argv=None) -> int:
   (a.out / "tables_sources.json").write_text(json.dumps(meta, indent=1))
   (a.out / "tables.md").write_text(markdown(rules, sens) + "\n")
   print(f"wrote {a.out}/tables.md")
+  if a.doc:
+    a.doc.write_text(document(rules, sens, a.out))
+    print(f"wrote {a.doc}")
   return 0
+
+
+
+# --- docs/learning.md ------------------------------------------------------------------------
+
+def _rules_file_table() -> str:
+  from mjx_mouse.config import learning as L
+  lines = ["| rule | keys (the others neutral) |", "|---|---|"]
+  for name, keys in L.rules().items():
+    kv = ", ".join(f"`{k} = {str(v).lower() if isinstance(v, bool) else v}`"
+                   for k, v in keys.items()) or "(none: the paper's rule)"
+    lines.append(f"| `{name}` | {kv} |")
+  return "\n".join(lines)
+
+
+def _cell(rules: dict, rule: str, q: float, m: str = "strides_to_adapt", scale=1.0, unit=""):
+  r = {(x["rule"], x["ratio"]): x for x in rules["rows"]}[(rule, q)]
+  return _ci({"mean": r[f"{m}_mean"], "ci_low": r[f"{m}_ci_low"], "ci_high": r[f"{m}_ci_high"],
+              "n": r[f"{m}_n"]}, scale, unit)
+
+
+def _claim(rules: dict, rule: str, claim: str, ratio=None) -> dict | None:
+  for t in rules["claims"]:
+    if t["rule"] == rule and t["claim"] == claim and (ratio is None or (
+        not isinstance(t["ratio"], str) and abs(float(t["ratio"]) - ratio) < 1e-9)):
+      return t
+  return None
+
+
+def document(rules: dict | None, sens: dict | None, docs: Path) -> str:
+  """The whole of docs/learning.md, from the tables and the committed result files under
+  ``docs`` (fits.json, fit_check.json, claim4.json)."""
+  cmd = " ".join(["python sweeps/learning_tables.py"] + sys.argv[1:])
+  out = ["# Learning rules: the paper's rule, retention, two-rate learning, fitted to data", "",
+         "<!-- generated by sweeps/learning_tables.py from output files; do not edit by hand -->", "",
+         f"Generated by `{cmd}` on {time.strftime('%Y-%m-%d %H:%M %z')}. Every number below is "
+         "read from the output file named with its table (commit and machine there).", "",
+         "## The rules", "",
+         "One graph (`mjx_mouse/core/cerebellum.py`) with batchable parameters, so that every rule "
+         "runs in the same compiled batch (a sweep axis `cerebellum.rule`); each neutral value "
+         "gives the paper's rule back exactly (`tests/test_learning_rules.py`; short runs equal "
+         "main f4bfaf4 value by value, `tests/test_long_protocols.py`):", "",
+         "1. teaching signal e = e_t, or e_t t_ref / T with `normalise` (T the mean of both legs' "
+         "latest stride periods: DS as a fraction of the stride, in seconds at the reference "
+         "period t_ref), then e_max tanh(e / e_max) with a finite `e_max`;",
+         "2. y = y0 + x_1 + x_2 per leg, x_k <- a_k x_k -/+ b_k e (slow -, fast +): b_1 = `alpha`, "
+         "a_1 = `retention`, b_2 = `alpha_slow`, a_2 = `retention_slow` (retention: a_1 < 1; "
+         "two-rate: both processes);",
+         "3. at every DS end, or with `once_per_stride` only at the end of the fast leg's DS;",
+         "4. the flexion duration moves by `split_flexion` y, the E1 onset by `split_e1` y.", "",
+         "Named rules (`models/learning_rules.toml`; select with `rule = \"NAME\"` in "
+         "`[learning]` of a run spec / `[cerebellum]` of an experiment config, or "
+         "`\"cerebellum.rule\"` in a sweep's `[fixed]` / `[axes]`):", "", _rules_file_table(), ""]
+  if sens:
+    rows = [r for r in sens["rows"] if math.isfinite(r["d_star_rad"])]
+    lo, hi = rows[0], rows[-1]
+    out += ["## Why the linear rule's strides to adapt hardly grow with the ratio", "",
+            markdown(None, sens), "",
+            "Each update of the linear rule moves d = y_fast - y_slow by 2 alpha e(d). Near a "
+            "linear e(d) = g (d* - d) the error falls by the factor 1 - 2 alpha g per update, so "
+            "the strides to adapt are ln(tol / e_0) / ln(1 - 2 alpha g) / 2 (reference file §7): "
+            "they depend on the ratio only through the logarithm of the initial error and "
+            f"through g. From {lo['ratio']:g}x to {hi['ratio']:g}x the initial error e_0 grows "
+            f"from {lo['e0_s'] * 1e3:.3g} to {hi['e0_s'] * 1e3:.3g} ms (ln(e_0 / tol) from "
+            f"{math.log(lo['e0_s'] / TOL_S):.2f} to {math.log(hi['e0_s'] / TOL_S):.2f}), while "
+            f"the output the body needs, d*, grows from {lo['d_star_rad']:.3g} to "
+            f"{hi['d_star_rad']:.3g} rad, and the local slope g* stays within "
+            f"{min(r['g_local_s_per_rad'] for r in rows) * 1e3:.3g}-"
+            f"{max(r['g_local_s_per_rad'] for r in rows) * 1e3:.3g} ms/rad. The linear rule's "
+            "strides to adapt therefore change little with the ratio (predicted column), "
+            "whereas a rule whose update per DS end is bounded (e_max tanh) needs about "
+            "d* / (2 alpha e_max) updates while |e| >> e_max: its strides to adapt grow with "
+            "d*, i.e. nearly linearly with the ratio. The measured e(d) is not linear at the "
+            "high ratios (flat for small d at 2x, then steep near d*: the gait changes from "
+            "period-2 to 1:1 resets, see claim 4), which the prediction with g* ignores.", ""]
+  if rules:
+    out += ["## Strides to adapt per rule and ratio", "", markdown(rules, None), ""]
+  c4 = docs / "claim4.json"
+  if c4.is_file():
+    r = json.loads(c4.read_text())
+    out += ["## Claim 4 at 2.0x: the fast leg's stance", "",
+            f"Source: `{c4.relative_to(REPO)}` (`sweeps/claim4_resets.py`), commit "
+            f"`{r['commit'][:10]}`, {r['machine']['backend']} on {r['machine']['host']} "
+            f"({r['machine']['cpus']} CPUs), created {r['created']}. Learning off, y held at "
+            f"d = 0 and at d* (the adapted output), seeds {r['seeds']}, the last {r['window_s']:g} "
+            f"s of a {r['duration_s']:g} s run; reset window [{r['reset_window_rad'][0]:g}, "
+            f"{r['reset_window_rad'][1]:.4g}) rad, hip threshold {r['hip_threshold_rad']:.4g} rad.",
+            "", "| ratio | d (rad) | seed | leg | stance (ms) | swing (ms) | stride (ms) | resets / stride | "
+            "phase at reset (rad) | hip crossings before the window |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for row in r["rows"]:
+      for limb in ("slow", "fast"):
+        v = row[limb]
+        f = lambda x, s=1.0: "-" if not math.isfinite(x) else f"{x * s:.3g}"
+        out.append(f"| {row['ratio']:g} | {row['d_rad']:g} | {row['seed']} | {limb} | "
+                   f"{f(v['stance_s'], 1e3)} | {f(v['swing_s'], 1e3)} | {f(v['stride_s'], 1e3)} | "
+                   f"{f(v['resets_per_stride'])} | {f(v['phase_at_reset_rad'])} | "
+                   f"{f(v['crossing_before_window'])} |")
+    out.append("")
+  out += _fits_section(docs)
+  return "\n".join(out) + "\n"
+
+
+def _fits_section(docs: Path) -> list[str]:
+  fp, cp = docs / "fits.json", docs / "fit_check.json"
+  if not fp.is_file():
+    return []
+  f = json.loads(fp.read_text())
+  check = json.loads(cp.read_text()) if cp.is_file() else {}
+  s = f["sensitivity"]
+  out = ["## Fits to the human two-rate curve and to a mouse-like DS adaptation", "",
+         f"Source: `{fp.relative_to(REPO)}` (`sweeps/learning_fits.py fit`), created "
+         f"{f['created']}, plant e(d) from `{s['file']}` (commit `{s['commit']}`, device "
+         f"{s['device']}); targets `{f['targets_file']}`. Grid over the rule's parameters, then "
+         "least squares from the best grid point, on the surrogate loop (e = e(d) of the body "
+         "at the target's ratio during the split, at tied belts in the washout; one update per "
+         "stride). RMS error over the split and washout strides in units of the first split "
+         "error e_0.", "",
+         "| target | rule | ratio | grid points | RMS grid | RMS fitted | parameters | "
+         "RMS full simulation, mean [95 % CI] (seeds) |", "|---|---|---|---|---|---|---|---|"]
+  for key, x in f["fits"].items():
+    full = [v for k, v in check.items() if k.startswith(x["target"] + ".") and x["kind"] in k]
+    fr = _ci(full[0]["rms"]) if full else "not run"
+    pars = ", ".join(f"{k} = {v:.4g}" for k, v in x["params"].items())
+    out.append(f"| {x['target']} | {x['kind']} | {x['ratio']:g} | {x['grid_size']} | "
+               f"{x['grid_rms']:.4f} | {x['rms']:.4f} | {pars} | {fr} |")
+  out.append("")
+  if check:
+    out += ["Full simulations (`sweeps/learning_fits.py check`, `docs/learning/fit_check.json`, "
+            "per-seed curves in `docs/learning/fit_runs.npz`; figure: "
+            "`notebooks/04_learning_fits.ipynb`):", "",
+            "| run | file | commit | device | created | sweep wall (s) | status | strides (split, post) per seed | max strides |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for k, v in check.items():
+      p = v["provenance"]
+      out.append(f"| {k} | `{p['file']}` | `{p['commit']}` | {p['device']} | {p['created']} | "
+                 f"{p['wall_s']:.0f} | {p['status']} | {v['strides_split_post']} | "
+                 f"{v['max_strides']} |")
+    out.append("")
+  return out
 
 
 if __name__ == "__main__":
