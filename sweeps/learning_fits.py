@@ -65,7 +65,7 @@ def do_fit(curves_path: Path) -> dict:
 
 def _fast_e(ds, rule: str, seed) -> tuple[np.ndarray, np.ndarray]:
   """The fast leg's e_t per split and per post stride of one cell."""
-  c = ds.sel({"cerebellum.rule": rule, "seed": seed})
+  c = ds.sel({"cerebellum.rule": rule, "seed": seed}).isel({"protocol.ratio": 0})
   td, lo = (np.asarray(c[n].values, float)[1] for n in ("t_touchdown", "t_liftoff"))
   e = np.asarray(c["e_t"].values, float)[1]
   t_split = float(json.loads(ds.attrs["run_spec"])["protocol"]["t_split_s"])

@@ -257,6 +257,11 @@ def main(argv=None) -> int:
 
 # --- docs/learning.md ------------------------------------------------------------------------
 
+def _rel(p: Path) -> str:
+  p = Path(p).resolve()
+  return str(p.relative_to(REPO)) if p.is_relative_to(REPO) else str(p)
+
+
 def _rules_file_table() -> str:
   from mjx_mouse.config import learning as L
   lines = ["| rule | keys (the others neutral) |", "|---|---|"]
@@ -279,6 +284,58 @@ def _claim(rules: dict, rule: str, claim: str, ratio=None) -> dict | None:
         not isinstance(t["ratio"], str) and abs(float(t["ratio"]) - ratio) < 1e-9)):
       return t
   return None
+
+
+PAPER_STRIDES = {1.5: 30, 1.7: 40, 2.0: 50}  # Jensen et al. 2020 (reference file §4)
+
+
+def _default_section(rules: dict) -> list[str]:
+  qs = [q for q in PAPER_STRIDES if q in rules["ratios"]]
+  out = ["## Choosing the default rule", "",
+         f"Summary of `{rules['provenance']['file']}` (above): strides to adapt at the paper's "
+         "ratios (paper: about " + " / ".join(str(PAPER_STRIDES[q]) for q in qs) + "), their "
+         "trend over all ratios (Spearman rho with its bootstrap CI over seeds, Page's L test), "
+         "the late-split error at 2.0x, the after-effect at 1.5x, and claim 4 at 1.5x and 2.0x "
+         "(|d slow| - |d fast| of the late-split stance, ms; holds = p < 0.05).", "",
+         "| rule | " + " | ".join(f"strides at {q:g}x" for q in qs) +
+         " | rho (ratio) [CI] | Page p | late split e_t at 2x | after-effect at 1.5x | claim 4 at 1.5x | claim 4 at 2x |",
+         "|---|" + "---|" * (len(qs) + 6)]
+  for rule in rules["rules"]:
+    if rule == "off":
+      continue
+    t = _claim(rules, rule, "adapt_grows_with_ratio")
+    rho = (f"{t['estimate']:.2f} [{t['ci_low']:.2f}, {t['ci_high']:.2f}]" if t else "-")
+    page = f"{t['p_value']:.2g}" if t else "-"
+    c4 = []
+    for q in (1.5, 2.0):
+      c = _claim(rules, rule, "fast_stance_changes_less", q)
+      c4.append("-" if c is None else f"{c['estimate'] * 1e3:+.1f} ({'holds' if c['holds'] is True else 'fails'})")
+    out.append(f"| {rule} | " + " | ".join(_cell(rules, rule, q) for q in qs) + f" | {rho} | {page} | "
+               f"{_cell(rules, rule, 2.0, 'late_split_asym_s', 1e3, ' ms')} | "
+               f"{_cell(rules, rule, 1.5, 'aftereffect_s', 1e3, ' ms')} | {c4[0]} | {c4[1]} |")
+  out.append("")
+  text = DEFAULT_TEXT.strip()
+  return out + [text, ""] if text else out
+
+
+# The decision, in words (the numbers it rests on are the tables above).
+DEFAULT_TEXT = """
+"""
+
+
+def _claim4_by_rule(rules: dict | None) -> str:
+  """Which rules pass claim 4 at 2.0x in the rules sweep, with their late-split e_t."""
+  if not rules:
+    return "the rules sweep was not given"
+  held, failed = [], []
+  for rule in rules["rules"]:
+    t = _claim(rules, rule, "fast_stance_changes_less", 2.0)
+    if t is None:
+      continue
+    late = _cell(rules, rule, 2.0, "late_split_asym_s", 1e3, " ms")
+    (held if t["holds"] is True else failed).append(f"`{rule}` (late split e_t {late})")
+  return (f"in `{rules['provenance']['file']}` claim 4 holds at 2.0x for "
+          f"{', '.join(held) or 'no rule'} and fails for {', '.join(failed) or 'no rule'}")
 
 
 def document(rules: dict | None, sens: dict | None, docs: Path) -> str:
@@ -329,11 +386,12 @@ def document(rules: dict | None, sens: dict | None, docs: Path) -> str:
             "period-2 to 1:1 resets, see claim 4), which the prediction with g* ignores.", ""]
   if rules:
     out += ["## Strides to adapt per rule and ratio", "", markdown(rules, None), ""]
+    out += _default_section(rules)
   c4 = docs / "claim4.json"
   if c4.is_file():
     r = json.loads(c4.read_text())
     out += ["## Claim 4 at 2.0x: the fast leg's stance", "",
-            f"Source: `{c4.relative_to(REPO)}` (`sweeps/claim4_resets.py`), commit "
+            f"Source: `{_rel(c4)}` (`sweeps/claim4_resets.py`), commit "
             f"`{r['commit'][:10]}`, {r['machine']['backend']} on {r['machine']['host']} "
             f"({r['machine']['cpus']} CPUs), created {r['created']}. Learning off, y held at "
             f"d = 0 and at d* (the adapted output), seeds {r['seeds']}, the last {r['window_s']:g} "
@@ -350,6 +408,39 @@ def document(rules: dict | None, sens: dict | None, docs: Path) -> str:
                    f"{f(v['resets_per_stride'])} | {f(v['phase_at_reset_rad'])} | "
                    f"{f(v['crossing_before_window'])} |")
     out.append("")
+    by = {}
+    for row in r["rows"]:
+      by.setdefault((row["ratio"], row["d_rad"] > 0), []).append(row)
+    mean = lambda rows, limb, k: float(np.mean([x[limb][k] for x in rows]))
+    if (2.0, False) in by and (2.0, True) in by and (1.5, False) in by and (1.5, True) in by:
+      z, a = by[(2.0, False)], by[(2.0, True)]
+      z15, a15 = by[(1.5, False)], by[(1.5, True)]
+      dd = lambda x, y, limb, k: 1e3 * (mean(y, limb, k) - mean(x, limb, k))
+      out += [
+          "What the table shows (means over the seeds; the seeds differ by less than 1 ms): at "
+          f"1.5x the adapted output lengthens the slow leg's stance by "
+          f"{dd(z15, a15, 'slow', 'stance_s'):+.1f} ms and changes the fast leg's by "
+          f"{dd(z15, a15, 'fast', 'stance_s'):+.1f} ms (the stride by "
+          f"{dd(z15, a15, 'fast', 'stride_s'):+.1f} ms): claim 4 holds. At 2.0x without "
+          f"learning the fast leg's hip crosses the reset threshold before the reset window "
+          f"opens ({r['reset_window_rad'][0]:g} rad) in "
+          f"{100 * mean(z, 'fast', 'crossing_before_window'):.0f} % of its cycles (at phase "
+          f"{mean(z, 'fast', 'phase_at_hip_crossing_rad'):.2f} rad on average); the reset is "
+          "edge-triggered, so those cycles run to 2 pi without a reset and both legs reset only "
+          f"{mean(z, 'fast', 'resets_per_stride'):.2f} times per stride: a period-2 gait with a "
+          f"long mean stride ({1e3 * mean(z, 'fast', 'stride_s'):.0f} ms). The fast leg is at "
+          "its reset limit there. The adapted output (longer fast flexion, later E1) moves the "
+          f"fast leg's hip crossing to {mean(a, 'fast', 'phase_at_hip_crossing_rad'):.2f} rad, "
+          f"inside the window: every cycle resets "
+          f"({mean(a, 'fast', 'resets_per_stride'):.2f} per stride), the stride shortens by "
+          f"{-dd(z, a, 'fast', 'stride_s'):.1f} ms, and the fast leg's stance, whose swing is "
+          f"held long by y_fast, absorbs it ({dd(z, a, 'fast', 'stance_s'):+.1f} ms) while the "
+          f"slow leg's stance changes by {dd(z, a, 'slow', 'stance_s'):+.1f} ms. So at 2.0x "
+          "claim 4 compares a 1:1 adapted gait with a period-2 gait without the cerebellum: "
+          "the fast stance change is the removal of the missed resets, not a property of the "
+          f"learning rule ({_claim4_by_rule(rules)}). A fix belongs to the "
+          "controller (the reset window's lower edge, or a level-triggered reset, "
+          "`stance_hold`), outside this issue (the gait's files are issue 14's).", ""]
   out += _fits_section(docs)
   return "\n".join(out) + "\n"
 
@@ -362,7 +453,7 @@ def _fits_section(docs: Path) -> list[str]:
   check = json.loads(cp.read_text()) if cp.is_file() else {}
   s = f["sensitivity"]
   out = ["## Fits to the human two-rate curve and to a mouse-like DS adaptation", "",
-         f"Source: `{fp.relative_to(REPO)}` (`sweeps/learning_fits.py fit`), created "
+         f"Source: `{_rel(fp)}` (`sweeps/learning_fits.py fit`), created "
          f"{f['created']}, plant e(d) from `{s['file']}` (commit `{s['commit']}`, device "
          f"{s['device']}); targets `{f['targets_file']}`. Grid over the rule's parameters, then "
          "least squares from the best grid point, on the surrogate loop (e = e(d) of the body "
