@@ -314,13 +314,51 @@ def _default_section(rules: dict) -> list[str]:
                f"{_cell(rules, rule, 2.0, 'late_split_asym_s', 1e3, ' ms')} | "
                f"{_cell(rules, rule, 1.5, 'aftereffect_s', 1e3, ' ms')} | {c4[0]} | {c4[1]} |")
   out.append("")
-  text = DEFAULT_TEXT.strip()
-  return out + [text, ""] if text else out
+  return out + _default_text(rules)
 
 
-# The decision, in words (the numbers it rests on are the tables above).
-DEFAULT_TEXT = """
-"""
+def _mean(rules, rule, q, m="strides_to_adapt"):
+  r = {(x["rule"], x["ratio"]): x for x in rules["rows"]}[(rule, q)]
+  return r[f"{m}_mean"]
+
+
+def _default_text(rules: dict) -> list[str]:
+  """The decision in words, with the numbers it rests on (read from the rules sweep)."""
+  need = {"linear", "bounded"}
+  if not need <= set(rules["rules"]) or not {1.5, 2.0} <= set(rules["ratios"]):
+    return []
+  lin = [_mean(rules, "linear", q) for q in (1.5, 2.0)]
+  bnd = [_mean(rules, "bounded", q) for q in (1.5, 2.0)]
+  scaled = 30 * lin[1] / lin[0]
+  return [
+      "**Default: the bounded rule stays** (`e_max = 10 ms` in `models/controller.toml` and "
+      "`sweeps/paper.toml`, alpha 0.6 rad/s). Why, from the tables above:", "",
+      f"- It is the only rule whose strides to adapt have the paper's size at all three ratios "
+      f"({bnd[0]:.3g} at 1.5x and {bnd[1]:.3g} at 2.0x against about 30 and 50) and the most "
+      "regular trend with the ratio. The mechanism is measured: while |e_t| >> e_max each DS "
+      "end moves y by alpha e_max, so the strides are set by how far y must move (d*, which "
+      "grows nearly linearly with the ratio; the ramp column of the sensitivity table "
+      "predicts them before the tail near d*). It holds \"by construction\" only in this "
+      "sense: the strides measure the output the body needs, not the error.",
+      f"- The paper's linear rule does adapt in more strides at higher ratios here (Page's "
+      f"test above), but by {100 * (lin[1] / lin[0] - 1):.0f} % from 1.5x to 2.0x against the "
+      f"paper's 67 %, and {lin[0]:.3g} strides at 1.5x with alpha 0.6. Its strides are "
+      "ln(e_0 / tol) / ln(1 - 2 alpha g*) / 2: e_0 grows by a factor under 2 over the ratio "
+      "range and g* shows no trend (sensitivity table), so a smaller alpha slows every ratio "
+      "alike; with strides "
+      f"proportional to 1 / alpha (small 2 alpha g*), a linear rule slowed to 30 strides at "
+      f"1.5x would need about {scaled:.0f} at 2.0x (an estimate from the two measured means, "
+      "not a run).",
+      "- The variants within the paper's text do not change this: the normalised error and one "
+      "update per stride (at twice alpha: the same gain per stride) behave like the linear rule; moving "
+      "only the flexion duration does not finish adapting at 2.0x within the split; moving "
+      "only the E1 onset adapts in fewer strides at higher ratios (rho < 0) and leaves almost "
+      "no after-effect.",
+      "- Retention and the two-rate model give partial adaptation (late-split error above) by "
+      "design; they are the rules for fitting slower, animal-like curves (next sections), not "
+      "a replacement of the paper's fast adaptation.",
+      "- Claim 4 at 2.0x fails for every rule that adapts fully, the bounded one included; the "
+      "reason is in the gait without the cerebellum (next section), not in the rule.", ""]
 
 
 def _claim4_by_rule(rules: dict | None) -> str:
@@ -416,12 +454,18 @@ def document(rules: dict | None, sens: dict | None, docs: Path) -> str:
       z, a = by[(2.0, False)], by[(2.0, True)]
       z15, a15 = by[(1.5, False)], by[(1.5, True)]
       dd = lambda x, y, limb, k: 1e3 * (mean(y, limb, k) - mean(x, limb, k))
+      spread = max(1e3 * (max(x[limb][k] for x in rows) - min(x[limb][k] for x in rows))
+                   for rows in by.values() for limb in ("slow", "fast")
+                   for k in ("stance_s", "swing_s", "stride_s"))
+      c15 = abs(dd(z15, a15, 'slow', 'stance_s')) > abs(dd(z15, a15, 'fast', 'stance_s'))
       out += [
-          "What the table shows (means over the seeds; the seeds differ by less than 1 ms): at "
+          f"What the table shows (means over the seeds, which differ by at most {spread:.1f} ms "
+          "in any stance, swing or stride time): at "
           f"1.5x the adapted output lengthens the slow leg's stance by "
           f"{dd(z15, a15, 'slow', 'stance_s'):+.1f} ms and changes the fast leg's by "
           f"{dd(z15, a15, 'fast', 'stance_s'):+.1f} ms (the stride by "
-          f"{dd(z15, a15, 'fast', 'stride_s'):+.1f} ms): claim 4 holds. At 2.0x without "
+          f"{dd(z15, a15, 'fast', 'stride_s'):+.1f} ms): |d slow| {'>' if c15 else '<='} "
+          f"|d fast|, claim 4 {'holds' if c15 else 'fails'} there. At 2.0x without "
           f"learning the fast leg's hip crosses the reset threshold before the reset window "
           f"opens ({r['reset_window_rad'][0]:g} rad) in "
           f"{100 * mean(z, 'fast', 'crossing_before_window'):.0f} % of its cycles (at phase "
@@ -442,7 +486,50 @@ def document(rules: dict | None, sens: dict | None, docs: Path) -> str:
           "controller (the reset window's lower edge, or a level-triggered reset, "
           "`stance_hold`), outside this issue (the gait's files are issue 14's).", ""]
   out += _fits_section(docs)
+  out += _long_section(docs)
+  out += WHERE
   return "\n".join(out) + "\n"
+
+
+def _long_section(docs: Path) -> list[str]:
+  cp = docs / "fit_check.json"
+  if not cp.is_file():
+    return []
+  check = json.loads(cp.read_text())
+  long = {k: v for k, v in check.items() if k.startswith("mouse.")}
+  if not long:
+    return []
+  out = ["## Long protocols", "",
+         "The recorder's stride buffers are a ring; with `[sim] segment_s` > 0 the scan runs in "
+         "segments and the host copies the strides out between them (`rollout.runner`), so the "
+         "device holds `stream_strides` slots per leg whatever the protocol's length, and up to "
+         "`max_strides` per leg are kept on the host. Tests (`tests/test_long_protocols.py`): "
+         "a streamed run equals one scan value by value (ring reused several times); 4500 "
+         "strides per leg pass through a 64-slot ring; the device state and the compiled "
+         "segment's memory are the same for 512 or 8192 host strides and 3 s or 900 s; short "
+         "runs equal main (f4bfaf4) value by value.", "",
+         "The 10-minute split (`sweeps/learning_fit_mouse.toml`: 10 s tied, 600 s at 2.0x, 180 s "
+         "tied; segments of 20 s, a 256-stride ring, 4096 strides per leg on the host):", "",
+         "| rule | status of the cells | strides (split, post) per seed | host strides per leg |",
+         "|---|---|---|---|"]
+  for k, v in long.items():
+    out.append(f"| {k.split('.', 1)[1]} | {v['provenance']['status']} | "
+               f"{v['strides_split_post']} | {v['max_strides']} |")
+  out.append("")
+  return out
+
+
+WHERE = [
+    "## Where it ran", "",
+    "Everything above ran on the 2-core CPU machine (shared, so wall times are long). The GPU "
+    "version of the rules sweep, `sweeps/learning_rules.toml` (9 rules x 7 ratios x 6 seeds, "
+    "40 s protocol) with the dense sensitivity grid `sweeps/learning_sensitivity_gpu.toml`, is "
+    "one device call (`sweeps/gpu_learning.sh`); it did not run: the one call made (H100) lost "
+    "its machine before finishing, after about 350 s of device time, and no device time was "
+    "left for a second. The CPU variant `sweeps/learning_rules_short.toml` has the same rules "
+    "and ratios with 5 seeds and a 22 s split. A sweep's dataset records the commit at its "
+    "assembly (the end of the run); the simulation code (`mjx_mouse/`, `models/`) did not "
+    "change between the start and the end of any run here (`git diff` of those paths).", ""]
 
 
 def _fits_section(docs: Path) -> list[str]:
