@@ -528,8 +528,9 @@ WHERE = [
     "its machine before finishing, after about 350 s of device time, and no device time was "
     "left for a second. The CPU variant `sweeps/learning_rules_short.toml` has the same rules "
     "and ratios with 5 seeds and a 22 s split. A sweep's dataset records the commit at its "
-    "assembly (the end of the run); the simulation code (`mjx_mouse/`, `models/`) did not "
-    "change between the start and the end of any run here (`git diff` of those paths).", ""]
+    "assembly (the end of the run); between the start and the end of every run here "
+    "`mjx_mouse/` did not change and `models/` only gained the fitted rules' entries of "
+    "`learning_rules.toml` (`git diff` of those paths).", ""]
 
 
 def _fits_section(docs: Path) -> list[str]:
@@ -556,8 +557,43 @@ def _fits_section(docs: Path) -> list[str]:
     out.append(f"| {x['target']} | {x['kind']} | {x['ratio']:g} | {x['grid_size']} | "
                f"{x['grid_rms']:.4f} | {x['rms']:.4f} | {pars} | {fr} |")
   out.append("")
+  fits = f["fits"]
+  if {"human_two_rate", "human_retention", "mouse_two_rate", "mouse_retention"} <= set(fits):
+    w = lambda k, i=0: fits[k]["curve"][fits[k]["n_split"] + i]
+    wt = lambda k, i=0: fits[k]["target_curve"][fits[k]["n_split"] + i]
+    end = lambda k, c="curve": fits[k][c][fits[k]["n_split"] - 1]
+    out += [
+        f"Human curve: the two-rate rule fits it (RMS {fits['human_two_rate']['rms']:.3f} e_0 on "
+        f"the surrogate); a one-state rule with retention cannot give the fast-then-slow shape "
+        f"(RMS {fits['human_retention']['rms']:.3f}: it settles at "
+        f"{end('human_retention'):.2f} e_0 within tens of strides where the reference still falls "
+        f"to {end('human_retention', 'target_curve'):.2f}, and its washout error vanishes within "
+        "tens of strides). Both fitted rules overshoot the first washout error "
+        f"({w('human_two_rate'):.2f} and {w('human_retention'):.2f} against "
+        f"{wt('human_two_rate'):.2f}): the body's error is more sensitive to y on tied belts than "
+        "at 2.0x near d = 0 (sensitivity table: e(d) is flat for small d at 2x).", "",
+        f"Mouse-like curve: the one-state rule with retention comes close in the split "
+        f"(ends at {end('mouse_retention'):.2f} e_0, target {end('mouse_retention', 'target_curve'):.2f}) "
+        f"but not the partial after-effect: its first washout error is {w('mouse_retention'):.2f} "
+        f"e_0 against {wt('mouse_retention'):.2f}, for the same reason. The two-rate fit solves "
+        "this with a fast process that forgets within a stride or two "
+        f"(a_fast = {fits['mouse_two_rate']['params']['a_fast']:.2f}: a proportional term that "
+        f"adds to d only while the error lasts) and a slow one "
+        f"(a_slow = {fits['mouse_two_rate']['params']['a_slow']:.4f}): first washout error "
+        f"{w('mouse_two_rate'):.2f}, then {w('mouse_two_rate', 1):.2f} one stride later. The "
+        "full simulations follow the surrogate (figures), apart from a stride-to-stride zig-zag "
+        "early in the split of the one-state mouse fit at 2.0x, where y is still small and the "
+        "gait is period-2 (claim-4 section), and brief oscillations early in the split of the "
+        "two-rate human fit; the RMS errors of the full simulations are in the table.", ""]
+  for target in ("human", "mouse"):
+    png = docs / "learning_fits" / f"fit_{target}.png"
+    if png.is_file():
+      out += [f"![{target}: reference, surrogate fits and full simulations (mean, 95 % band over "
+              f"seeds)](learning/learning_fits/{png.name})", ""]
   if check:
-    out += ["Full simulations (`sweeps/learning_fits.py check`, `docs/learning/fit_check.json`, "
+    out += ["Figures: `notebooks/04_learning_fits.ipynb` run with "
+            "`MJX_MOUSE_NB_OUT=docs/learning` (it reads only the files named here).", "",
+            "Full simulations (`sweeps/learning_fits.py check`, `docs/learning/fit_check.json`, "
             "per-seed curves in `docs/learning/fit_runs.npz`; figure: "
             "`notebooks/04_learning_fits.ipynb`):", "",
             "| run | file | commit | device | created | sweep wall (s) | status | strides (split, post) per seed | max strides |",
