@@ -10,7 +10,6 @@ compiled.
 
 from __future__ import annotations
 
-import functools
 import itertools
 import json
 import math
