@@ -403,7 +403,7 @@ def document(rules: dict | None, sens: dict | None, docs: Path) -> str:
   if sens:
     rows = [r for r in sens["rows"] if math.isfinite(r["d_star_rad"])]
     lo, hi = rows[0], rows[-1]
-    out += ["## Why the linear rule's strides to adapt hardly grow with the ratio", "",
+    out += ["## How the strides to adapt depend on the ratio: the linear and the bounded rule", "",
             markdown(None, sens), "",
             "Each update of the linear rule moves d = y_fast - y_slow by 2 alpha e(d). Near a "
             "linear e(d) = g (d* - d) the error falls by the factor 1 - 2 alpha g per update, so "
@@ -421,7 +421,8 @@ def document(rules: dict | None, sens: dict | None, docs: Path) -> str:
             "d* / (2 alpha e_max) updates while |e| >> e_max: its strides to adapt grow with "
             "d*, i.e. nearly linearly with the ratio. The measured e(d) is not linear at the "
             "high ratios (flat for small d at 2x, then steep near d*: the gait changes from "
-            "period-2 to 1:1 resets, see claim 4), which the prediction with g* ignores.", ""]
+            "period-2 to 1:1 resets, see claim 4), which the prediction with g* ignores; the "
+            "measured strides per rule follow in the next section.", ""]
   if rules:
     out += ["## Strides to adapt per rule and ratio", "", markdown(rules, None), ""]
     out += _default_section(rules)
