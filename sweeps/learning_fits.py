@@ -30,6 +30,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "sweeps"))
 
 from mjx_mouse.analysis import gait, learning_fit as F, stats  # noqa: E402
 
@@ -82,7 +83,8 @@ def do_check(paths: dict, commit: str | None) -> dict:
   for name, path in paths.items():
     if path is None:
       continue
-    ds = S.load(path)
+    from learning_tables import load
+    ds = load(path)
     c = ds.attrs.get("git_commit", "unknown")
     prov = {"file": str(path), "commit": (commit if c in ("", "unknown") and commit else c)[:10],
             "device": ds.attrs.get("device"), "created": ds.attrs.get("created"),
