@@ -277,6 +277,56 @@ fast_side = "right"
       np.testing.assert_array_equal(np.asarray(P.get(got, name)), np.asarray(P.get(want, name)))
   # the rule's alpha overrides [fixed] (the axis comes after it)
   assert float(S.cell_params(cfg, base, (0, 0)).cerebellum.alpha) == pytest.approx(1.2)
-  ds = S.load(S.run(cfg, progress=False))
+  path = S.run(cfg, progress=False)
+  ds = S.load(path)
   assert list(ds["cerebellum.rule"].values) == ["per_stride", "two_rate"]
-  assert ds["status"].shape == (2, 1)
+  assert ds["status"].shape == (2, 1) and np.all(ds["status"].values == 0)
+  # the Zarr store holds the names per cell (Zarr's string type), read back by xarray
+  assert list(S.open_store(path)["cerebellum.rule"].values) == ["per_stride", "two_rate"]
+
+
+def test_chunk_params_with_rule_and_list_axes_equal_the_stacked_cell_params(tmp_path):
+  """The engine's array-built params (sweep.chunk_params) with a rule axis between two other
+  axes and a list-valued axis equal the per-cell ones leaf by leaf; the coordinates label the
+  rule by name and the list-valued axis by index (its values in the attributes)."""
+  import json
+  from mjx_mouse import sweep as S
+  p = tmp_path / "c.toml"
+  p.write_text(f"""
+[sweep]
+name = "c"
+output = "{tmp_path / 'out'}"
+[protocol]
+base_speed_m_per_min = 6.0
+t_split_s = 0.5
+t_post_s = 1.5
+duration_s = 1.5
+fast_side = "right"
+[fixed]
+"cerebellum.enabled" = true
+[axes]
+"cerebellum.alpha" = {{ list = [0.3, 0.9] }}
+"cerebellum.rule" = {{ list = ["off", "per_stride", "two_rate", "bounded"] }}
+"cerebellum.y0" = {{ list = [[-0.05, 0.05], 0.0] }}
+"cerebellum.retention" = {{ list = [1.0, 0.95] }}
+""")
+  cfg = S.load_config(p)
+  base = S.base_params(cfg)
+  grid = S.cells(cfg)
+  want = P.stack([S.cell_params(cfg, base, i) for i in grid[3:29]] + [S.cell_params(cfg, base, grid[28])] * 2)
+  got = S.chunk_params(cfg, base, 3, 29, size=28)
+  for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(want), jax.tree.leaves(got)):
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.dtype == b.dtype and a.shape == b.shape, path
+    np.testing.assert_array_equal(a, b, err_msg=str(path))
+  # a rule that sets alpha (per_stride, two_rate) overrides the alpha axis before it
+  ax = cfg["axes"]
+  want_alpha = [L.rules()[ax["cerebellum.rule"][i[1]]].get("alpha", ax["cerebellum.alpha"][i[0]])
+                for i in grid[3:29]]
+  np.testing.assert_array_equal(np.asarray(got.cerebellum.alpha)[:26], np.float32(want_alpha))
+  assert len(set(want_alpha)) == 4
+  coords = S._cell_coords(cfg)
+  assert coords["cerebellum.rule"][:8].tolist() == ["off"] * 4 + ["per_stride"] * 4
+  assert coords["cerebellum.y0"][:4].tolist() == [0.0, 0.0, 1.0, 1.0]
+  c, attrs = S.axis_coord("cerebellum.y0", cfg["axes"]["cerebellum.y0"])
+  assert c.tolist() == [0.0, 1.0] and json.loads(attrs["values"]) == [[-0.05, 0.05], 0.0]

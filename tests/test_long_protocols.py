@@ -158,3 +158,49 @@ def test_bad_stream_settings_are_refused():
   r = SP.resolve(_spec(sim=SP.SimSpec(segment_s=0.0105, record_every_s=0.01)))
   with pytest.raises(ValueError, match="segment_s = 0.0105: must be a multiple of the record"):
     R.runner(r.hindlimb, r.sim)
+
+
+SWEEP = """
+[sweep]
+name = "{name}"
+output = "{out}"
+[protocol]
+base_speed_m_per_min = 6.0
+t_split_s = 1.0
+t_post_s = 2.0
+duration_s = 3.0
+fast_side = "right"
+[sim]
+max_strides = 32
+{sim}
+[fixed]
+"cerebellum.enabled" = true
+[axes]
+"cerebellum.y0" = {{ list = [[-0.02, 0.02], 0.0] }}
+"protocol.ratio" = {{ list = [2.0] }}
+"""
+
+
+def test_streamed_sweep_equals_the_sweep_in_one_piece(tmp_path):
+  """The sweep engine with ``[sim] segment_s`` (segments of 0.5 s, a device ring of 6 strides
+  per leg, fewer than a cell's ~9) stores the same dataset as its 4000-step segments without
+  streaming, value by value; a list-valued axis is labelled by the value's index."""
+  import json
+  from mjx_mouse import sweep as S
+  ds = {}
+  for name, sim in (("whole", ""), ("streamed", "segment_s = 0.5\nstream_strides = 6")):
+    p = tmp_path / f"{name}.toml"
+    p.write_text(SWEEP.format(name=name, out=tmp_path / name, sim=sim))
+    cfg = S.load_config(p)
+    log = []
+    ds[name] = S.load(S.run(cfg, progress=False, log=log.append))
+    if sim:
+      assert any("strides streamed out after each (device ring 6 per leg)" in s for s in log), log
+  a, b = ds["whole"], ds["streamed"]
+  assert np.all(a["status"].values == 0)
+  assert int(np.isfinite(a["t_touchdown"].values).sum(axis=-1).max()) > 6  # the ring was reused
+  assert set(a.data_vars) == set(b.data_vars)
+  for v in a.data_vars:
+    np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
+  assert a["cerebellum.y0"].values.tolist() == [0.0, 1.0]
+  assert json.loads(b["cerebellum.y0"].attrs["values"]) == [[-0.02, 0.02], 0.0]

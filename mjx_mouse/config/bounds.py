@@ -113,6 +113,8 @@ BOUNDS: dict[str, Bound] = {
                                "ls_iterations=", integer=True),
     "chunk_memory_mb": Bound(0, INF, "MiB", "memory budget per sweep chunk: [sweep] "
                              "chunk_memory_mb", lo_open=True, hi_open=True),
+    "max_chunk_cells": Bound(1, 2**24, "", "largest sweep chunk in cells: [sweep] "
+                             "max_chunk_cells", integer=True),
     "batch": Bound(1, 2**24, "", "worlds per batch: bench --batches / --cpu-batch / "
                    "--variant-batch", integer=True),
     "repeats": Bound(1, 1000, "", "timed runs: bench --repeats", integer=True),
@@ -136,6 +138,15 @@ BOUNDS: dict[str, Bound] = {
     "learning_rate": Bound(0, INF, "", "[tune] learning_rate", lo_open=True, hi_open=True),
     "clip_norm": Bound(0, INF, "", "global gradient-norm clip: [tune] clip_norm",
                        lo_open=True, hi_open=True),
+    "population": Bound(4, 4096, "", "CMA-ES points per generation and start: [tune] "
+                        "population", integer=True),
+    "es_sigma": Bound(0, 10, "", "CMA-ES initial step size in z: [tune] sigma", lo_open=True),
+    "smooth_samples": Bound(2, 1024, "", "perturbed points per smoothed gradient (antithetic "
+                            "pairs): [tune] smooth_samples", integer=True, even=True),
+    "smooth_sigma": Bound(0, 10, "", "SD of the smoothing perturbation in z: [tune] "
+                          "smooth_sigma", lo_open=True),
+    "es_generations": Bound(1, 10**5, "", "CMA-ES generations before the gradient polish of "
+                            "tune.method = 'hybrid': [tune] es_generations", integer=True),
     "temperature_m": Bound(0, INF, "m", "soft contact / toe-order temperatures: tune [sim] "
                            "contact_temperature_m / order_temperature_m", lo_open=True,
                            hi_open=True),

@@ -34,7 +34,8 @@ import numpy as np
 
 from mjx_mouse.core import cerebellum, cpg, muscles, protocol, recorder
 from mjx_mouse.core.model import (Hindlimb, cast, clearance_offset, drive_belts, initial_data,
-                                  joint_angles, mjx, toe_contact, toe_position)
+                                  joint_angles, mjx, physics_ok, select_data, toe_contact,
+                                  toe_position)
 from mjx_mouse.core.params import Params
 
 RESETS = ("hard", "interpolated")
@@ -204,13 +205,14 @@ def step(hl: Hindlimb, cfg: SimConfig, params: Params, state: State) -> tuple[St
       tau.reshape(-1).astype(d.qfrc_applied.dtype))
   d = drive_belts(hl, d.replace(qfrc_applied=qfrc), belt_speed(params, t).astype(d.qvel.dtype))
   d = mjx.step(hl.mjx_model, d)
-  ok = _all_finite((d.qpos, d.qvel, ms))
+  ok = _all_finite((d.qpos, d.qvel, ms)) & physics_ok(hl, d)
   # A diverged world is frozen at its last finite state and flagged; it never spreads NaN.
   # The recorder is left out of the select: it only ever sees finite (pre-step) data, and
   # selecting its stride buffers every step would copy them every step.
   keep = lambda a, b: jax.tree.map(lambda x, y: jnp.where(ok, x, y), a, b)
-  d, ms, cs, cb, force = keep((d, ms, cs, cb, force),
-                              (state.data, state.muscle, state.cpg, state.cerebellum, state.force))
+  d = select_data(ok, d, state.data)  # Warp's data is not selected leaf by leaf
+  ms, cs, cb, force = keep((ms, cs, cb, force),
+                           (state.muscle, state.cpg, state.cerebellum, state.force))
   new = State(data=d, muscle=ms, cpg=cs, step=state.step + 1, finite=state.finite & ok,
               n_resets=state.n_resets + jnp.where(ok, cs.reset, False).astype(jnp.int32),
               contact=jnp.where(ok, contact, state.contact), cerebellum=cb, recorder=rec,
@@ -313,28 +315,45 @@ def runner(hl: Hindlimb, cfg: SimConfig, batched: bool = False):
 
   def run(params):
     state = init_fn(params)
-    host = None
+    sink = StrideSink(cfg.max_strides)
     traces = []
     for m in sizes:
       state, trace = seg_fns[m](params, state)
-      rec = jax.device_get(state.recorder)
-      if host is None:
-        host = {b: np.full(rec.td_t.shape[:-1] + (cfg.max_strides,), np.nan, rec.td_t.dtype)
-                for b in recorder.BUFFERS}
-      n_new = _drain(rec, host)
+      n_new = sink.drain(jax.device_get(state.recorder))
       state = state._replace(recorder=release(state.recorder, n_new))
       if trace is not None:
         traces.append(jax.device_get(trace))
-    rec = jax.device_get(state.recorder)
-    full = np.asarray(rec.n_td) > cfg.max_strides
-    out = rec._replace(**host, overflow=np.asarray(rec.overflow) | np.any(full, axis=-1))
     trace = None
     if traces:
       axis = 1 if batched else 0
       trace = jax.tree.map(lambda *xs: np.concatenate(xs, axis=axis), *traces)
-    return state._replace(recorder=out), trace
+    return state._replace(recorder=sink.recorder(jax.device_get(state.recorder))), trace
 
   return run
+
+
+class StrideSink:
+  """The host side of streaming (``runner``, and the sweep engine's segments): buffers of
+  ``max_strides`` per leg, filled from the device ring after each segment (:meth:`drain`,
+  whose result the caller passes to ``recorder.release``)."""
+
+  def __init__(self, max_strides: int):
+    self.max_strides = max_strides
+    self.host = None
+
+  def drain(self, rec) -> np.ndarray:
+    """Copies the new strides of ``rec`` (a NumPy ``RecorderState``, leading batch axes) out;
+    returns the new ``n_drained``."""
+    if self.host is None:
+      self.host = {b: np.full(rec.td_t.shape[:-1] + (self.max_strides,), np.nan, rec.td_t.dtype)
+                   for b in recorder.BUFFERS}
+    return _drain(rec, self.host)
+
+  def recorder(self, rec):
+    """``rec`` (NumPy, after the last drain) with the host buffers: the layout of an
+    unsegmented run; ``overflow`` also where a leg made more strides than ``max_strides``."""
+    full = np.asarray(rec.n_td) > self.max_strides
+    return rec._replace(**self.host, overflow=np.asarray(rec.overflow) | np.any(full, axis=-1))
 
 
 def _drain(rec, host: dict) -> np.ndarray:
