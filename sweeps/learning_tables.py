@@ -198,31 +198,15 @@ def markdown(rules: dict | None, sens: dict | None) -> str:
     out += ["### Strides to adapt per rule and ratio", "", _source(rules["provenance"]), "",
             f"Mean [95 % bootstrap CI over seeds] (n seeds where defined) of {len(rules['seeds'])} "
             f"seeds; strides to adapt: split strides until |e_t| <= {TOL_S * 1e3:g} ms for "
-            f"{gait.ADAPT_RUN} strides (n/a: never).", "",
-            "| rule | " + " | ".join(f"{q:g}x" for q in rules["ratios"]) + " |",
-            "|---|" + "---|" * len(rules["ratios"])]
+            f"{gait.ADAPT_RUN} strides (n/a: never).", ""]
     by = {(r["rule"], r["ratio"]): r for r in rules["rows"]}
-    for m, label, scale, unit in METRICS:
-      if m != "strides_to_adapt":
-        continue
+    for i, (m, label, scale, unit) in enumerate(METRICS):  # strides to adapt first, untitled
+      out += ([] if i == 0 else [f"{label} per rule and ratio:", ""]) + [
+          "| rule | " + " | ".join(f"{q:g}x" for q in rules["ratios"]) + " |",
+          "|---|" + "---|" * len(rules["ratios"])]
       for rule in rules["rules"]:
-        cells = []
-        for q in rules["ratios"]:
-          r = by[(rule, q)]
-          cells.append(_ci({"mean": r[f"{m}_mean"], "ci_low": r[f"{m}_ci_low"],
-                            "ci_high": r[f"{m}_ci_high"], "n": r[f"{m}_n"]}, scale, unit))
-        out.append(f"| {rule} | " + " | ".join(cells) + " |")
-    out.append("")
-    for m, label, scale, unit in METRICS[1:]:
-      out += [f"{label} per rule and ratio:", "",
-              "| rule | " + " | ".join(f"{q:g}x" for q in rules["ratios"]) + " |",
-              "|---|" + "---|" * len(rules["ratios"])]
-      for rule in rules["rules"]:
-        cells = []
-        for q in rules["ratios"]:
-          r = by[(rule, q)]
-          cells.append(_ci({"mean": r[f"{m}_mean"], "ci_low": r[f"{m}_ci_low"],
-                            "ci_high": r[f"{m}_ci_high"], "n": r[f"{m}_n"]}, scale, unit))
+        cells = [_ci({k: by[(rule, q)][f"{m}_{k}"] for k in ("mean", "ci_low", "ci_high", "n")},
+                     scale, unit) for q in rules["ratios"]]
         out.append(f"| {rule} | " + " | ".join(cells) + " |")
       out.append("")
     if rules["claims"]:

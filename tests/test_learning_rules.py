@@ -243,29 +243,25 @@ def test_sweep_and_experiment_configs_check_rules(tmp_path):
   assert "cerebellum.e_max" in dict(fixed)  # paper.toml sets e_max explicitly
 
 
+def _short_sweep(tmp_path, name, fixed, axes):
+  """tests/test_sweep.py's config with a 1.5 s protocol, ``fixed`` and ``axes`` lines."""
+  from test_sweep import _config
+  return _config(tmp_path, name, **{
+      "t_split_s = 2.0": "t_split_s = 0.5", "t_post_s = 3.5": "t_post_s = 1.5",
+      "duration_s = 5.0": "duration_s = 1.5",
+      '"cerebellum.enabled" = true': '"cerebellum.enabled" = true\n' + fixed,
+      '"protocol.ratio" = { list = [1.5, 2.0] }\n"cerebellum.alpha" = { log = [0.1, 1.0, 2] }':
+      axes})
+
+
 def test_a_rule_axis_runs_in_one_batch_and_labels_the_dataset(tmp_path):
   """Rules are parameters of one graph: a sweep over rules runs them in one compiled batch; the
   dataset's rule coordinate holds the names; each cell's params are its resolved spec's."""
   from mjx_mouse import sweep as S
   from mjx_mouse.core import params as P
-  p = tmp_path / "r.toml"
-  p.write_text(f"""
-[sweep]
-name = "rules"
-output = "{tmp_path / 'out'}"
-[protocol]
-base_speed_m_per_min = 6.0
-t_split_s = 0.5
-t_post_s = 1.5
-duration_s = 1.5
-fast_side = "right"
-[fixed]
-"cerebellum.enabled" = true
-"cerebellum.alpha" = 0.3
-[axes]
-"cerebellum.rule" = {{ list = ["per_stride", "two_rate"] }}
-"protocol.ratio" = {{ list = [1.5] }}
-""")
+  p = _short_sweep(tmp_path, "rules", '"cerebellum.alpha" = 0.3',
+                   '"cerebellum.rule" = { list = ["per_stride", "two_rate"] }\n'
+                   '"protocol.ratio" = { list = [1.5] }')
   cfg = S.load_config(p)
   assert S.plan(cfg)["n_chunks"] == 1
   base = S.base_params(cfg)
@@ -291,25 +287,10 @@ def test_chunk_params_with_rule_and_list_axes_equal_the_stacked_cell_params(tmp_
   rule by name and the list-valued axis by index (its values in the attributes)."""
   import json
   from mjx_mouse import sweep as S
-  p = tmp_path / "c.toml"
-  p.write_text(f"""
-[sweep]
-name = "c"
-output = "{tmp_path / 'out'}"
-[protocol]
-base_speed_m_per_min = 6.0
-t_split_s = 0.5
-t_post_s = 1.5
-duration_s = 1.5
-fast_side = "right"
-[fixed]
-"cerebellum.enabled" = true
-[axes]
-"cerebellum.alpha" = {{ list = [0.3, 0.9] }}
-"cerebellum.rule" = {{ list = ["off", "per_stride", "two_rate", "bounded"] }}
-"cerebellum.y0" = {{ list = [[-0.05, 0.05], 0.0] }}
-"cerebellum.retention" = {{ list = [1.0, 0.95] }}
-""")
+  p = _short_sweep(tmp_path, "c", "", '"cerebellum.alpha" = { list = [0.3, 0.9] }\n'
+                   '"cerebellum.rule" = { list = ["off", "per_stride", "two_rate", "bounded"] }\n'
+                   '"cerebellum.y0" = { list = [[-0.05, 0.05], 0.0] }\n'
+                   '"cerebellum.retention" = { list = [1.0, 0.95] }')
   cfg = S.load_config(p)
   base = S.base_params(cfg)
   grid = S.cells(cfg)

@@ -160,38 +160,21 @@ def test_bad_stream_settings_are_refused():
     R.runner(r.hindlimb, r.sim)
 
 
-SWEEP = """
-[sweep]
-name = "{name}"
-output = "{out}"
-[protocol]
-base_speed_m_per_min = 6.0
-t_split_s = 1.0
-t_post_s = 2.0
-duration_s = 3.0
-fast_side = "right"
-[sim]
-max_strides = 32
-{sim}
-[fixed]
-"cerebellum.enabled" = true
-[axes]
-"cerebellum.y0" = {{ list = [[-0.02, 0.02], 0.0] }}
-"protocol.ratio" = {{ list = [2.0] }}
-"""
-
-
 def test_streamed_sweep_equals_the_sweep_in_one_piece(tmp_path):
   """The sweep engine with ``[sim] segment_s`` (segments of 0.5 s, a device ring of 6 strides
-  per leg, fewer than a cell's ~9) stores the same dataset as its 4000-step segments without
-  streaming, value by value; a list-valued axis is labelled by the value's index."""
+  per leg, fewer than a cell's ~15 in tests/test_sweep.py's 5-s protocol) stores the same
+  dataset as with its 4000-step segments without streaming, value by value; a list-valued axis
+  is labelled by the value's index."""
   import json
   from mjx_mouse import sweep as S
+  from test_sweep import _config
   ds = {}
-  for name, sim in (("whole", ""), ("streamed", "segment_s = 0.5\nstream_strides = 6")):
-    p = tmp_path / f"{name}.toml"
-    p.write_text(SWEEP.format(name=name, out=tmp_path / name, sim=sim))
-    cfg = S.load_config(p)
+  for name, sim in (("whole", ""), ("streamed", "[sim]\nsegment_s = 0.5\nstream_strides = 6\n")):
+    cfg = S.load_config(_config(tmp_path, name, **{
+        "[fixed]": sim + "[fixed]",
+        '"protocol.ratio" = { list = [1.5, 2.0] }': '"protocol.ratio" = { list = [2.0] }',
+        '"cerebellum.alpha" = { log = [0.1, 1.0, 2] }':
+        '"cerebellum.y0" = { list = [[-0.02, 0.02], 0.0] }'}))
     log = []
     ds[name] = S.load(S.run(cfg, progress=False, log=log.append))
     if sim:

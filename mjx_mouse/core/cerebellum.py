@@ -150,8 +150,11 @@ def update_states(params: CerebellumParams, x: jax.Array, e: jax.Array, slow: ja
   y0 = _y0(params, x.dtype)
   sign = jnp.zeros(2, x.dtype).at[slow].set(-1.0).at[fast].set(1.0)
   lo, hi = -params.y_max - y0, params.y_max - y0
-  x1 = jnp.clip(params.retention * x[0] + sign * params.alpha * e, lo, hi)
-  x2 = jnp.clip(params.retention_slow * x[1] + sign * params.alpha_slow * e, lo, hi)
+  # x_k itself where a_k = 1: then the sum has one product, as the paper's rule (update) has,
+  # so that XLA contracts the same multiply-add and the default rule rounds as it did
+  keep = lambda a, xk: jnp.where(a == 1, xk, a * xk)
+  x1 = jnp.clip(keep(params.retention, x[0]) + sign * params.alpha * e, lo, hi)
+  x2 = jnp.clip(keep(params.retention_slow, x[1]) + sign * params.alpha_slow * e, lo, hi)
   y = jnp.clip(y0 + x1 + x2, -params.y_max, params.y_max)
   return jnp.stack([x1, x2]), y
 
