@@ -220,21 +220,20 @@ def test_bad_learning_values_are_one_line(make, message):
 def test_sweep_and_experiment_configs_check_rules(tmp_path):
   from mjx_mouse import experiment as X, sweep as S
   text = (S.REPO / "sweeps" / "learning_rules_short.toml").read_text()
-  p = tmp_path / "s.toml"
-  p.write_text(text.replace('"linear"', '"lineal"', 1))
-  with pytest.raises(ConfigError, match="cerebellum.rule = 'lineal': must be one of"):
-    S.load_config(p)
-  p.write_text(text.replace('[fixed]', '[fixed]\n"cerebellum.retention" = 1.2', 1))
-  with pytest.raises(ConfigError, match="cerebellum.retention = 1.2: must be > 0 and <= 1"):
-    S.load_config(p)
   paper = (S.REPO / "sweeps" / "paper.toml").read_text()
   q = tmp_path / "x.toml"
-  q.write_text(paper.replace("[cerebellum]\n", '[cerebellum]\nrule = "two_rates"\n', 1))
-  with pytest.raises(ConfigError, match="cerebellum.rule = 'two_rates': must be one of"):
-    X.load_config(q)
-  q.write_text(paper.replace("[cerebellum]\n", "[cerebellum]\nsplit_flexion = 9.0\n", 1))
-  with pytest.raises(ConfigError, match="cerebellum.split_flexion = 9.0: must be >= -2"):
-    X.load_config(q)
+  for load, base, old, new, message in [
+      (S.load_config, text, '"linear"', '"lineal"', "cerebellum.rule = 'lineal': must be one of"),
+      (S.load_config, text, "[fixed]", '[fixed]\n"cerebellum.retention" = 1.2',
+       "cerebellum.retention = 1.2: must be > 0 and <= 1"),
+      (X.load_config, paper, "[cerebellum]\n", '[cerebellum]\nrule = "two_rates"\n',
+       "cerebellum.rule = 'two_rates': must be one of"),
+      (X.load_config, paper, "[cerebellum]\n", "[cerebellum]\nsplit_flexion = 9.0\n",
+       "cerebellum.split_flexion = 9.0: must be >= -2")]:
+    q.write_text(base.replace(old, new, 1))
+    with pytest.raises(ConfigError, match=message) as e:
+      load(q)
+    assert "\n" not in str(e.value)
   # a valid rule reaches the experiment's sweep as [fixed], before the explicit keys
   q.write_text(paper.replace("[cerebellum]\n", '[cerebellum]\nrule = "retention"\nretention = 0.9\n', 1))
   scfg = X.sweep_config(X.load_config(q), tmp_path / "exp")
