@@ -394,7 +394,9 @@ def document(rules: dict | None, sens: dict | None, docs: Path) -> str:
          "One graph (`mjx_mouse/core/cerebellum.py`) with batchable parameters, so that every rule "
          "runs in the same compiled batch (a sweep axis `cerebellum.rule`); each neutral value "
          "gives the paper's rule back exactly (`tests/test_learning_rules.py`; short runs equal "
-         "main f4bfaf4 value by value, `tests/test_long_protocols.py`):", "",
+         "main f4bfaf4 value by value, and a sweep of the default rule on the issue-16 engine "
+         "equals main 1ceaca1's in every event and metric, y to 2 float32 ulps, "
+         "`tests/test_long_protocols.py`):", "",
          "1. teaching signal e = e_t, or e_t t_ref / T with `normalise` (T the mean of both legs' "
          "latest stride periods: DS as a fraction of the stride, in seconds at the reference "
          "period t_ref), then e_max tanh(e / e_max) with a finite `e_max`;",
@@ -508,10 +510,12 @@ def _long_section(docs: Path) -> list[str]:
     return []
   out = ["## Long protocols", "",
          "The recorder's stride buffers are a ring; with `[sim] segment_s` > 0 the scan runs in "
-         "segments and the host copies the strides out between them (`rollout.runner`), so the "
+         "segments and the host copies the strides out between them (`rollout.runner` for one "
+         "run; in a sweep the engine's segments, `sweep._Engine`), so the "
          "device holds `stream_strides` slots per leg whatever the protocol's length, and up to "
          "`max_strides` per leg are kept on the host. Tests (`tests/test_long_protocols.py`): "
-         "a streamed run equals one scan value by value (ring reused several times); 4500 "
+         "a streamed run, and a streamed sweep, equal one scan value by value (ring reused "
+         "several times); 4500 "
          "strides per leg pass through a 64-slot ring; the device state and the compiled "
          "segment's memory are the same for 512 or 8192 host strides and 3 s or 900 s; short "
          "runs equal main (f4bfaf4) value by value.", "",
@@ -535,9 +539,19 @@ WHERE = [
     "its machine before finishing, after about 350 s of device time, and no device time was "
     "left for a second. The CPU variant `sweeps/learning_rules_short.toml` has the same rules "
     "and ratios with 5 seeds and a 22 s split. A sweep's dataset records the commit at its "
-    "assembly (the end of the run); between the start and the end of every run here "
+    "assembly (the end of the run; on the issue-16 engine, at the creation of its store); "
+    "between the start and the end of every run here "
     "`mjx_mouse/` did not change and `models/` only gained the fitted rules' entries of "
-    "`learning_rules.toml` (`git diff` of those paths).", ""]
+    "`learning_rules.toml` (`git diff` of those paths).", "",
+    "Engines: the rules sweep (`learning_rules_short`) was run again after issue 15 was merged "
+    "onto main's issue-16 sweep engine (Zarr store, 4000-step segments; the commit in its "
+    "source line); against its first run on the pre-issue-16 engine (commit `ad5b198e42`, the "
+    "same single batch of 315 cells) every event of 314 of the 315 cells is the same, y within "
+    "5e-7 rad (float32 rounding of another compiled graph), and one cell (`e1_only`, 1.4x, seed "
+    "1) has other events in its late split and post period; of the tables only `e1_only` at "
+    "1.4x moved, inside the seeds' CIs, no claim changed. The sensitivity grid, the fits' "
+    "checks and claim 4 are the branch's runs on the pre-issue-16 engine (commits in their "
+    "source lines).", ""]
 
 
 def _fits_section(docs: Path) -> list[str]:
