@@ -9,7 +9,9 @@ dimension ``cell`` (the grid's cells in C order, last axis fastest, as ``sweep.c
   computes, as ``dataset.nc`` held them), in shards of one sweep chunk (the unit one process
   writes: one file per variable and chunk) holding inner chunks of at most ``CELLS_PER_READ``
   cells (the unit a reader fetches: one cell is read without the rest of the store);
-- one coordinate per sweep axis along ``cell`` (its value in that cell), written at creation.
+- one coordinate per sweep axis along ``cell`` (its value in that cell; strings, as the
+  ``cerebellum.rule`` axis's names, in Zarr's variable-length ``string`` type), written at
+  creation.
 
 Several processes can write one store: it is created complete (metadata and coordinates) in a
 temporary directory and renamed into place, so exactly one creation wins and every process
@@ -69,8 +71,10 @@ def create(path: Path, *, n_cells: int, chunk: int, n_strides: int, metrics: tup
                       dimension_names=["cell", "limb", "stride"],
                       attributes={"coordinates": names})
   for name, vals in coords.items():
+    dtype = np.asarray(vals).dtype
     a = root.create_array(name, shape=(n_cells,), chunks=(max(1, n_cells),),
-                          dtype=np.asarray(vals).dtype, dimension_names=["cell"])
+                          dtype=str if dtype.kind == "U" else dtype,  # Zarr's string type
+                          dimension_names=["cell"])
     a[:] = vals
   root.create_array("limb", shape=(2,), dtype="int8", dimension_names=["limb"],
                     attributes={"labels": LIMBS})[:] = np.arange(2, dtype=np.int8)
@@ -168,12 +172,13 @@ def open_flat(path: Path):
   return xr.open_zarr(str(path), consolidated=False, mask_and_scale=False)
 
 
-def to_grid(flat, axes: dict[str, list]):
-  """The flat dataset (loaded) -> dims (axes..., limb, stride), as ``dataset.nc`` has them."""
+def to_grid(flat, axes: dict[str, tuple[np.ndarray, dict]]):
+  """The flat dataset (loaded) -> dims (axes..., limb, stride), as ``dataset.nc`` has them;
+  ``axes``: axis name -> (its coordinate, the coordinate's attributes)."""
   import xarray as xr
   names = list(axes)
-  shape = tuple(len(v) for v in axes.values())
-  coords = {n: np.asarray(v, float) for n, v in axes.items()}
+  shape = tuple(len(v) for v, _ in axes.values())
+  coords = {n: xr.Variable(n, v, a) for n, (v, a) in axes.items()}
   if "limb" in flat.dims:
     coords.update(limb=[LIMBS[int(i)] for i in flat["limb"].values], stride=flat["stride"].values)
   data = {}

@@ -39,10 +39,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_mouse import store as ST
-from mjx_mouse.core import model, params as P, rollout as R
+from mjx_mouse.core import model, params as P, recorder as REC, rollout as R
 
 from mjx_mouse.analysis import cells as AC
 from mjx_mouse.config import bounds as B
+from mjx_mouse.config import learning as L
 from mjx_mouse.config import spec as SP
 from mjx_mouse.config.errors import ConfigError
 from mjx_mouse.config.tables import (PROTOCOL_SCHEMA, check as _check, check_tables,
@@ -58,9 +59,11 @@ _TABLES = {"sweep": {"name": str, "output": str, "chunk_memory_mb": float,
            "protocol": PROTOCOL_SCHEMA, "fixed": None, "axes": None,
            "sim": {"timestep_s": float, "muscle_substeps": int, "scan_unroll": int,
                    "x64": bool, "backend": str,  # backend: MJX's, "jax" (default) or "warp"
-                   "solver_iterations": int, "ls_iterations": int},
+                   "solver_iterations": int, "ls_iterations": int,
+                   "max_strides": int, "segment_s": float, "stream_strides": int},
            "controller": {"file": str}, "individuals": {"sd": float}}
 _SIM_OPTIONAL = {f"sim.{k}" for k in _TABLES["sim"]}
+RULE = "cerebellum.rule"  # axis / [fixed] name of a named learning rule (config/learning.py)
 MAX_TIMESTEP_S = B.BOUNDS["timestep_s"].hi  # s; above it contacts and muscles are not resolved
 
 
@@ -85,6 +88,9 @@ def _axis_values(name: str, spec) -> list:
 def _check_value(name: str, value, base: P.Params):
   if name == "seed":
     B.check("seed", value, error=ConfigError)
+    return
+  if name == RULE:
+    L.check_rule(value, name)
     return
   try:
     leaf = P.get(base, name)
@@ -193,6 +199,8 @@ def cell_params(cfg: dict, base: P.Params, idx: tuple) -> P.Params:
     if name == "seed":
       seed = int(v)
       p = P.replace(p, "phase0", SP.seed_phase0(v))
+    elif name == RULE:
+      p = L.apply_rule(p, v)
     else:
       p = P.replace(p, name, v)
   return SP.apply_individual(p, seed, cfg["spec"].individual_sd)
@@ -415,6 +423,16 @@ def chunk_params(cfg: dict, base: P.Params, start: int, stop: int, size: int | N
       leaf, name = P.get(base, "phase0"), "phase0"
       table = np.stack([SP.seed_phase0(v) for v in vals])
       seeds = np.asarray([int(v) for v in vals], np.int64)[idx[a]]
+    elif name == RULE:  # a named rule sets several cerebellum leaves, as L.apply_rule
+      rules = [L.rule_leaves(v) for v in vals]
+      for leaf_name in dict.fromkeys(k for r in rules for k in r):
+        full = f"cerebellum.{leaf_name}"
+        cur = np.asarray(P.get(p, full))  # (n, ...): the cells' values so far
+        sets = np.asarray([leaf_name in r for r in rules])[idx[a]]
+        table = np.stack([np.broadcast_to(np.asarray(r.get(leaf_name, 0)), cur.shape[1:])
+                          for r in rules]).astype(cur.dtype)
+        p = _set_leaf(p, full, np.where(_expand(sets, cur.ndim), table[idx[a]], cur))
+      continue
     else:
       leaf = P.get(base, name)
       table = np.stack([np.broadcast_to(np.asarray(v), np.shape(leaf)) for v in vals])
@@ -436,11 +454,24 @@ def _expand(mask: np.ndarray, ndim: int) -> np.ndarray:
   return mask.reshape(mask.shape + (1,) * (ndim - 1))
 
 
+def axis_coord(name: str, vals: list) -> tuple[np.ndarray, dict]:
+  """The coordinate of an axis and its attributes: the values as float64, ``cerebellum.rule``
+  as strings; a list-valued axis (e.g. ``"cerebellum.y0" = {list = [[-0.1, 0.1], ...]}``) is
+  labelled by the value's index, its values (JSON) in the attribute ``values``."""
+  if name == RULE:
+    return np.asarray(vals, dtype=str), {}
+  if any(isinstance(v, (list, tuple)) for v in vals):
+    return np.arange(len(vals), dtype=float), {"values": json.dumps(
+        [np.asarray(v, float).tolist() for v in vals])}
+  return np.asarray(vals, float), {}
+
+
 def _cell_coords(cfg: dict) -> dict[str, np.ndarray]:
-  """Axis name -> its value in every cell (C order); seeds as int64, the rest float64."""
+  """Axis name -> its value in every cell (C order); seeds as int64, the rest as
+  :func:`axis_coord` labels them."""
   shape = tuple(len(v) for v in cfg["axes"].values())
   idx = np.unravel_index(np.arange(int(np.prod(shape))), shape)
-  return {n: np.asarray(v, np.int64 if n == "seed" else float)[idx[a]]
+  return {n: (np.asarray(v, np.int64) if n == "seed" else axis_coord(n, v)[0])[idx[a]]
           for a, (n, v) in enumerate(cfg["axes"].items())}
 
 
@@ -451,13 +482,21 @@ _FETCH = AC.RECORDER_FIELDS + ("overflow",)
 
 class _Engine:
   """The compiled device side of a sweep: init, rollout segments (state donated) and the
-  fetch of the recorder buffers, each one jitted, sharded on the batch axis."""
+  fetch of the recorder buffers, each one jitted, sharded on the batch axis.
+
+  Long protocols (``[sim] segment_s`` > 0, ``rollout.runner``'s streaming): the segments are
+  ``segment_s`` long and the recorder on the device is a ring of ``stream_strides`` per leg;
+  after each segment the host copies the new strides out (``rollout.StrideSink``) and the ring
+  releases their slots (``recorder.release``), so the chunk's device memory does not depend
+  on the protocol's length; the fetched buffers are the host's, ``max_strides`` per leg."""
 
   def __init__(self, hl, sim, batch: int, base: P.Params):
     self.mesh = jax.sharding.Mesh(np.array(jax.local_devices()), ("batch",))
     self.shard = jax.sharding.NamedSharding(self.mesh, jax.sharding.PartitionSpec("batch"))
     n = sim.n_steps(hl.timestep)
-    seg = max(1, min(n, SEGMENT_STEPS))
+    self.stream = sim.events and sim.segment_s > 0
+    self.max_strides = sim.max_strides
+    seg = max(1, min(n, round(sim.segment_s / hl.timestep) if self.stream else SEGMENT_STEPS))
     self.segments = [seg] * (n // seg) + ([n % seg] if n % seg else [])
     self.steps = n
     vroll = lambda steps: jax.vmap(lambda p, s: R.rollout(
@@ -470,6 +509,8 @@ class _Engine:
             for s in set(self.segments)}
     fetch = jax.jit(lambda st: ({k: getattr(st.recorder, k) for k in _FETCH}, st.finite),
                     in_shardings=sh, out_shardings=sh)
+    release = jax.jit(lambda st, n: st._replace(recorder=jax.vmap(REC.release)(st.recorder, n)),
+                      in_shardings=(sh, sh), out_shardings=sh, donate_argnums=0)
     spec = jax.tree.map(lambda x: jax.ShapeDtypeStruct((batch,) + np.shape(x),
                                                        np.asarray(x).dtype, sharding=self.shard),
                         base)
@@ -479,6 +520,9 @@ class _Engine:
                            jax.eval_shape(init, spec))
     self.roll = {s: f.lower(spec, st_spec).compile() for s, f in roll.items()}
     self.fetch = fetch.lower(st_spec).compile()
+    if self.stream:
+      n_spec = jax.ShapeDtypeStruct((batch, 2), np.int32, sharding=self.shard)
+      self.release = release.lower(st_spec, n_spec).compile()
     self.compile_s = time.perf_counter() - t
     self.memory = {}  # XLA's buffer assignment per call: arguments + outputs + temporaries
     for name, c in [("init", self.init), ("segment", self.roll[seg])]:
@@ -499,12 +543,20 @@ class _Engine:
     requested here, before anything later is enqueued."""
     p = jax.device_put(params_host, self.shard)
     st = self.init(p)
+    sink = R.StrideSink(self.max_strides) if self.stream else None
     for s in self.segments:
       st, tick = self.roll[s](p, st)
       on_segment(tick)
+      if sink is not None:  # waits for the segment: its strides to the host, their slots freed
+        n_new = sink.drain(jax.device_get(st.recorder))
+        st = self.release(st, jax.device_put(n_new, self.shard))
     out = self.fetch(st)
+    if sink is not None:
+      rec = sink.recorder(jax.device_get(st.recorder))
+      out = ({k: getattr(rec, k) for k in _FETCH}, out[1])
     for leaf in jax.tree.leaves(out):
-      leaf.copy_to_host_async()
+      if isinstance(leaf, jax.Array):
+        leaf.copy_to_host_async()
     return out
 
 
@@ -611,7 +663,9 @@ def _run(cfg, resume, progress, stop_after, process, pl, log) -> Path:
             "host_analysis_s": 0.0, "writing_s": 0.0, "analysis_workers": workers,
             "budget_bytes": pl.get("budget_bytes"), "budget_source": pl.get("budget_source")}
   say(f"compiled in {eng.compile_s:.1f} s (chunk {chunk} cells, batch {batch} on {n_dev} "
-      f"device(s), {len(eng.segments)} segments of <= {SEGMENT_STEPS} steps; XLA memory per "
+      f"device(s), {len(eng.segments)} segments of <= {eng.segments[0]} steps"
+      + (f", strides streamed out after each (device ring {sim.stream_strides} per leg)"
+         if eng.stream else "") + "; XLA memory per "
       f"call " + ", ".join(f"{k} {v / 2**30:.2f} GiB" for k, v in eng.memory.items())
       + f"; host analysis in {workers or 'no'} worker process(es))")
   if pool is not None:
@@ -907,7 +961,8 @@ def load(path: str | Path, strides: bool = True):
                                                                             errors="ignore")
   flat = flat.load()
   axes = list(flat.attrs["axes"])
-  return ST.to_grid(flat, _axes_of(flat.attrs["config"], axes))
+  return ST.to_grid(flat, {a: axis_coord(a, v) for a, v in
+                          _axes_of(flat.attrs["config"], axes).items()})
 
 
 def export_netcdf(path: str | Path, dest: str | Path | None = None) -> Path:
