@@ -37,10 +37,10 @@ for stage in "$@"; do
   case $stage in
     bench16) mm bench --kinds closed --batches 2048 --duration 0.5 --out "$OUT/bench16"; rc=$? ;;
     bench100k) # the 100k sweep's chunk (12500) and MuJoCo C on all host threads; variants: the
-        # accuracy study's 1 / 4 solver iterations and its 0.125 ms reference timestep
+        # accuracy study's 1 / 4 solver iterations (within 1 % of 4 / 8 at 0.25 ms)
         mm bench --kinds closed mujoco_c --batches 12500 --duration 0.5 --cpu-batch 256 \
           --variant-batch 12500 --variant it1:iterations=1,ls_iterations=4 \
-          --variant dt0125:timestep=0.000125 --out "$OUT/bench100k"; rc=$? ;;
+          --out "$OUT/bench100k"; rc=$? ;;
     sweep4096s) rm -rf runs/sweep_4096_5s
       timeout -s KILL "$(left)" python3 -m mjx_mouse.cli sweep benchmarks/sweep_4096_5s.toml
       rc=$?; meta sweep_4096_5s ;;
