@@ -12,6 +12,7 @@
 #   bench100k (closed loop at the 100k sweep's chunk, 12500, with MuJoCo C), sweep100k
 #   (CHUNKS_100K chunks of sweeps/ratio_x_learning_rate_100k.toml, --resume; PROCESS=I/N takes
 #   chunk share I of N, so a fresh machine can compute a chunk that another call did not);
+#   issue 15: learning (sweeps/learning_rules.toml, its dataset and tables);
 #   issue 18: backends (JAX vs Warp at 16384 and 65536 worlds);
 #   issue 5: bench, check, sweep512, variants, ab.
 # Output under $OUT (or runs/gpu when unset); each sweep stage leaves OUT/NAME_meta.tgz (its
@@ -51,6 +52,14 @@ for stage in "$@"; do
         sweeps/ratio_x_learning_rate_100k.toml --resume --max-chunks "${CHUNKS_100K:-1}" \
         ${PROCESS:+--process "$PROCESS"}
       rc=$?; meta ratio_x_learning_rate_100k ;;
+    learning) # issue 15: sweeps/learning_rules.toml (9 rules x 7 ratios x 6 seeds, 40 s), its
+        # netCDF export gzipped to OUT and its tables (sweeps/learning_tables.py) under OUT
+        rm -rf runs/learning_rules
+        timeout -s KILL "$(left)" python3 -m mjx_mouse.cli sweep sweeps/learning_rules.toml \
+          --no-progress --netcdf && gzip -c runs/learning_rules/dataset.nc > "$OUT/learning_rules.nc.gz" \
+          && python3 sweeps/learning_tables.py --rules runs/learning_rules --out "$OUT/learning_tables" \
+               --commit "${COMMIT:-unknown}"
+        rc=$?; meta learning_rules ;;
     backends) # issue 18: the closed loop with MJX's JAX and then its Warp backend, same device
         # (two processes: a Warp failure leaves the JAX table); needs the mujoco 4.1 wheels and
         # warp-lang 1.19.0 in WHL (docs/performance.md "MuJoCo 4.1 and the Warp backend")
