@@ -62,3 +62,55 @@ def half_dt_trial(default):
   hl2 = model.load(timestep=hl.timestep / 2)
   rec = int(round(1e-3 / hl2.timestep))
   return _batched_trials(hl2, params, sim, (6.0,), GAIT_DURATION, rec)
+
+
+# The small sweep of tests/test_sweep.py, test_sweep_engine.py, test_hard_edges.py and
+# test_backend.py: 4 cells (ratio 1.5, 2.0 x alpha 0.1, 1.0) of 5 s with learning;
+# chunk_memory_mb = 0.3 -> 2 chunks of 2 cells. Tests that edit it keep these shapes where they
+# can, so their compilations come from the persistent cache.
+SWEEP_CONFIG = """
+[sweep]
+name = "test"
+output = "{out}"
+chunk_memory_mb = 0.3
+
+[protocol]
+base_speed_m_per_min = 6.0
+t_split_s = 2.0
+t_post_s = 3.5
+duration_s = 5.0
+fast_side = "right"
+
+[fixed]
+"cerebellum.enabled" = true
+
+[axes]
+"protocol.ratio" = {{ list = [1.5, 2.0] }}
+"cerebellum.alpha" = {{ log = [0.1, 1.0, 2] }}
+"""
+
+
+def sweep_config(tmp_path, name="out", text=SWEEP_CONFIG, **edits):
+  """Writes tmp_path/NAME.toml: ``text`` (a template with ``{out}``) with its output at
+  tmp_path/NAME, then each ``old=new`` edit (``old`` must occur)."""
+  text = text.format(out=tmp_path / name)
+  for old, new in edits.items():
+    assert old in text, old
+    text = text.replace(old, new)
+  p = tmp_path / f"{name}.toml"
+  p.write_text(text)
+  return p
+
+
+@pytest.fixture(scope="session")
+def small_sweep(tmp_path_factory):
+  """SWEEP_CONFIG run once to its store, in this process: a namespace with ``path`` (the
+  config file), ``out`` (the output directory), ``store`` (results.zarr), ``cfg`` (the loaded
+  config) and ``ds`` (the dataset). Read-only: tests that alter a sweep copy ``out`` first."""
+  import types
+  from mjx_mouse import sweep as S
+  tmp = tmp_path_factory.mktemp("small_sweep")
+  path = sweep_config(tmp, "done")
+  cfg = S.load_config(path)
+  store = S.run(cfg, progress=False)
+  return types.SimpleNamespace(path=path, out=tmp / "done", store=store, cfg=cfg, ds=S.load(store))

@@ -27,7 +27,7 @@ from mjx_mouse.core import model, params as P, rollout as R
 from mjx_mouse.core.model import mjx
 from mjx_mouse.paths import SWEEPS_DIR
 
-from conftest import GAIT_SPEEDS
+from conftest import GAIT_SPEEDS, sweep_config as _config
 
 needs_warp = pytest.mark.skipif(not model.warp_installed(),
                                 reason="warp-lang not installed (pip install -e '.[warp]')")
@@ -49,45 +49,53 @@ PHASE_TOL_RAD = 0.05     # left-right phase within 0.05 rad
 def _steps(hl, n):
   """n steps from the initial pose with zero applied torque and belts at 0.1 m/s: the toes
   drop onto the belts (first contact after about 100 steps). Returns the final data and
-  per-step (toe_distance, Warp contact buffer or None)."""
+  per-step (toe_distance, extra): on Warp, extra is Warp's contact buffer; on JAX, the toe
+  distance as the Warp path computes it (from the geom positions) on the same data."""
   speed = jnp.full(2, 0.1, jnp.float32)
+  warp_like = dataclasses.replace(hl, backend="warp")  # only toe_distance reads it here
 
   def body(d, _):
     d = mjx.step(hl.mjx_model, model.drive_belts(hl, d, speed))
-    raw = ((d._impl.nacon, d._impl.contact__dist, d._impl.contact__geom)
-           if hl.backend == "warp" else None)
-    return d, (model.toe_distance(hl, d), raw)
+    extra = ((d._impl.nacon, d._impl.contact__dist, d._impl.contact__geom)
+             if hl.backend == "warp" else model.toe_distance(warp_like, d))
+    return d, (model.toe_distance(hl, d), extra)
 
-  return jax.jit(lambda d: jax.lax.scan(body, d, None, length=n))(model.initial_data(hl))
+  # initial_data inside the jit: run eagerly, its mjx.forward compiles hundreds of small ops
+  return jax.jit(lambda: jax.lax.scan(body, model.initial_data(hl), None, length=n))()
+
+
+@pytest.fixture(scope="module")
+def stepped():
+  """``stepped(backend)``: (model, ``_steps(model, 400)``), each backend's 400
+  steps run once and shared by the tests below."""
+  runs = {}
+
+  def get(backend):
+    if backend not in runs:
+      hl = model.load(backend=backend)
+      runs[backend] = (hl, _steps(hl, 400))
+    return runs[backend]
+  return get
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_both_backends_load_and_step(backend):
-  hl = model.load(backend=backend)
+def test_both_backends_load_and_step(backend, stepped):
+  hl, (d, (dist, _)) = stepped(backend)
+  qpos0 = np.asarray(hl.init_qpos, np.asarray(d.qpos).dtype)  # initial_data's qpos
   assert hl.backend == backend and hl.mjx_model.impl.value == backend
-  d0 = model.initial_data(hl)
-  d, (dist, _) = _steps(hl, 400)
   assert np.all(np.isfinite(np.asarray(d.qpos))) and bool(model.physics_ok(hl, d))
   dist = np.asarray(dist)
   # the toes start above their belts (1.0 = no contact), drop onto them (contact chatters on
   # the moving belt without muscles) and penetrate by at most 0.2 mm
   assert np.all(dist[0] == 1.0)
   assert np.all(np.sum(dist < 0, axis=0) > 50) and dist.min() > -2e-4, dist.min(axis=0)
-  assert np.max(np.abs(np.asarray(d.qpos - d0.qpos)[hl.joint_qpos])) > 1e-3
+  assert np.max(np.abs((np.asarray(d.qpos) - qpos0)[hl.joint_qpos])) > 1e-3
 
 
-def test_toe_distance_of_jax_equals_the_geometric_one_of_warp(hindlimb):
+def test_toe_distance_of_jax_equals_the_geometric_one_of_warp(stepped):
   """The Warp path's sphere-box distance from the geom positions equals JAX's pair contact
   distance at every step, contact (negative) or not (1.0), on the JAX backend's trajectory."""
-  hl = hindlimb
-  warp_like = dataclasses.replace(hl, backend="warp")  # only toe_distance reads it here
-  speed = jnp.full(2, 0.1, jnp.float32)
-
-  def body(d, _):
-    d = mjx.step(hl.mjx_model, model.drive_belts(hl, d, speed))
-    return d, (model.toe_distance(hl, d), model.toe_distance(warp_like, d))
-
-  _, (a, b) = jax.jit(lambda d: jax.lax.scan(body, d, None, length=400))(model.initial_data(hl))
+  _, (_, (a, b)) = stepped("jax")
   a, b = np.asarray(a), np.asarray(b)
   assert np.sum(a == 1.0) > 10 and np.sum(a < 0) > 100  # separated and penetrating steps
   np.testing.assert_array_equal(a == 1.0, b == 1.0)
@@ -95,11 +103,10 @@ def test_toe_distance_of_jax_equals_the_geometric_one_of_warp(hindlimb):
 
 
 @needs_warp
-def test_warp_contacts_equal_the_geometric_toe_distance():
+def test_warp_contacts_equal_the_geometric_toe_distance(stepped):
   """Warp's own contact buffer (one world: no other world's contacts in it) against
   ``toe_distance``: the same pairs in contact at every step, with the same distances."""
-  hl = model.load(backend="warp")
-  _, (dist, (nacon, cdist, cgeom)) = _steps(hl, 400)
+  hl, (_, (dist, (nacon, cdist, cgeom))) = stepped("warp")
   dist, nacon, cdist, cgeom = map(np.asarray, (dist, nacon, cdist, cgeom))
   in_contact = 0
   for t in range(len(dist)):
@@ -205,7 +212,6 @@ def test_missing_warp_is_one_line_before_compiling(monkeypatch, capsys, tmp_path
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"mjx-mouse {argv[0]}: error: --backend = 'warp': needs " \
         "warp-lang" in err, err
-  from test_sweep import _config
   path = _config(tmp_path, **{"[fixed]": '[sim]\nbackend = "warp"\n[fixed]'})
   assert cli.main(["sweep", str(path)]) == 2
   assert "mjx-mouse sweep: error: sim.backend = 'warp': needs warp-lang" in capsys.readouterr().err
@@ -224,7 +230,6 @@ def test_missing_warp_in_a_fresh_process(tmp_path):
 
 
 def test_sweep_sim_backend_is_checked(tmp_path):
-  from test_sweep import _config
   for value, needle in (('"mjx"', "sim.backend = 'mjx': one of ['jax', 'warp']"),
                         ("1", "sim.backend = 1: must be a str"),
                         ('"warp"\nx64 = true', "sim.x64 = True: float64 runs on the JAX backend "
@@ -244,7 +249,6 @@ def test_sweep_sim_backend_is_checked(tmp_path):
 def test_sweep_sim_backend_warp_reaches_the_model(tmp_path):
   """``[sim] backend = "warp"`` is the cells' ModelSpec.backend, and the plan sizes Warp's
   contact buffer for one chunk (nothing is compiled)."""
-  from test_sweep import _config
   path = _config(tmp_path, **{"[fixed]": '[sim]\nbackend = "warp"\n[fixed]'})
   cfg = S.load_config(path)
   assert cfg["spec"].model.backend == "warp"

@@ -44,7 +44,9 @@ def range_trials(hindlimb, default):
   for kind, v in RANGE:
     pr = protocol.tied(v / 60) if kind == "tied" else protocol.split_belt(0.1, v / 6.0, 1.0, 1e3)
     plist.append(params._replace(protocol=pr))
-  cfg = R.SimConfig.from_table(sim, duration=5.0, record_every=int(round(1e-3 / hindlimb.timestep)))
+  # GAIT_DURATION (was 5 s): the shapes of gait_trials, so its compilation is reused
+  cfg = R.SimConfig.from_table(sim, duration=GAIT_DURATION,
+                               record_every=int(round(1e-3 / hindlimb.timestep)))
   state, trace = jax.jit(jax.vmap(functools.partial(R.rollout, hindlimb, cfg)))(P.stack(plist))
   return np.asarray(state.finite), jax.tree.map(np.asarray, trace)
 

@@ -17,34 +17,7 @@ import pytest
 from mjx_mouse import cli, render as RD, sweep as S
 from mjx_mouse.paths import MODELS_DIR, REPO
 
-# The sweep of tests/test_sweep.py (same cells, duration and chunks: its compilation is reused
-# from the persistent cache): 4 cells, 5 s, chunk_memory_mb = 0.3 -> 2 chunks of 2.
-CONFIG = """
-[sweep]
-name = "test"
-output = "{out}"
-chunk_memory_mb = 0.3
-
-[protocol]
-base_speed_m_per_min = 6.0
-t_split_s = 2.0
-t_post_s = 3.5
-duration_s = 5.0
-fast_side = "right"
-
-[fixed]
-"cerebellum.enabled" = true
-{fixed}
-[axes]
-"protocol.ratio" = {{ list = [1.5, 2.0] }}
-"cerebellum.alpha" = {{ log = [0.1, 1.0, 2] }}
-"""
-
-
-def _config(tmp_path, name, fixed=""):
-  p = tmp_path / f"{name}.toml"
-  p.write_text(CONFIG.format(out=tmp_path / name, fixed=fixed))
-  return p
+from conftest import sweep_config  # the small sweep (conftest.SWEEP_CONFIG)
 
 
 def _cli(argv, capsys):
@@ -56,12 +29,9 @@ def _cli(argv, capsys):
 
 
 @pytest.fixture(scope="module")
-def finished(tmp_path_factory):
-  """A finished sweep: (config path, output directory, its dataset)."""
-  tmp = tmp_path_factory.mktemp("edges")
-  path = _config(tmp, "done")
-  ds = S.load(S.run(S.load_config(path), progress=False))
-  return path, tmp / "done", ds
+def finished(small_sweep):
+  """A finished sweep (conftest.small_sweep): (config path, output directory, its dataset)."""
+  return small_sweep.path, small_sweep.out, small_sweep.ds
 
 
 def _copy(finished, tmp_path, name):
@@ -141,7 +111,8 @@ def test_summarize_refuses_a_netcdf_export_older_than_its_chunks(finished, tmp_p
 
 
 def test_sweep_whose_every_cell_fails_exits_3(tmp_path, capsys):
-  path = _config(tmp_path, "diverging", fixed='"muscle.f_max" = 100.0')
+  path = sweep_config(tmp_path, "diverging", **{'"cerebellum.enabled" = true':
+                                                 '"cerebellum.enabled" = true\n"muscle.f_max" = 100.0'})
   rc, _, err, _ = _cli(["sweep", path, "--no-progress"], capsys)
   assert rc == cli.EXIT_FAILED
   assert err.strip().splitlines()[-1] == (

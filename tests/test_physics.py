@@ -31,18 +31,21 @@ def _c_rollout(hl, qpos0, qfrc, speed, n):
 
 def _mjx_rollout(hl, qpos0, qfrc, speed, n):
   mx = hl.mjx_model
-  d = mjx.make_data(mx)
-  dtype = d.qpos.dtype
-  d = mjx.forward(mx, d.replace(qpos=jnp.asarray(qpos0, dtype)))
-  qfrc, speed = jnp.asarray(qfrc, dtype), jnp.asarray(speed, dtype)
 
-  def body(d, _):
-    d = model.drive_belts(hl, d.replace(qfrc_applied=qfrc), speed)
-    d = mjx.step(mx, d)
-    return d, d.qpos
+  def run(qpos0, qfrc, speed):  # one jit: run eagerly, forward compiled hundreds of small ops
+    d = mjx.make_data(mx)
+    dtype = d.qpos.dtype
+    d = mjx.forward(mx, d.replace(qpos=qpos0.astype(dtype)))
+    qfrc, speed = qfrc.astype(dtype), speed.astype(dtype)
 
-  _, qs = jax.jit(lambda d: jax.lax.scan(body, d, None, length=n))(d)
-  return np.asarray(qs)
+    def body(d, _):
+      d = model.drive_belts(hl, d.replace(qfrc_applied=qfrc), speed)
+      d = mjx.step(mx, d)
+      return d, d.qpos
+
+    return jax.lax.scan(body, d, None, length=n)[1]
+
+  return np.asarray(jax.jit(run)(*map(np.asarray, (qpos0, qfrc, speed))))
 
 
 def test_mjx_matches_mujoco_c_with_contact(hindlimb):
@@ -75,7 +78,8 @@ def test_mjx_matches_mujoco_c_with_contact(hindlimb):
 
 def test_rollout_is_deterministic(hindlimb, default):
   params, sim = default
-  cfg = R.SimConfig.from_table(sim, duration=0.3, record_every=10)
+  # the configuration of test_vmap_rollout_equals_single's single runs: one compilation for both
+  cfg = R.SimConfig.from_table(sim, duration=0.4, record_every=1)
   f = jax.jit(functools.partial(R.rollout, hindlimb, cfg))
   s1, t1 = f(params)
   s2, t2 = f(params)

@@ -18,36 +18,7 @@ from mjx_mouse.core import rollout as R
 
 from mjx_mouse.analysis import gait
 
-CONFIG = """
-[sweep]
-name = "test"
-output = "{out}"
-chunk_memory_mb = 0.3
-
-[protocol]
-base_speed_m_per_min = 6.0
-t_split_s = 2.0
-t_post_s = 3.5
-duration_s = 5.0
-fast_side = "right"
-
-[fixed]
-"cerebellum.enabled" = true
-
-[axes]
-"protocol.ratio" = {{ list = [1.5, 2.0] }}
-"cerebellum.alpha" = {{ log = [0.1, 1.0, 2] }}
-"""
-
-
-def _config(tmp_path, name="out", text=CONFIG, **edits):
-  text = text.format(out=tmp_path / name)
-  for old, new in edits.items():
-    assert old in text, old
-    text = text.replace(old, new)
-  p = tmp_path / f"{name}.toml"
-  p.write_text(text)
-  return p
+from conftest import SWEEP_CONFIG as CONFIG, sweep_config as _config  # the small sweep
 
 
 @pytest.mark.parametrize("old, new, needle", [
@@ -81,10 +52,9 @@ def test_bad_config_is_refused(tmp_path, old, new, needle, capsys):
 
 
 @pytest.fixture(scope="module")
-def full_run(tmp_path_factory):
-  tmp = tmp_path_factory.mktemp("sweep")
-  cfg = S.load_config(_config(tmp))
-  return cfg, S.load(S.run(cfg, progress=False))
+def full_run(small_sweep):
+  """(config, dataset) of the session's small sweep (conftest.small_sweep)."""
+  return small_sweep.cfg, small_sweep.ds
 
 
 def test_dataset_is_labelled(full_run):

@@ -22,34 +22,7 @@ from mjx_mouse import cli, store as ST, sweep as S
 from mjx_mouse.analysis import gait
 from mjx_mouse.core import params as P, rollout as R
 
-# The tiny sweep of tests/test_sweep.py (4 cells x 5 s, the same chunks), so the compiled
-# functions are shared through the persistent cache.
-CONFIG = """
-[sweep]
-name = "engine"
-output = "{out}"
-chunk_memory_mb = 0.3
-
-[protocol]
-base_speed_m_per_min = 6.0
-t_split_s = 2.0
-t_post_s = 3.5
-duration_s = 5.0
-fast_side = "right"
-
-[fixed]
-"cerebellum.enabled" = true
-
-[axes]
-"protocol.ratio" = {{ list = [1.5, 2.0] }}
-"cerebellum.alpha" = {{ log = [0.1, 1.0, 2] }}
-"""
-
-
-def _config(tmp_path, name, text=CONFIG):
-  p = tmp_path / f"{name}.toml"
-  p.write_text(text.format(out=tmp_path / name))
-  return p
+from conftest import SWEEP_CONFIG as CONFIG, sweep_config as _config  # the small sweep
 
 
 def _env(**extra):
@@ -61,12 +34,11 @@ def _markers(out):
 
 
 @pytest.fixture(scope="module")
-def one_process(tmp_path_factory):
-  tmp = tmp_path_factory.mktemp("engine_one")
-  cfg = S.load_config(_config(tmp, "one"))
-  assert S.plan(cfg)["n_chunks"] >= 2
-  path = S.run(cfg, progress=False)
-  return cfg, path, S.load(path)
+def one_process(small_sweep):
+  """The session's small sweep (conftest.small_sweep), run in this process: (config, store
+  path, dataset); 2 chunks."""
+  assert S.plan(small_sweep.cfg)["n_chunks"] >= 2
+  return small_sweep.cfg, small_sweep.store, small_sweep.ds
 
 
 def _assert_same(ds, ref):
