@@ -244,7 +244,7 @@ def test_sweep_and_experiment_configs_check_rules(tmp_path):
 
 def _short_sweep(tmp_path, name, fixed, axes):
   """tests/test_sweep.py's config with a 1.5 s protocol, one chunk, ``fixed`` and ``axes``."""
-  from test_sweep import _config
+  from conftest import sweep_config as _config
   return _config(tmp_path, name, **{
       "chunk_memory_mb = 0.3": "chunk_memory_mb = 1.0",
       "t_split_s = 2.0": "t_split_s = 0.5", "t_post_s = 3.5": "t_post_s = 1.5",

@@ -180,7 +180,7 @@ def test_streamed_sweep_equals_the_sweep_in_one_piece(tmp_path):
   is labelled by the value's index."""
   import json
   from mjx_mouse import sweep as S
-  from test_sweep import _config
+  from conftest import sweep_config as _config
   ds = {}
   for name, sim in (("whole", ""), ("streamed", "[sim]\nsegment_s = 0.5\nstream_strides = 6\n")):
     cfg = S.load_config(_config(tmp_path, name, **{
