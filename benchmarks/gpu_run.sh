@@ -1,9 +1,13 @@
 #!/usr/bin/env bash
 # Device runs (docs/performance.md): installs the carried wheels, then runs the stages named.
-# Wheels (Python 3.12 on the device): pip download --no-deps --only-binary=:all:
-# --python-version 3.12 --platform manylinux_2_28_x86_64 -d .whl mujoco==3.17.0
-# mujoco-mjx==3.17.0 trimesh glfw pyopengl websockets zarr==3.1.6 numcodecs==0.16.6 donfig
-# google-crc32c; carry .whl (git-excluded). WHL names the wheel folder (default .whl).
+# Wheels (Python 3.12 on the device, which has jax 0.11.2 CUDA, numpy, scipy, xarray): pip download
+# --no-deps --only-binary=:all: --python-version 3.12 --platform manylinux_2_28_x86_64
+# --platform manylinux2014_x86_64 --platform manylinux_2_17_x86_64 -d .whlg mujoco==4.1.0
+# mujoco-core==4.1.0 mujoco-mjx==4.1.0 trimesh glfw pyopengl websockets absl-py
+# "etils[epath]" fsspec importlib_resources zipp typing_extensions zarr==3.1.6 numcodecs donfig
+# google-crc32c, and for tune / the tuning benchmark evosax==0.3.2 flax dotmap msgpack optax
+# rich markdown-it-py mdurl pygments pyyaml (35 MB); carry .whlg (git-excluded). WHL names the
+# wheel folder (default .whl).
 # Usage on the device machine: bash benchmarks/gpu_run.sh STAGE...
 #   issue 16: bench16 (closed loop at the 4096 sweep's batch, 2048), sweep4096s (its grid and
 #   chunks with a 5 s protocol, benchmarks/sweep_4096_5s.toml: the timeline at a tenth of the
