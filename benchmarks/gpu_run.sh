@@ -57,13 +57,19 @@ for stage in "$@"; do
         ${PROCESS:+--process "$PROCESS"}
       rc=$?; meta ratio_x_learning_rate_100k ;;
     learning) # issue 15: sweeps/learning_rules.toml (9 rules x 7 ratios x 6 seeds, 40 s), its
-        # netCDF export gzipped to OUT and its tables (sweeps/learning_tables.py) under OUT
+        # netCDF export gzipped to OUT and its tables (sweeps/learning_tables.py) under OUT, then
+        # sweeps/learning_sensitivity_gpu.toml
         rm -rf runs/learning_rules
         timeout -s KILL "$(left)" python3 -m mjx_mouse.cli sweep sweeps/learning_rules.toml \
           --no-progress --netcdf && gzip -c runs/learning_rules/dataset.nc > "$OUT/learning_rules.nc.gz" \
           && python3 sweeps/learning_tables.py --rules runs/learning_rules --out "$OUT/learning_tables" \
                --commit "${COMMIT:-unknown}"
-        rc=$?; meta learning_rules ;;
+        rc=$?; meta learning_rules
+        rm -rf runs/learning_sensitivity_gpu  # the dense e_t(y) grid (docs/learning.md)
+        timeout -s KILL "$(left)" python3 -m mjx_mouse.cli sweep sweeps/learning_sensitivity_gpu.toml \
+          --no-progress --netcdf \
+          && gzip -c runs/learning_sensitivity_gpu/dataset.nc > "$OUT/learning_sensitivity_gpu.nc.gz"
+        rc=$((rc + $?)) ;;
     backends) # issue 18: the closed loop with MJX's JAX and then its Warp backend, same device
         # (two processes: a Warp failure leaves the JAX table); needs the mujoco 4.1 wheels and
         # warp-lang 1.19.0 in WHL (docs/performance.md "MuJoCo 4.1 and the Warp backend")
