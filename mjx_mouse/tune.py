@@ -52,6 +52,7 @@ _SCHEMA = {
              "clip_norm": float, "starts": int, "start_spread": float, "seed": int,
              "mode": str, "precision": str, "optimizer": str, "backtrack": bool,
              "method": str, "population": int, "sigma": float, "smooth_samples": int,
+             "controller": str,
              "smooth_sigma": float, "es_generations": int},
     "sim": {"duration_s": float, "settle_s": float, "belt_speed_m_per_min": float,
             "belt_speeds_m_per_min": list,
@@ -64,6 +65,7 @@ _SCHEMA = {
 _OPTIONAL = {"tune.start_spread", "tune.seed", "tune.mode", "tune.precision", "tune.optimizer",
              "tune.backtrack", "tune.method", "tune.population", "tune.sigma",
              "tune.smooth_samples", "tune.smooth_sigma", "tune.es_generations",
+             "tune.controller",
              "sim.fast_side", "sim.belt_speed_m_per_min", "sim.belt_speeds_m_per_min",
              "sim.speed_ratio", "sim.truncate_s", "sim.checkpoint", "sim.solver_iterations",
              "sim.contact_temperature_m", "sim.order_temperature_m", "sim.backend"}
@@ -100,12 +102,13 @@ def _fit(key: str, a: np.ndarray, shape: tuple) -> np.ndarray:
                       f"shape {shape}") from None
 
 
-def param_shapes() -> dict:
-  """Dotted name -> (shape, default value) of every tunable (floating) leaf and knob."""
+def param_shapes(controller: str | None = None) -> dict:
+  """Dotted name -> (shape, start value) of every tunable (floating) leaf and knob; start
+  values from the ``controller`` file (default models/controller.toml)."""
   import jax.numpy as jnp
   from mjx_mouse.config import spec as SP
   from mjx_mouse.core import params as P
-  base = SP.resolve(SP.RunSpec()).params
+  base = SP.resolve(SP.RunSpec(controller=SP.ControllerSpec(file=controller))).params
   out = {}
   for n in P.leaf_names(base):
     v = jnp.asarray(P.get(base, n))
@@ -196,7 +199,12 @@ def load_config(path: str | Path, overrides: dict | None = None) -> dict:
     _check(not many, "sim.belt_speeds_m_per_min", s.get("belt_speeds_m_per_min"),
            "the symmetry objective takes one belt speed (sim.belt_speed_m_per_min)")
 
-  shapes = param_shapes()
+  if "controller" in t:  # the start's controller file, relative to the config
+    f = (Path(path).parent / t["controller"]).resolve()
+    _check(f.is_file(), "tune.controller", t["controller"],
+           f"a controller TOML relative to the config ({f} is not a file)")
+    t["controller"] = str(f)
+  shapes = param_shapes(t.get("controller"))
   _check(len(raw["free"]) > 0, "free", raw["free"], "at least one free parameter")
   perturb = raw.get("perturb", {})
   free = {}
@@ -372,7 +380,8 @@ def run_spec(cfg: dict, duration: float | None = None, speed: float | None = Non
       protocol=SP.ProtocolSpec(base_speed_m_per_min=speed or s["speeds"][0],
                                duration_s=duration, ratio=s["speed_ratio"], t_split_s=0.0,
                                t_post_s=duration if split else 0.0, fast_side=s["fast_side"]),
-      learning=SP.LearningSpec(enabled=False))
+      learning=SP.LearningSpec(enabled=False),
+      controller=SP.ControllerSpec(file=cfg["raw"]["tune"].get("controller")))
 
 
 def value_and_grad(setup: dict, mode: str, method: str = "gradient", samples: int = 8,
@@ -459,7 +468,9 @@ def hard_checks(cfg: dict, xs: dict, duration: float | None = None) -> list[dict
       st_i, tr_i = jax.tree.map(lambda a: a[j * n + i], (state, trace))
       if cfg["raw"]["tune"]["objective"] == "gait":
         g = gait.summary_from_trace(tr_i, bool(st_i.finite), t_start=max(1.0, settle))
-        per.append({k: g[k] for k in GAIT_CHECK_KEYS})
+        short, stances = gait.flickers(tr_i.time, tr_i.contact, t_start=max(1.0, settle))
+        per.append({k: g[k] for k in GAIT_CHECK_KEYS}
+                   | {"flickers_per_stride": float(np.max(short / np.maximum(stances, 1)))})
         continue
       st = gait.recorder_strides(st_i.recorder, fast=fast)  # rows (slow, fast)
       keep = np.isfinite(st["t_touchdown"]) & (st["t_touchdown"] >= max(1.0, settle))

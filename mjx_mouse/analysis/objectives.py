@@ -18,6 +18,13 @@ with ``time >= settle`` (s). Definitions (soft counterparts of ``gait.tied_summa
 - step length: x_self - x_other weighted by the touchdown density relu(dc/dt), counted only
   while the toe is ahead of the other one (sigmoid(dx / T_x)), so scuffs at liftoff do not
   count, m;
+- flickers per stride: brief contacts (or gaps) per stride and leg, counted as the contact
+  changes beyond the two of a clean stride (touchdown, liftoff): relu(sum |dc/dt| dt / strides
+  - 2) / 2, strides = CPG phase advance / 2 pi; the soft counterpart of ``gait.flickers`` (a
+  toe that grazes the belt after liftoff adds two changes per graze), 1 per stride;
+- resets per stride: hip-reflex phase resets (``Trace.n_resets``) per CPG cycle and leg over
+  the window, 1 per stride (0: the CPG runs at its own omega / 2 pi; 1: every stride is ended
+  by the hip reflex, the CPG entrained by the belt); a count, not differentiable (for CMA-ES);
 - double support (split belt): time with both toes down minus time with both up, assigned to
   the trailing leg (toe behind the other one, soft: sigmoid(dx / T_x)), per stride, s.
   DS_f is credited to the fast leg trailing (it ends with the fast liftoff), so
@@ -34,11 +41,13 @@ import jax.numpy as jnp
 from mjx_mouse.core.rollout import SimConfig
 
 GAIT_TERMS = ("stride_frequency_hz", "duty_factor", "relative_phase_rad",
-              "stance_toe_speed_ratio", "step_length_m")
+              "stance_toe_speed_ratio", "step_length_m", "flickers_per_stride",
+              "resets_per_stride")
 CIRCULAR = ("relative_phase_rad",)
 # Error scales (units of the term): a deviation of one scale costs weight x 1.
 GAIT_SCALES = {"stride_frequency_hz": 0.3, "duty_factor": 0.05, "relative_phase_rad": 0.3,
-               "stance_toe_speed_ratio": 0.2, "step_length_m": 0.002}
+               "stance_toe_speed_ratio": 0.2, "step_length_m": 0.002,
+               "flickers_per_stride": 0.1, "resets_per_stride": 0.1}
 SYMMETRY_SCALE_S = 0.01  # s
 
 
@@ -69,8 +78,28 @@ def _wmean(x, w, axis=0):
   return jnp.sum(w * x, axis) / (jnp.sum(w, axis) + 1e-12)
 
 
+def _strides(out, settle: float) -> jax.Array:
+  """(2,) CPG cycles per leg over the window (unwrapped phase advance / 2 pi)."""
+  i0 = jnp.argmax(_window(out, settle) > 0)
+  return (out.cycles[-1] - out.cycles[i0]) / (2 * jnp.pi)
+
+
+def flickers_per_stride(out, settle: float, soft: Soft = Soft()) -> jax.Array:
+  """(2,) brief contacts (or gaps) per stride: contact changes beyond 2 per stride, halved."""
+  m = _window(out, settle)[1:, None]
+  changes = jnp.sum(m * jnp.abs(jnp.diff(soft_contact(out, soft), axis=0)), 0)
+  return 0.5 * jax.nn.relu(changes / (_strides(out, settle) + 1e-12) - 2.0)
+
+
+def resets_per_stride(out, settle: float) -> jax.Array:
+  """(2,) hip-reflex resets per CPG cycle over the window."""
+  i0 = jnp.argmax(_window(out, settle) > 0)
+  fired = (out.n_resets[-1] - out.n_resets[i0]).astype(out.cycles.dtype)
+  return fired / (_strides(out, settle) + 1e-12)
+
+
 def gait_terms(out, settle: float, soft: Soft = Soft()) -> dict:
-  """The five gait quantities (duty, toe ratio and step length per leg (2,))."""
+  """The gait quantities (all but the stride frequency and phase per leg (2,))."""
   m = _window(out, settle)[:, None]
   c = soft_contact(out, soft)
   x = out.toe[..., 0]
@@ -84,7 +113,9 @@ def gait_terms(out, settle: float, soft: Soft = Soft()) -> dict:
   td = jax.nn.relu(jnp.diff(c, axis=0, prepend=c[:1])) * ahead
   step = _wmean(x - x[:, ::-1], m * td)
   return {"stride_frequency_hz": stride_frequency(out, settle), "duty_factor": _wmean(c, m),
-          "relative_phase_rad": rel, "stance_toe_speed_ratio": ratio, "step_length_m": step}
+          "relative_phase_rad": rel, "stance_toe_speed_ratio": ratio, "step_length_m": step,
+          "flickers_per_stride": flickers_per_stride(out, settle, soft),
+          "resets_per_stride": resets_per_stride(out, settle)}
 
 
 def gait_loss(out, settle: float, targets: dict, weights: dict, scales: dict | None = None,
