@@ -734,6 +734,7 @@ def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
   rollout_steps = int(round(cfg["raw"]["sim"]["duration_s"] / setup["hl"].timestep)) * len(
       cfg["raw"]["sim"]["speeds"])
   summary = {"config": cfg["path"], "objective": t["objective"], "method": method,
+             "belt_speeds_m_per_min": cfg["raw"]["sim"]["speeds"],
              "steps_run": len(rec.hist) - 1,
              "wall_s": wall, "loss_start0_initial": loss0, "best": {
                  "loss": best["loss"], "step": best["step"], "start": best["start"],

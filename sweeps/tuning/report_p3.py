@@ -63,6 +63,14 @@ def section(d: Path) -> str:
                    f"{f(c['stance_toe_speed_ratio_right'])} | "
                    f"{'yes' if s['success']['starts_reached'][i] else 'no'} |")
     out.append("")
+  out.append(checks(d, "models/controller_p3.toml"))
+  return "\n".join(out)
+
+
+def checks(d: Path, controller: str) -> str:
+  """The screens and checks of ``controller`` in DIR d: screen.json, clean_swing.json, run/ and
+  experiment/ (each where present), as markdown."""
+  out = []
   sc = d / "screen.json"
   if sc.is_file():
     j = json.loads(sc.read_text())
@@ -105,7 +113,7 @@ def section(d: Path) -> str:
     out.append("")
   rd = d / "run"
   if rd.is_dir():
-    out += ["The shared gait checks on `mjx-mouse run --controller models/controller_p3.toml "
+    out += [f"The shared gait checks on `mjx-mouse run --controller {controller} "
             "--duration 8 --json` at 6 and 12 m/min (`run/`):", "", "```"]
     for name, cmd in (("gait_summary.txt", "gait_summary.py run6.json run12.json"),
                       ("contact_flicker_6.txt", "contact_flicker.py (6 m/min trace.npz)"),
@@ -145,8 +153,10 @@ def section(d: Path) -> str:
   return "\n".join(out)
 
 
-def main(argv=None) -> int:
-  ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv=None, section=section, marker: str = "p3", doc_string: str = __doc__) -> int:
+  """The command line of a report: DIR [--doc DOC]; ``section(DIR)`` replaces the text between
+  the ``<!-- marker -->`` markers of DOC (or is printed)."""
+  ap = argparse.ArgumentParser(description=doc_string.splitlines()[0])
   ap.add_argument("dir")
   ap.add_argument("--doc", default=None)
   a = ap.parse_args(argv)
@@ -155,9 +165,10 @@ def main(argv=None) -> int:
     print(text)
     return 0
   doc = Path(a.doc).read_text()
-  lo, hi = "<!-- p3 -->", "<!-- /p3 -->"
+  lo, hi = f"<!-- {marker} -->", f"<!-- /{marker} -->"
   if lo not in doc or hi not in doc:
-    print(f"report_p3.py: error: {a.doc} has no {lo} ... {hi} markers", file=sys.stderr)
+    print(f"{Path(sys.argv[0]).name}: error: {a.doc} has no {lo} ... {hi} markers",
+          file=sys.stderr)
     return 2
   head, rest = doc.split(lo, 1)
   _, tail = rest.split(hi, 1)

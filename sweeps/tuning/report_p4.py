@@ -1,0 +1,60 @@
+"""The problem-4 section of docs/controller_search.md from its output files (issue 14).
+
+Reads DIR (docs/controller_search/p4): tune/summary.json (`mjx-mouse tune` of
+sweeps/tuning/problems/p4_clean_entrained.toml: every start's best in the ordinary rollout at
+the tuned belt speeds), then the screens and checks of models/controller_clean.toml as
+report_p3.py writes them (screen.json, clean_swing.json, run/, experiment/); replaces the text
+between ``<!-- p4 -->`` and ``<!-- /p4 -->`` of the doc (or prints it).
+
+  python sweeps/tuning/report_p4.py docs/controller_search/p4 --doc docs/controller_search.md
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import report_p3 as R  # noqa: E402
+
+f = R.f
+
+
+def section(d: Path) -> str:
+  s = json.loads((d / "tune" / "summary.json").read_text())
+  speeds = s.get("belt_speeds_m_per_min")  # older summaries: the problem file's
+  if speeds is None:
+    sim = tomllib.loads((ROOT / s["config"]).read_text())["sim"]
+    speeds = sim.get("belt_speeds_m_per_min", [sim.get("belt_speed_m_per_min")])
+  reached = s["success"]["starts_reached"]
+  out = [f"`mjx-mouse tune` (`tune/summary.json`): {s['method']}, {len(reached)} starts, "
+         f"{s['rollouts_per_start']} rollouts per start of {s['physics_steps_per_rollout']} "
+         f"physics steps (both speeds), {s['wall_s']:.0f} s on {s['device']}; best loss "
+         f"{s['best']['loss']:.4g} (start {s['best']['start']}), start 0's initial loss "
+         f"{s['loss_start0_initial']:.4g}. Every start's best and the start "
+         "(models/controller_p3.toml) in the ordinary rollout (4 s, measured after 1 s; flk: "
+         "contact runs < 8 ms per stride, worst leg, `gait.flickers`):", "",
+         "| start | best loss | belt (m/min) | frequency (Hz) | duty L / R | phase (rad) | "
+         "toe ratio L / R | flk per stride | resets per stride | success |",
+         "|---|---|---|---|---|---|---|---|---|---|"]
+  rows = [("start (p3)", None, s["check_start"], None)] + [
+      (str(i), loss, c, reached[i]) for i, (c, loss) in
+      enumerate(zip(s["check_starts"], s["start_best_loss"]))]
+  for name, loss, c, ok in rows:
+    for v, g in zip(speeds, c["per_speed"]):
+      out.append(f"| {name} | {f(loss, '.3f')} | {v:g} | {f(g['stride_frequency_hz'])} | "
+                 f"{f(g['duty_factor_left'])} / {f(g['duty_factor_right'])} | "
+                 f"{f(g['relative_phase_rad'])} | {f(g['stance_toe_speed_ratio_left'])} / "
+                 f"{f(g['stance_toe_speed_ratio_right'])} | {f(g['flickers_per_stride'], '.2f')} "
+                 f"| {f(g['resets_per_stride'], '.2f')} | "
+                 f"{'-' if ok is None else 'yes' if ok else 'no'} |")
+  out += ["", R.checks(d, "models/controller_clean.toml")]
+  return "\n".join(out)
+
+
+if __name__ == "__main__":
+  sys.exit(R.main(section=section, marker="p4", doc_string=__doc__))
