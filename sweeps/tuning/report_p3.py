@@ -67,15 +67,15 @@ def section(d: Path) -> str:
   return "\n".join(out)
 
 
-def checks(d: Path, controller: str) -> str:
-  """The screens and checks of ``controller`` in DIR d: screen.json, clean_swing.json, run/ and
-  experiment/ (each where present), as markdown."""
+def checks(d: Path, controller: str, screened: str = "the successful starts") -> str:
+  """The screens and checks of ``controller`` in DIR d: screen.json (of ``screened``),
+  clean_swing.json, run/ and experiment/ (each where present), as markdown."""
   out = []
   sc = d / "screen.json"
   if sc.is_file():
     j = json.loads(sc.read_text())
     p = j["protocol"]
-    out += [f"Pre-screen of the successful starts (`screen.json`, `screen_claims.py`): {j['seeds']} "
+    out += [f"Pre-screen of {screened} (`screen.json`, `screen_claims.py`): {j['seeds']} "
             f"seed, tied to {p['t_split_s']:g} s, split to {p['t_post_s']:g} s, tied to "
             f"{p['duration_s']:g} s, learning rule of sweeps/paper.toml; the shared checker's tests "
             "on the seed's values:", "",
@@ -121,6 +121,12 @@ def checks(d: Path, controller: str) -> str:
       if (rd / name).is_file():
         out += [f"$ {cmd}", (rd / name).read_text().strip()]
     out += ["```", ""]
+    runs = [(v, json.loads((rd / f"run{v}.json").read_text())) for v in (6, 12)
+            if (rd / f"run{v}.json").is_file()]
+    if runs:
+      out += ["Hip-reflex resets per stride in those runs: " + ", ".join(
+          f"{r['resets_per_stride']:.2f} at {v} m/min ({r['n_strides']} strides)"
+          for v, r in runs) + ".", ""]
   ex = d / "experiment"
   if (ex / "summary.csv").is_file():
     rows = list(csv.DictReader(open(ex / "summary.csv")))

@@ -52,7 +52,7 @@ def section(d: Path) -> str:
                  f"{f(g['stance_toe_speed_ratio_right'])} | {f(g['flickers_per_stride'], '.2f')} "
                  f"| {f(g['resets_per_stride'], '.2f')} | "
                  f"{'-' if ok is None else 'yes' if ok else 'no'} |")
-  out += ["", R.checks(d, "models/controller_clean.toml")]
+  out += ["", R.checks(d, "models/controller_clean.toml", "every start's best")]
   return "\n".join(out)
 
 
