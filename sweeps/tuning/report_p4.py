@@ -33,7 +33,7 @@ def section(d: Path) -> str:
   reached = s["success"]["starts_reached"]
   out = [f"`mjx-mouse tune` (`tune/summary.json`): {s['method']}, {len(reached)} starts, "
          f"{s['rollouts_per_start']} rollouts per start of {s['physics_steps_per_rollout']} "
-         f"physics steps (both speeds), {s['wall_s']:.0f} s on {s['device']}; best loss "
+         f"physics steps (all speeds), {s['wall_s']:.0f} s on {s['device']}; best loss "
          f"{s['best']['loss']:.4g} (start {s['best']['start']}), start 0's initial loss "
          f"{s['loss_start0_initial']:.4g}. Every start's best and the start "
          "(models/controller_p3.toml) in the ordinary rollout (4 s, measured after 1 s; flk: "
