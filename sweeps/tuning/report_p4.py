@@ -1,10 +1,10 @@
-"""The problem-4 section of docs/controller_search.md from its output files (issue 14).
+"""The problem-4 and -5 sections of docs/controller_search.md from their output files (issue 14).
 
-Reads DIR (docs/controller_search/p4): tune/summary.json (`mjx-mouse tune` of
-sweeps/tuning/problems/p4_clean_entrained.toml: every start's best in the ordinary rollout at
-the tuned belt speeds), then the screens and checks of models/controller_clean.toml as
+Reads DIR (docs/controller_search/p4 or p5): controller.txt (the controller file checked),
+tune/summary.json (`mjx-mouse tune` of the problem: every start's best in the ordinary rollout
+at the tuned belt speeds), then the screens and checks of that controller as
 report_p3.py writes them (screen.json, clean_swing.json, run/, experiment/); replaces the text
-between ``<!-- p4 -->`` and ``<!-- /p4 -->`` of the doc (or prints it).
+between ``<!-- NAME -->`` and ``<!-- /NAME -->`` of the doc, NAME = DIR's name (or prints it).
 
   python sweeps/tuning/report_p4.py docs/controller_search/p4 --doc docs/controller_search.md
 """
@@ -22,6 +22,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import report_p3 as R  # noqa: E402
 
 f = R.f
+
+
+def controller(d: Path) -> str:
+  """The controller file the checks of DIR are about (DIR/controller.txt)."""
+  return (d / "controller.txt").read_text().strip()
 
 
 def section(d: Path) -> str:
@@ -52,9 +57,11 @@ def section(d: Path) -> str:
                  f"{f(g['stance_toe_speed_ratio_right'])} | {f(g['flickers_per_stride'], '.2f')} "
                  f"| {f(g['resets_per_stride'], '.2f')} | "
                  f"{'-' if ok is None else 'yes' if ok else 'no'} |")
-  out += ["", R.checks(d, "models/controller_clean.toml", "every start's best")]
+  out += ["", R.checks(d, controller(d), "every start's best")]
   return "\n".join(out)
 
 
 if __name__ == "__main__":
-  sys.exit(R.main(section=section, marker="p4", doc_string=__doc__))
+  # the doc's markers are DIR's name: <!-- p4 --> for docs/controller_search/p4
+  name = Path(next((a for a in sys.argv[1:] if not a.startswith("-")), ".")).name
+  sys.exit(R.main(section=section, marker=name, doc_string=__doc__))
