@@ -3,7 +3,8 @@
 Reads DIR (docs/controller_search/p4 or p5): controller.txt (the controller file checked),
 tune/summary.json (`mjx-mouse tune` of the problem: every start's best in the ordinary rollout
 at the tuned belt speeds), then the screens and checks of that controller as
-report_p3.py writes them (screen.json, clean_swing.json, run/, experiment/); replaces the text
+report_p3.py writes them (screen.json, clean_swing.json, run/, experiment/), and those of
+DIR/start_*/ (another start's, with its own controller.txt); replaces the text
 between ``<!-- NAME -->`` and ``<!-- /NAME -->`` of the doc, NAME = DIR's name (or prints it).
 
   python sweeps/tuning/report_p4.py docs/controller_search/p4 --doc docs/controller_search.md
@@ -58,6 +59,8 @@ def section(d: Path) -> str:
                  f"| {f(g['resets_per_stride'], '.2f')} | "
                  f"{'-' if ok is None else 'yes' if ok else 'no'} |")
   out += ["", R.checks(d, controller(d), "every start's best")]
+  for sub in sorted(x for x in d.glob("start_*") if x.is_dir()):  # another start, checked too
+    out += [f"#### `{controller(sub)}`", "", R.checks(sub, controller(sub))]
   return "\n".join(out)
 
 
