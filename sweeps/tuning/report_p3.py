@@ -63,11 +63,19 @@ def section(d: Path) -> str:
                    f"{f(c['stance_toe_speed_ratio_right'])} | "
                    f"{'yes' if s['success']['starts_reached'][i] else 'no'} |")
     out.append("")
+  out.append(checks(d, "models/controller_p3.toml"))
+  return "\n".join(out)
+
+
+def checks(d: Path, controller: str, screened: str = "the successful starts") -> str:
+  """The screens and checks of ``controller`` in DIR d: screen.json (of ``screened``),
+  clean_swing.json, run/ and experiment/ (each where present), as markdown."""
+  out = []
   sc = d / "screen.json"
   if sc.is_file():
     j = json.loads(sc.read_text())
     p = j["protocol"]
-    out += [f"Pre-screen of the successful starts (`screen.json`, `screen_claims.py`): {j['seeds']} "
+    out += [f"Pre-screen of {screened} (`screen.json`, `screen_claims.py`): {j['seeds']} "
             f"seed, tied to {p['t_split_s']:g} s, split to {p['t_post_s']:g} s, tied to "
             f"{p['duration_s']:g} s, learning rule of sweeps/paper.toml; the shared checker's tests "
             "on the seed's values:", "",
@@ -105,7 +113,7 @@ def section(d: Path) -> str:
     out.append("")
   rd = d / "run"
   if rd.is_dir():
-    out += ["The shared gait checks on `mjx-mouse run --controller models/controller_p3.toml "
+    out += [f"The shared gait checks on `mjx-mouse run --controller {controller} "
             "--duration 8 --json` at 6 and 12 m/min (`run/`):", "", "```"]
     for name, cmd in (("gait_summary.txt", "gait_summary.py run6.json run12.json"),
                       ("contact_flicker_6.txt", "contact_flicker.py (6 m/min trace.npz)"),
@@ -113,6 +121,12 @@ def section(d: Path) -> str:
       if (rd / name).is_file():
         out += [f"$ {cmd}", (rd / name).read_text().strip()]
     out += ["```", ""]
+    runs = [(v, json.loads((rd / f"run{v}.json").read_text())) for v in (6, 12)
+            if (rd / f"run{v}.json").is_file()]
+    if runs:
+      out += ["Hip-reflex resets per stride in those runs: " + ", ".join(
+          f"{r['resets_per_stride']:.2f} at {v} m/min ({r['n_strides']} strides)"
+          for v, r in runs) + ".", ""]
   ex = d / "experiment"
   if (ex / "summary.csv").is_file():
     rows = list(csv.DictReader(open(ex / "summary.csv")))
@@ -145,8 +159,10 @@ def section(d: Path) -> str:
   return "\n".join(out)
 
 
-def main(argv=None) -> int:
-  ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv=None, section=section, marker: str = "p3", doc_string: str = __doc__) -> int:
+  """The command line of a report: DIR [--doc DOC]; ``section(DIR)`` replaces the text between
+  the ``<!-- marker -->`` markers of DOC (or is printed)."""
+  ap = argparse.ArgumentParser(description=doc_string.splitlines()[0])
   ap.add_argument("dir")
   ap.add_argument("--doc", default=None)
   a = ap.parse_args(argv)
@@ -155,9 +171,10 @@ def main(argv=None) -> int:
     print(text)
     return 0
   doc = Path(a.doc).read_text()
-  lo, hi = "<!-- p3 -->", "<!-- /p3 -->"
+  lo, hi = f"<!-- {marker} -->", f"<!-- /{marker} -->"
   if lo not in doc or hi not in doc:
-    print(f"report_p3.py: error: {a.doc} has no {lo} ... {hi} markers", file=sys.stderr)
+    print(f"{Path(sys.argv[0]).name}: error: {a.doc} has no {lo} ... {hi} markers",
+          file=sys.stderr)
     return 2
   head, rest = doc.split(lo, 1)
   _, tail = rest.split(hi, 1)
