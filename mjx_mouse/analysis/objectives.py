@@ -62,6 +62,11 @@ def _window(out, settle: float) -> jax.Array:
   return (out.time >= settle).astype(out.toe.dtype)
 
 
+def _start(out, settle: float) -> jax.Array:
+  """Index of the first measured sample."""
+  return jnp.argmax(_window(out, settle) > 0)
+
+
 def soft_contact(out, soft: Soft) -> jax.Array:
   """(T, 2) in (0, 1)."""
   return jax.nn.sigmoid((soft.contact_threshold - out.clearance) / soft.contact_temperature)
@@ -69,7 +74,7 @@ def soft_contact(out, soft: Soft) -> jax.Array:
 
 def stride_frequency(out, settle: float) -> jax.Array:
   """Hz, mean over legs, from the unwrapped CPG phase over the window."""
-  i0 = jnp.argmax(_window(out, settle) > 0)
+  i0 = _start(out, settle)
   span = out.time[-1] - out.time[i0]
   return jnp.mean(out.cycles[-1] - out.cycles[i0]) / (2 * jnp.pi * span)
 
@@ -80,7 +85,7 @@ def _wmean(x, w, axis=0):
 
 def _strides(out, settle: float) -> jax.Array:
   """(2,) CPG cycles per leg over the window (unwrapped phase advance / 2 pi)."""
-  i0 = jnp.argmax(_window(out, settle) > 0)
+  i0 = _start(out, settle)
   return (out.cycles[-1] - out.cycles[i0]) / (2 * jnp.pi)
 
 
@@ -93,7 +98,7 @@ def flickers_per_stride(out, settle: float, soft: Soft = Soft()) -> jax.Array:
 
 def resets_per_stride(out, settle: float) -> jax.Array:
   """(2,) hip-reflex resets per CPG cycle over the window."""
-  i0 = jnp.argmax(_window(out, settle) > 0)
+  i0 = _start(out, settle)
   fired = (out.n_resets[-1] - out.n_resets[i0]).astype(out.cycles.dtype)
   return fired / (_strides(out, settle) + 1e-12)
 
