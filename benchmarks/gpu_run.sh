@@ -17,6 +17,7 @@
 #   (CHUNKS_100K chunks of sweeps/ratio_x_learning_rate_100k.toml, --resume; PROCESS=I/N takes
 #   chunk share I of N, so a fresh machine can compute a chunk that another call did not);
 #   issue 15: learning (sweeps/learning_rules.toml, its dataset and tables);
+#   issue 17: tuning (sweeps/tuning/benchmark.py, TUNE_PROBLEMS x TUNE_METHODS);
 #   issue 18: backends (JAX vs Warp at 16384 and 65536 worlds);
 #   issue 5: bench, check, sweep512, variants, ab.
 # Output under $OUT (or runs/gpu when unset); each sweep stage leaves OUT/NAME_meta.tgz (its
@@ -70,6 +71,12 @@ for stage in "$@"; do
           --no-progress --netcdf \
           && gzip -c runs/learning_sensitivity_gpu/dataset.nc > "$OUT/learning_sensitivity_gpu.nc.gz"
         rc=$((rc + $?)) ;;
+    tuning) # issue 17: the tuning benchmark (16 starts, budget 161) on TUNE_PROBLEMS (default
+        # p1 p2 p3) x TUNE_METHODS (default all four); a finished (problem, method) is kept
+        # in OUT/tuning, so a later call with the rest of the pairs adds to the table
+        timeout -s KILL "$(left)" python3 sweeps/tuning/benchmark.py --problems ${TUNE_PROBLEMS:-p1 p2 p3} \
+          --methods ${TUNE_METHODS:-gradient smoothed cma_es hybrid} --starts 16 --budget 161 \
+          --out "$OUT/tuning" --resume; rc=$? ;;
     backends) # issue 18: the closed loop with MJX's JAX and then its Warp backend, same device
         # (two processes: a Warp failure leaves the JAX table); needs the mujoco 4.1 wheels and
         # warp-lang 1.19.0 in WHL (docs/performance.md "MuJoCo 4.1 and the Warp backend")

@@ -548,12 +548,13 @@ class _Engine:
       st, tick = self.roll[s](p, st)
       on_segment(tick)
       if sink is not None:  # waits for the segment: its strides to the host, their slots freed
-        n_new = sink.drain(jax.device_get(st.recorder))
-        st = self.release(st, jax.device_put(n_new, self.shard))
-    out = self.fetch(st)
-    if sink is not None:
-      rec = sink.recorder(jax.device_get(st.recorder))
-      out = ({k: getattr(rec, k) for k in _FETCH}, out[1])
+        last = jax.device_get(st.recorder)
+        st = self.release(st, jax.device_put(sink.drain(last), self.shard))
+    if sink is None:
+      out = self.fetch(st)
+    else:  # the last copy holds every stride: the release after it only clears copied slots
+      rec = sink.recorder(last)
+      out = ({k: getattr(rec, k) for k in _FETCH}, st.finite)
     for leaf in jax.tree.leaves(out):
       if isinstance(leaf, jax.Array):
         leaf.copy_to_host_async()
