@@ -4,6 +4,7 @@ rollout (hard contacts, the file's solver).
 
     python sweeps/tuning/benchmark.py [--problems p1 p2 p3] [--methods gradient smoothed cma_es hybrid]
         [--budget 161] [--starts 16] [--duration S] [--out runs/tuning_benchmark] [--resume]
+    python sweeps/tuning/benchmark.py --tables DIR [DIR ...]   # one table of finished runs
 
 Problems: ``sweeps/tuning/problems/*.toml`` (ordinary tune configs, method-agnostic). The budget
 B is rollouts per start (a reverse-mode gradient counts as one rollout, although it costs about
@@ -127,6 +128,19 @@ def table(rows: list) -> str:
   return "\n".join(lines)
 
 
+def combined(dirs: list) -> str:
+  """One table of the rows of several finished benchmarks (``DIR/benchmark.json``), then the
+  command, commit and machine that produced each."""
+  rows, src = [], []
+  for d in dirs:
+    b = json.loads((Path(d) / "benchmark.json").read_text())
+    rows += b["rows"]
+    m = b["meta"]
+    src.append(f"- `{d}`: `python sweeps/tuning/benchmark.py {' '.join(m['argv'])}` at commit "
+               f"`{m['commit'][:7]}` on {m['host']} ({m.get('gpu') or 'CPU'}), {m['created']}")
+  return table(rows) + "\n\nSources:\n\n" + "\n".join(src)
+
+
 def main(argv=None) -> int:
   ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
   ap.add_argument("--problems", nargs="+", default=list(PROBLEMS), choices=list(PROBLEMS))
@@ -139,7 +153,13 @@ def main(argv=None) -> int:
                   help="override sim.duration_s, s (settle_s becomes a third of it)")
   ap.add_argument("--out", default="runs/tuning_benchmark")
   ap.add_argument("--resume", action="store_true")
+  ap.add_argument("--tables", nargs="+", metavar="DIR",
+                  help="print one table of the rows of each DIR/benchmark.json (earlier runs), "
+                       "with the command and commit of each, and run nothing")
   args = ap.parse_args(argv)
+  if args.tables:
+    print(combined(args.tables))
+    return 0
   out = Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
   rows = []
