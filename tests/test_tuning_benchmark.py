@@ -1,0 +1,64 @@
+"""The tuning benchmark's bookkeeping (sweeps/tuning/benchmark.py): equal budgets per method and
+the combined table of finished runs. No rollouts."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("tuning_benchmark",
+                                               ROOT / "sweeps" / "tuning" / "benchmark.py")
+B = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(B)
+
+
+def _spent(method: str, o: dict) -> int:
+  """Rollouts per start that the overrides make ``tune`` spend, as its history.json counts them
+  (the CPU benchmark's summaries: 33 / 32 / 33 / 33 for budget 33): a gradient evaluation at
+  the start and after each step, ``smooth_samples`` per smoothed evaluation, the start plus
+  ``population`` per CMA-ES generation; hybrid: its generations, then one gradient at the ES best
+  and one per step."""
+  if method == "gradient":
+    return o["tune.steps"] + 1
+  if method == "smoothed":
+    return (o["tune.steps"] + 1) * o["tune.smooth_samples"]
+  if method == "cma_es":
+    return 1 + o["tune.steps"] * o["tune.population"]
+  return 1 + o["tune.es_generations"] * o["tune.population"] + 1 + o["tune.steps"]
+
+
+@pytest.mark.parametrize("budget", [33, 161])
+@pytest.mark.parametrize("method", B.METHODS)
+def test_every_method_spends_at_most_the_budget_and_nearly_all_of_it(method, budget):
+  o = B.method_overrides(method, budget, samples=8, population=16 if budget > 33 else 8)
+  assert o["tune.method"] == method
+  n = _spent(method, o)
+  assert budget - 16 <= n <= budget, (method, budget, n)
+
+
+def test_combined_table_keeps_every_row_and_names_each_source(tmp_path):
+  row = {"problem": "p1", "method": "cma_es", "starts": 4, "budget_rollouts": 33,
+         "physics_steps_per_rollout": 3600, "n_reached": 3, "success_rate": 0.75,
+         "median_rollouts_to_success": 25.0, "median_best_loss": 0.662, "wall_s": 104.2}
+  for i, (p, commit) in enumerate([("p1", "a" * 40), ("p2", "b" * 40)]):
+    d = tmp_path / f"run{i}"
+    d.mkdir()
+    meta = {"commit": commit, "host": "vm", "gpu": None, "argv": ["--problems", p],
+            "created": "2026-12-16T20:00:00+0000"}
+    (d / "benchmark.json").write_text(json.dumps({"meta": meta, "rows": [dict(row, problem=p)]}))
+  text = B.combined([str(tmp_path / "run0"), str(tmp_path / "run1")])
+  body = [ln for ln in text.splitlines() if ln.startswith("| p") and "problem" not in ln]
+  assert [ln.split(" | ")[0] for ln in body] == ["| p1", "| p2"]
+  assert "| 3 / 4 = 0.75 | 25 | 0.662 | 104 |" in body[0]
+  assert "`aaaaaaa`" in text and "`bbbbbbb`" in text and "--problems p2" in text
+
+
+@pytest.mark.parametrize("method", B.METHODS)
+def test_the_budget_model_matches_what_tune_counted(method):
+  """The counting above against tune's own count (history.json) in the committed CPU runs."""
+  for d in ("benchmark_cpu_p2_all", "benchmark_cpu_p3_all"):
+    row = json.loads((ROOT / "docs" / "tuning" / d / f"{d.split('_')[2]}_{method}"
+                      / "benchmark_row.json").read_text())
+    assert _spent(method, row["overrides"]) == row["budget_rollouts"]
