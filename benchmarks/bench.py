@@ -7,6 +7,10 @@
 
 import sys
 
+import sys as _sys  # this checkout's mjx_mouse first, not a copy installed from another
+from pathlib import Path as _Path
+_sys.path.insert(0, str(_Path(__file__).resolve().parents[1]))
+
 from mjx_mouse import cli
 
 if __name__ == "__main__":

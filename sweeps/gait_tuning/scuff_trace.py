@@ -12,6 +12,10 @@ import functools
 import jax
 import numpy as np
 
+import sys as _sys  # this checkout's mjx_mouse first, not a copy installed from another
+from pathlib import Path as _Path
+_sys.path.insert(0, str(_Path(__file__).resolve().parents[2]))
+
 from mjx_mouse.core import model, params as P, protocol, rollout as R
 
 

@@ -14,6 +14,10 @@ import json
 import re
 from pathlib import Path
 
+import sys as _sys  # this checkout's mjx_mouse first, not a copy installed from another
+from pathlib import Path as _Path
+_sys.path.insert(0, str(_Path(__file__).resolve().parents[2]))
+
 from mjx_mouse.core.muscles import load_params
 from mjx_mouse.core.model import MODELS_DIR
 
