@@ -164,7 +164,30 @@ def archive(src: Path, dest: Path, attrs: dict | None = None) -> Path:
   return dest
 
 
-def reproducibility_section(d: Path) -> list[str]:
+def _inside_other_spread(table: list, summary: Path) -> tuple[int, int, list]:
+  """Of the batch ranges in ``table`` (reproducibility.json rows), how many lie inside the 95 %
+  CI half-width of another experiment's seeds (its summary.csv, same metric and condition);
+  returns (inside, compared, sorted batch range / that experiment's seed SD)."""
+  rows = {(float(r["ratio"]), r["cerebellum"] == "True"): r
+          for r in csv.DictReader(open(summary, newline=""))}
+  inside, n, ratios = 0, 0, []
+  for t in table:
+    r = rows.get((float(t["ratio"]), bool(t["cerebellum"])))
+    m = t["metric"]
+    if r is None or f"{m}_ci_low" not in r or t["batch_range_max"] is None:
+      continue
+    lo, hi, sd = (float(r[f"{m}_{k}"]) for k in ("ci_low", "ci_high", "sd"))
+    rng = float(t["batch_range_max"])
+    if not all(map(math.isfinite, (lo, hi, rng))):
+      continue
+    n += 1
+    inside += rng <= (hi - lo) / 2
+    if sd > 0:
+      ratios.append(rng / sd)
+  return inside, n, sorted(ratios)
+
+
+def reproducibility_section(d: Path, others: dict | None = None) -> list[str]:
   sys.path.insert(0, str(ROOT / "sweeps"))
   import reproducibility as RP
   s = json.loads((d / "reproducibility.json").read_text())
@@ -192,6 +215,14 @@ def reproducibility_section(d: Path) -> list[str]:
                f"{len(rows)} (metric, condition) pairs; batch range / seed SD: median "
                f"{g(med)}, largest {g(ratios[-1] if ratios else float('nan'))}.")
     out.append("")
+  for name, summary in (others or {}).items():  # the same batch ranges against other seeds
+    k, n, rs = _inside_other_spread(s["table"], summary)
+    if n:
+      out.append(f"Against the seeds of `{name}` (their 95 % CI half-width and SD, same metric "
+                 f"and condition): the batch range is inside for {k} of {n} pairs; batch range / "
+                 f"seed SD: median {g(rs[len(rs) // 2]) if rs else 'n/a'}, largest "
+                 f"{g(rs[-1]) if rs else 'n/a'}.")
+      out.append("")
   classes = _identical_compositions(d / "reproducibility.csv")
   if classes:
     out.append("Compositions that agree exactly (every metric and status of every cell they "
@@ -271,7 +302,9 @@ def main(argv=None) -> int:
         sec.insert(5, "")
     lines += sec
   if a.reproducibility:
-    sec = reproducibility_section(Path(a.reproducibility))
+    others = {d: Path(d) / "summary.csv" for d in a.experiment[1:]
+              if (Path(d) / "summary.csv").is_file()}  # e.g. the individuals' run
+    sec = reproducibility_section(Path(a.reproducibility), others)
     if a.archive:
       dest = archive(Path(a.reproducibility), Path(a.archive) / Path(a.reproducibility).name)
       sec.insert(2, f"Files: a copy of reproducibility.csv / .json is kept in `{_rel(dest)}`.")
