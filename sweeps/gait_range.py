@@ -1,6 +1,7 @@
 """The gait over the belt-speed range: runs, speed table, docs/gait_range.md (issue 14).
 
-Runs the default model with the issue-14 controller (``models/controller_issue14.toml``) at the tied belt speeds ``--speeds`` and
+Runs the default model and controller (``models/controller.toml``; ``--controller`` another) at the
+tied belt speeds ``--speeds`` (default: its stated range, 6-15 m/min) and
 the split belts ``--splits`` (SLOW:FAST m/min, fast belt right, split from ``--t-split`` s) in
 one vmapped batch, exactly as ``mjx-mouse run`` does one trial (same SimConfig from the
 controller's [sim] table, 1 ms traces), writes each run's ``trace.npz`` (the ``mjx-mouse run``
@@ -35,17 +36,15 @@ def label(cond) -> str:
   return f"tied_{cond[0]:g}" if cond[1] is None else f"split_{cond[0]:g}_{cond[1]:g}"
 
 
-def simulate(conds, duration, t_split, out: Path) -> dict:
+def simulate(conds, duration, t_split, out: Path, controller=None) -> dict:
   """Runs every condition in one batch; writes RUN/trace.npz per condition; returns meta."""
   import jax
   from mjx_mouse.cli import enable_compilation_cache
   enable_compilation_cache()
   from mjx_mouse.core import model, params as P, protocol, rollout as R
-  from mjx_mouse.paths import MODELS_DIR
 
   hl = model.load()
-  # the issue-14 controller (models/controller_issue14.toml: why it is not the default)
-  base, sim = P.default_params(controller_file=MODELS_DIR / "controller_issue14.toml")
+  base, sim = P.default_params(controller_file=controller)
   ps = []
   for slow, fast in conds:
     pr = (protocol.tied(slow * M_PER_MIN) if fast is None else
@@ -151,7 +150,9 @@ def table_md(rows: dict) -> str:
 
 def main(argv=None):
   ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  ap.add_argument("--speeds", default="3,4.5,6,9,12,15", help="tied belt speeds, m/min")
+  ap.add_argument("--speeds", default="6,7.5,9,12,15",
+                  help="tied belt speeds, m/min (default: the default controller's stated range)")
+  ap.add_argument("--controller", default=None, help="controller TOML (default models/controller.toml)")
   ap.add_argument("--splits", default="6:9,6:10.2,6:12", help="SLOW:FAST m/min, fast belt right")
   ap.add_argument("--duration", type=float, default=8.0, help="s per trial")
   ap.add_argument("--settle", type=float, default=2.0, help="s before measuring")
@@ -166,7 +167,8 @@ def main(argv=None):
   out = Path(args.from_runs or args.out)
   meta_file = out / "meta.json"
   if args.from_runs is None:
-    meta = simulate(conds, args.duration, args.t_split, out)
+    meta = simulate(conds, args.duration, args.t_split, out, args.controller)
+    meta["controller"] = args.controller or "models/controller.toml"
     meta.update(duration_s=args.duration, settle_s=args.settle, t_split_s=args.t_split,
                 host=platform.node(), cpu=f"{cpu_name()}, {os.cpu_count()} cores",
                 commit=subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,

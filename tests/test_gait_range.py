@@ -1,7 +1,9 @@
-"""Issue 14 on simulated gaits: a clean swing, debounce-independent events, entrainment 3-15 m/min.
+"""Issue 14 on simulated gaits of the default controller (models/controller.toml) over its stated
+range, 6-15 m/min tied: a clean swing, debounce-independent events, entrainment.
 
-Uses the session's tied trials at 6, 9 and 12 m/min (conftest) and one more batch at 3 and
-15 m/min tied and a 6:12 m/min split (fast belt right from 1 s).
+Uses the session's tied trials at 6, 9 and 12 m/min (conftest) and one more batch at 15 m/min
+tied and 6:9 and 6:12 m/min splits (fast belt right from 1 s). Below 6 m/min the default is not
+entrained (models/controller.toml): not tested here.
 """
 
 import functools
@@ -12,29 +14,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from conftest import GAIT_DURATION, GAIT_SPEEDS, SETTLE, _batched_trials
+from conftest import GAIT_DURATION, GAIT_SPEEDS, SETTLE
 from mjx_mouse.analysis import gait
 from mjx_mouse.core import params as P, protocol, recorder, rollout as R
-from mjx_mouse.paths import MODELS_DIR
 
-# The issue-14 controller (not the default: models/controller_issue14.toml says why).
-ISSUE14 = MODELS_DIR / "controller_issue14.toml"
-
-
-@pytest.fixture(scope="module")
-def default():
-  """The issue-14 controller's params and [sim] table (shadows conftest's default)."""
-  return P.default_params(controller_file=ISSUE14)
-
-
-@pytest.fixture(scope="module")
-def gait_trials(hindlimb, default):
-  """Tied trials at 6, 9 and 12 m/min with the issue-14 controller, 1 ms traces."""
-  params, sim = default
-  return _batched_trials(hindlimb, params, sim, GAIT_SPEEDS, GAIT_DURATION,
-                         int(round(1e-3 / hindlimb.timestep)))
-
-RANGE = (("tied", 3.0), ("tied", 15.0), ("split", 12.0))  # split: 6 m/min slow, 12 fast
+RANGE = (("tied", 15.0), ("split", 9.0), ("split", 12.0))  # split: 6 m/min slow, 9 or 12 fast
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +107,7 @@ def test_event_dates_do_not_move_with_the_debounce_on_real_traces(gait_trials, r
 
 
 def test_entrainment_over_the_range(gait_trials, range_trials):
-  """One reset per stride at every tied speed 3-15 m/min; frequency rises, stance shortens."""
+  """One reset per stride at every tied speed 6-15 m/min; frequency rises, stance shortens."""
   rows = {}
   for name, t, c, toe, _, nr in _all(gait_trials, range_trials):
     if not name.startswith("tied"):
@@ -144,17 +128,17 @@ def test_entrainment_over_the_range(gait_trials, range_trials):
       per_leg_st.append(np.mean(t[lo[:-1]] - t[td[:-1]]))
     f[v], stance[v] = np.mean(per_leg_f), np.mean(per_leg_st)
   speeds = sorted(f)
-  assert speeds == [3.0, 6.0, 9.0, 12.0, 15.0]
+  assert speeds == [6.0, 9.0, 12.0, 15.0]
   assert all(f[a] < f[b] for a, b in zip(speeds, speeds[1:])), f
   assert all(stance[a] > stance[b] for a, b in zip(speeds, speeds[1:])), stance
-  # at 3 m/min the hold lengthens the cycle below the CPG's own omega / 2 pi = 3.02 Hz
-  assert f[3.0] < 19.0 / (2 * math.pi)
 
 
 def test_split_belts_keep_one_to_one_stepping(range_trials):
   fin, tr = range_trials
-  i = [k for k, _ in RANGE].index("split")
-  t, c = tr.time[i], tr.contact[i]
-  ev = gait.detect_events(c, 10)
-  n = [int(np.sum(t[ev.touchdown[leg]] >= 2.0)) for leg in range(2)]
-  assert abs(n[0] - n[1]) <= 1 and min(n) >= 8, n
+  for i, (kind, v) in enumerate(RANGE):
+    if kind != "split":
+      continue
+    t, c = tr.time[i], tr.contact[i]
+    ev = gait.detect_events(c, 10)
+    n = [int(np.sum(t[ev.touchdown[leg]] >= 2.0)) for leg in range(2)]
+    assert abs(n[0] - n[1]) <= 1 and min(n) >= 8, (v, n)

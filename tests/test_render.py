@@ -212,8 +212,9 @@ def test_sweep_cell_with_its_own_sim_table_re_simulates_that_cell(tmp_path):
   from mjx_mouse.core import rollout as R
   from mjx_mouse.paths import MODELS_DIR
   ctl = tmp_path / "smooth.toml"
-  ctl.write_text((MODELS_DIR / "controller.toml").read_text().replace(
-      "[sim]\n", "[sim]\nsmooth_pulses = true\n"))
+  import re
+  src = re.sub(r"^smooth_pulses = .*\n", "", (MODELS_DIR / "controller.toml").read_text(), flags=re.M)
+  ctl.write_text(src.replace("[sim]\n", "[sim]\nsmooth_pulses = true\n"))
   text = f"""[sweep]
 name = "t"
 output = "{tmp_path / 'out'}"

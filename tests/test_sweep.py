@@ -273,8 +273,9 @@ def test_controller_file_sets_the_base_parameters(tmp_path):
   cell; a missing or broken one is refused before anything is compiled."""
   from mjx_mouse.core import model, params as P
   src = (model.MODELS_DIR / "controller.toml").read_text()
-  assert "omega = 19.0" in src
-  (tmp_path / "ctl.toml").write_text(src.replace("omega = 19.0", "omega = 17.5"))
+  import re
+  assert re.search(r"^omega = ", src, flags=re.M)
+  (tmp_path / "ctl.toml").write_text(re.sub(r"^omega = .*$", "omega = 17.5", src, flags=re.M))
   cfg = S.load_config(_config(tmp_path, **{"[fixed]": '[controller]\nfile = "ctl.toml"\n[fixed]'}))
   assert float(P.get(S.base_params(cfg), "cpg.omega")) == 17.5
   with pytest.raises(X.ConfigError, match="controller.file = 'nope.toml': no such file"):
