@@ -115,7 +115,7 @@ def _cases():
   add("experiment", "zero", lambda f: ["experiment", "--config",
       f.paper("y_max = 1.0", "y_max = 0.0")], "cerebellum.y_max = 0.0: must be > 0")
   add("experiment", "nan", lambda f: ["experiment", "--config",
-      f.paper("alpha = 0.6", "alpha = nan")], "cerebellum.alpha = nan: must be finite")
+      f.paper("alpha = 0.4", "alpha = nan")], "cerebellum.alpha = nan: must be finite")
   add("experiment", "inf", lambda f: ["experiment", "--config",
       f.paper("duration_s = 50.0", "duration_s = inf")], "protocol.duration_s = inf")
   add("experiment", "range", lambda f: ["experiment", "--config",
