@@ -75,7 +75,11 @@ def f(tmp_path_factory):
   ns.sweep = lambda old="", new="": edited(good_sweep, old, new)
   paper = (SWEEPS_DIR / "paper.toml").read_text()
   ns.paper = lambda old, new: edited(paper, old, new)
+  # its [tune] controller is relative to sweeps/: the copy under d names the same file
   tune = (SWEEPS_DIR / "tune_gait.toml").read_text()
+  rel = 'controller = "../models/controller_v1.toml"'
+  assert rel in tune
+  tune = tune.replace(rel, f'controller = "{(SWEEPS_DIR / ".." / "models" / "controller_v1.toml").resolve()}"')
   ns.tune = lambda old="", new="": edited(tune, old, new)
   return ns
 

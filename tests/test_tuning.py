@@ -200,8 +200,9 @@ def test_shipped_configs_validate():
   g = TU.load_config(ROOT / "sweeps" / "tune_gait.toml")
   s = TU.load_config(ROOT / "sweeps" / "tune_symmetry.toml")
   assert g["raw"]["tune"]["objective"] == "gait" and s["raw"]["tune"]["objective"] == "symmetry"
-  # the gait start is perturbed away from the file's values
-  base, _ = P.default_params()
+  # the gait start is perturbed away from the values of its controller file (controller_v1)
+  assert g["raw"]["tune"]["controller"].endswith("controller_v1.toml")
+  base, _ = P.default_params(controller_file=g["raw"]["tune"]["controller"])
   assert not np.allclose(g["free"]["cpg.weights"]["x0"], np.asarray(base.cpg.weights))
   assert list(s["free"]) == ["knob.y"]
 
