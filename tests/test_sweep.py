@@ -190,7 +190,11 @@ def test_distributed_initialises_before_jax_is_used(tmp_path):
 
 
 def test_diverging_cell_is_flagged_and_neighbours_unchanged(tmp_path):
-  text = CONFIG.replace('"cerebellum.alpha" = {{ log = [0.1, 1.0, 2] }}', '"muscle.f_max" = {{ list = [1.338, 100.0] }}')
+  # the good cell: muscles.toml's own f_max (the default controller has no gait with every
+  # muscle at one value, e.g. 1.338, which controller_v1 walked with); the other: 100 N each
+  good = "[1.338, 0.554, 1.916, 0.307, 4.162, 2.422, 0.591, 3.784]"
+  text = CONFIG.replace('"cerebellum.alpha" = {{ log = [0.1, 1.0, 2] }}',
+                        '"muscle.f_max" = {{ list = [%s, [%s]] }}' % (good, ", ".join(["100.0"] * 8)))
   text = text.replace("[1.5, 2.0]", "[1.5]")
   ds = S.load(S.run(S.load_config(_config(tmp_path, name="div", text=text)), progress=False))
   status = ds.status.values.ravel()
@@ -198,7 +202,8 @@ def test_diverging_cell_is_flagged_and_neighbours_unchanged(tmp_path):
   assert np.isnan(ds.early_split_asym_s.values.ravel()[1])
   assert np.isfinite(ds.early_split_asym_s.values.ravel()[0])
   # the good cell equals the same cell run in a sweep without the diverging one
-  alone = text.replace("[1.338, 100.0]", "[1.338]")
+  alone = text.replace("[%s, [%s]]" % (good, ", ".join(["100.0"] * 8)), "[%s]" % good)
+  assert alone != text
   ds1 = S.load(S.run(S.load_config(_config(tmp_path, name="alone", text=alone)), progress=False))
   np.testing.assert_array_equal(ds.t_touchdown.values[..., 0, :, :], ds1.t_touchdown.values[..., 0, :, :])
 
