@@ -113,16 +113,21 @@ def checks(d: Path, controller: str, screened: str = "the successful starts") ->
     out.append("")
   rd = d / "run"
   if rd.is_dir():
+    # the belt speeds run: run{V}.json (and contact_flicker_{V}.txt), V in m/min; 6 and 12 for
+    # gait_summary.py, more where a problem asks about its range
+    speeds = sorted((p.stem[3:] for p in rd.glob("run*.json")), key=float)
+    said = " / ".join(speeds[:-1]) + (" and " if len(speeds) > 1 else "") + speeds[-1] \
+        if speeds else "6 and 12"
     out += [f"The shared gait checks on `mjx-mouse run --controller {controller} "
-            "--duration 8 --json` at 6 and 12 m/min (`run/`):", "", "```"]
-    for name, cmd in (("gait_summary.txt", "gait_summary.py run6.json run12.json"),
-                      ("contact_flicker_6.txt", "contact_flicker.py (6 m/min trace.npz)"),
-                      ("contact_flicker_12.txt", "contact_flicker.py (12 m/min trace.npz)")):
+            f"--duration 8 --json` at {said} m/min (`run/`):", "", "```"]
+    items = [("gait_summary.txt", "gait_summary.py run6.json run12.json")] + [
+        (f"contact_flicker_{v}.txt", f"contact_flicker.py ({v} m/min trace.npz)")
+        for v in speeds or ("6", "12")]
+    for name, cmd in items:
       if (rd / name).is_file():
         out += [f"$ {cmd}", (rd / name).read_text().strip()]
     out += ["```", ""]
-    runs = [(v, json.loads((rd / f"run{v}.json").read_text())) for v in (6, 12)
-            if (rd / f"run{v}.json").is_file()]
+    runs = [(v, json.loads((rd / f"run{v}.json").read_text())) for v in speeds]
     if runs:
       out += ["Hip-reflex resets per stride in those runs: " + ", ".join(
           f"{r['resets_per_stride']:.2f} at {v} m/min ({r['n_strides']} strides)"

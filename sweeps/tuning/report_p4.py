@@ -1,6 +1,6 @@
-"""The problem-4 and -5 sections of docs/controller_search.md from their output files (issue 14).
+"""The problem-4, -5 and -6 sections of docs/controller_search.md from their output files (issue 14).
 
-Reads DIR (docs/controller_search/p4 or p5): controller.txt (the controller file checked),
+Reads DIR (docs/controller_search/p4, p5 or p6): controller.txt (the controller file checked),
 tune/summary.json (`mjx-mouse tune` of the problem: every start's best in the ordinary rollout
 at the tuned belt speeds), then the screens and checks of that controller as
 report_p3.py writes them (screen.json, clean_swing.json, run/, experiment/), and those of
@@ -30,8 +30,18 @@ def controller(d: Path) -> str:
   return (d / "controller.txt").read_text().strip()
 
 
+def start_file(s: dict) -> str:
+  """The controller file the problem started from (its [tune] controller, relative to the
+  problem file), as a path from the repository root."""
+  cfg = ROOT / s["config"]
+  rel = tomllib.loads(cfg.read_text())["tune"].get("controller", "../../../models/controller.toml")
+  return str((cfg.parent / rel).resolve().relative_to(ROOT))
+
+
 def section(d: Path) -> str:
   s = json.loads((d / "tune" / "summary.json").read_text())
+  start = start_file(s)
+  label = f"start ({Path(start).stem.removeprefix('controller_')})"
   speeds = s.get("belt_speeds_m_per_min")  # older summaries: the problem file's
   if speeds is None:
     sim = tomllib.loads((ROOT / s["config"]).read_text())["sim"]
@@ -42,12 +52,12 @@ def section(d: Path) -> str:
          f"physics steps (all speeds), {s['wall_s']:.0f} s on {s['device']}; best loss "
          f"{s['best']['loss']:.4g} (start {s['best']['start']}), start 0's initial loss "
          f"{s['loss_start0_initial']:.4g}. Every start's best and the start "
-         "(models/controller_p3.toml) in the ordinary rollout (4 s, measured after 1 s; flk: "
+         f"({start}) in the ordinary rollout (4 s, measured after 1 s; flk: "
          "contact runs < 8 ms per stride, worst leg, `gait.flickers`):", "",
          "| start | best loss | belt (m/min) | frequency (Hz) | duty L / R | phase (rad) | "
          "toe ratio L / R | flk per stride | resets per stride | success |",
          "|---|---|---|---|---|---|---|---|---|---|"]
-  rows = [("start (p3)", None, s["check_start"], None)] + [
+  rows = [(label, None, s["check_start"], None)] + [
       (str(i), loss, c, reached[i]) for i, (c, loss) in
       enumerate(zip(s["check_starts"], s["start_best_loss"]))]
   for name, loss, c, ok in rows:
