@@ -116,7 +116,7 @@ def checks(d: Path, controller: str, screened: str = "the successful starts") ->
     # the belt speeds run: run{V}.json (and contact_flicker_{V}.txt), V in m/min; 6 and 12 for
     # gait_summary.py, more where a problem asks about its range
     speeds = sorted((p.stem[3:] for p in rd.glob("run*.json")), key=float)
-    said = " / ".join(speeds[:-1]) + (" and " if len(speeds) > 1 else "") + speeds[-1] \
+    said = ", ".join(speeds[:-1]) + (" and " if len(speeds) > 1 else "") + speeds[-1] \
         if speeds else "6 and 12"
     out += [f"The shared gait checks on `mjx-mouse run --controller {controller} "
             f"--duration 8 --json` at {said} m/min (`run/`):", "", "```"]
