@@ -22,7 +22,7 @@ import numpy as np
 
 def main(argv=None):
   ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  ap.add_argument("--speeds", default="6,9,12,15", help="tied belt speeds, m/min")
+  ap.add_argument("--speeds", default="3,6,9,12,15", help="tied belt speeds, m/min (the default controller's stated range)")
   ap.add_argument("--ratios", default="1.5,2.0", help="split ratios on 6 m/min (cerebellum on)")
   ap.add_argument("--debounces", default="0.005,0.01,0.02", help="s")
   ap.add_argument("--duration", type=float, default=10.0)

@@ -1,7 +1,7 @@
 """The gait over the belt-speed range: runs, speed table, docs/gait_range.md (issue 14).
 
 Runs the default model and controller (``models/controller.toml``; ``--controller`` another) at the
-tied belt speeds ``--speeds`` (default: its stated range, 6-15 m/min) and
+tied belt speeds ``--speeds`` (default: its stated range, 3-15 m/min) and
 the split belts ``--splits`` (SLOW:FAST m/min, fast belt right, split from ``--t-split`` s) in
 one vmapped batch, exactly as ``mjx-mouse run`` does one trial (same SimConfig from the
 controller's [sim] table, 1 ms traces), writes each run's ``trace.npz`` (the ``mjx-mouse run``
@@ -150,7 +150,7 @@ def table_md(rows: dict) -> str:
 
 def main(argv=None):
   ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  ap.add_argument("--speeds", default="6,7.5,9,12,15",
+  ap.add_argument("--speeds", default="3,4.5,6,9,12,15",
                   help="tied belt speeds, m/min (default: the default controller's stated range)")
   ap.add_argument("--controller", default=None, help="controller TOML (default models/controller.toml)")
   ap.add_argument("--splits", default="6:9,6:10.2,6:12", help="SLOW:FAST m/min, fast belt right")

@@ -1,9 +1,8 @@
 """Issue 14 on simulated gaits of the default controller (models/controller.toml) over its stated
-range, 6-15 m/min tied: a clean swing, debounce-independent events, entrainment.
+range, 3-15 m/min tied: a clean swing, debounce-independent events, entrainment.
 
-Uses the session's tied trials at 6, 9 and 12 m/min (conftest) and one more batch at 15 m/min
-tied and 6:9 and 6:12 m/min splits (fast belt right from 1 s). Below 6 m/min the default is not
-entrained (models/controller.toml): not tested here.
+Uses the session's tied trials at 6, 9 and 12 m/min (conftest) and one more batch at 3 and
+15 m/min tied and 6:9 and 6:12 m/min splits (fast belt right from 1 s).
 """
 
 import functools
@@ -18,7 +17,7 @@ from conftest import GAIT_DURATION, GAIT_SPEEDS, SETTLE
 from mjx_mouse.analysis import gait
 from mjx_mouse.core import params as P, protocol, recorder, rollout as R
 
-RANGE = (("tied", 15.0), ("split", 9.0), ("split", 12.0))  # split: 6 m/min slow, 9 or 12 fast
+RANGE = (("tied", 3.0), ("tied", 15.0), ("split", 9.0), ("split", 12.0))  # split: 6 m/min slow, 9 or 12 fast
 
 
 @pytest.fixture(scope="module")
@@ -119,7 +118,7 @@ def test_event_dates_do_not_move_with_the_debounce_on_real_traces(gait_trials, r
 
 
 def test_entrainment_over_the_range(gait_trials, range_trials):
-  """One reset per stride at every tied speed 6-15 m/min; frequency rises, stance shortens."""
+  """One reset per stride at every tied speed 3-15 m/min; frequency rises, stance shortens."""
   rows = {}
   for name, t, c, toe, _, nr in _all(gait_trials, range_trials):
     if not name.startswith("tied"):
@@ -140,7 +139,7 @@ def test_entrainment_over_the_range(gait_trials, range_trials):
       per_leg_st.append(np.mean(t[lo[:-1]] - t[td[:-1]]))
     f[v], stance[v] = np.mean(per_leg_f), np.mean(per_leg_st)
   speeds = sorted(f)
-  assert speeds == [6.0, 9.0, 12.0, 15.0]
+  assert speeds == [3.0, 6.0, 9.0, 12.0, 15.0]
   assert all(f[a] < f[b] for a, b in zip(speeds, speeds[1:])), f
   assert all(stance[a] > stance[b] for a, b in zip(speeds, speeds[1:])), stance
 
