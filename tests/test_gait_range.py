@@ -65,9 +65,11 @@ def test_the_swing_clears_the_belt(hindlimb, gait_trials, range_trials):
 
 @pytest.mark.xfail(strict=True, reason=(
     "holds for models/controller_issue14.toml (its design: F starts 10-11 ms before liftoff), not "
-    "for the default since issue 14: its toe leaves the belt 3-18 ms BEFORE the F pulse starts "
-    "(phase crosses cpg.onset[0] = 0.347 rad after the reset; 18 / 3-4 / 10-11 / 15-16 ms at "
-    "6 / 9 / 12 / 15 m/min in mjx-mouse run traces); its swing is still clean (tests above)"))
+    "for the default since issue 14 (problem 6b): its toe leaves the belt BEFORE the F pulse "
+    "starts, pulled off by the belt: liftoff to the phase crossing cpg.onset[0] = 0.168 rad "
+    "37-38 / 26-27 / 22 / 22 / 20-21 ms, to the hip-reflex reset 28 / 15-16 / 8-9 / 7-8 / 5-6 ms, "
+    "at 3 / 6 / 9 / 12 / 15 m/min in mjx-mouse run --duration 8 traces after 2 s; its swing is "
+    "still clean (tests above)"))
 def test_flexion_starts_before_the_toe_leaves(hindlimb, default, gait_trials, range_trials):
   """The F pulse onset (the phase crossing cpg.onset[0]) precedes each liftoff by 5-50 ms."""
   f_on = float(np.asarray(default[0].cpg.onset)[0])
