@@ -23,6 +23,7 @@ import math
 import os
 import platform
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -30,6 +31,7 @@ import numpy as np
 
 M_PER_MIN = 1.0 / 60.0
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # this checkout's mjx_mouse, not an installed one
 
 
 def label(cond) -> str:
