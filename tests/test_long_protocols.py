@@ -17,6 +17,9 @@ from mjx_mouse.core import recorder
 from mjx_mouse.core import rollout as R
 
 DATA = Path(__file__).parent / "data"
+# The references were made on main with the default controller of their time, which is
+# models/controller_v1.toml since issue 14 (same values): these tests run with it.
+V1 = Path(__file__).resolve().parent.parent / "models" / "controller_v1.toml"
 FIELDS = recorder.BUFFERS + ("n_td", "n_lo", "overflow")
 
 
@@ -41,7 +44,8 @@ def test_short_protocols_equal_main_value_by_value():
     learning = dict(enabled=True) | lr
     spec = SP.RunSpec(protocol=SP.ProtocolSpec(duration_s=4.0, ratio=2.0, t_split_s=1.0,
                                                t_post_s=3.0),
-                      learning=SP.LearningSpec(**learning), seed=3, sim=SP.SimSpec(max_strides=32))
+                      learning=SP.LearningSpec(**learning), seed=3, sim=SP.SimSpec(max_strides=32),
+                      controller=SP.ControllerSpec(file=str(V1)))
     r = SP.resolve(spec)
     s, _ = jax.jit(functools.partial(R.rollout, r.hindlimb, r.sim))(r.params)
     for f in FIELDS:
@@ -64,7 +68,7 @@ def test_default_rule_sweep_equals_main(tmp_path):
   from make_main_sweep_reference import SWEEP
   from mjx_mouse import sweep as S
   p = tmp_path / "s.toml"
-  p.write_text(SWEEP.replace("{out}", str(tmp_path / "out")))
+  p.write_text(SWEEP.replace("{out}", str(tmp_path / "out")) + f'[controller]\nfile = "{V1}"\n')
   flat = S.open_store(S.run(S.load_config(p), progress=False)).load()
   ref = np.load(DATA / "main_1ceaca1_sweep.npz")
   assert set(ref.files) == set(flat.data_vars)
