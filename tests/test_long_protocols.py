@@ -17,9 +17,9 @@ from mjx_mouse.core import recorder
 from mjx_mouse.core import rollout as R
 
 DATA = Path(__file__).parent / "data"
-# main's default controller at f4bfaf4 / 1ceaca1, with which the references were made: kept as
-# models/controller_v1.toml since issue 14 (same values; the default is another controller)
-V1 = str(Path(__file__).resolve().parents[1] / "models" / "controller_v1.toml")
+# The references were made on main with the default controller of their time, which is
+# models/controller_v1.toml since issue 14 (same values): these tests run with it.
+V1 = Path(__file__).resolve().parent.parent / "models" / "controller_v1.toml"
 FIELDS = recorder.BUFFERS + ("n_td", "n_lo", "overflow")
 
 
@@ -45,7 +45,7 @@ def test_short_protocols_equal_main_value_by_value():
     spec = SP.RunSpec(protocol=SP.ProtocolSpec(duration_s=4.0, ratio=2.0, t_split_s=1.0,
                                                t_post_s=3.0),
                       learning=SP.LearningSpec(**learning), seed=3, sim=SP.SimSpec(max_strides=32),
-                      controller=SP.ControllerSpec(file=V1))
+                      controller=SP.ControllerSpec(file=str(V1)))
     r = SP.resolve(spec)
     s, _ = jax.jit(functools.partial(R.rollout, r.hindlimb, r.sim))(r.params)
     for f in FIELDS:
