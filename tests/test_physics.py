@@ -88,10 +88,9 @@ def test_rollout_is_deterministic(hindlimb, default):
     np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "not with the default controller since issue 14: in one member (0.4 s from the initial posture) the batched run has "
-    "a touchdown bounce (touchdowns at steps 652 and 665, 3 ms apart) that the single run does "
-    "not have (652 only), so the touchdown counts differ (3 vs 2); controller_v1 passed"))
+# Holds for the default (problem 6b) and controller_v1; it did not for models/controller_clean.toml
+# (the default briefly, branch issue14f: a touchdown bounce at step 665 in one batched member,
+# 3 vs 2 touchdowns), where it was a strict xfail.
 def test_vmap_rollout_equals_single(hindlimb, default):
   """jit(vmap(rollout)) over different parameter sets equals each rollout run alone.
 

@@ -55,9 +55,11 @@ def _gradcheck_loss(hl, sim, base):
 @pytest.mark.parametrize("controller", [
     "controller_v1.toml",
     pytest.param("controller.toml", marks=pytest.mark.xfail(strict=True, reason=(
-        "at the default controller (since issue 14) AD and central differences differ beyond "
-        "the tolerance (6.5e-1 = 1e-4 max|g|): e.g. cpg.duration[1] -7.16 vs -11.56, "
-        "cpg.omega[0] 55.4 vs 59.3, cpg.onset[0] 2.37 vs 3.21; not investigated")))])
+        "at the default controller (problem 6b, since branch issue14g) AD and central differences "
+        "differ beyond the tolerance (2.5e-1 = 1e-4 max|g| + atol): e.g. cpg.onset[0] -2149 vs "
+        "-9083, cpg.duration[3] 318 vs -705, cpg.weights[0] -762 vs 1250 (AD vs FD); also at "
+        "models/controller_clean.toml (the default on branch issue14f: cpg.duration[1] -7.16 vs "
+        "-11.56, cpg.omega[0] 55.4 vs 59.3); not investigated")))])
 def test_reverse_gradient_matches_central_differences_float64(controller):
   """jax.grad through 0.15 s of the closed loop (600 physics steps, solver iterations 1, as the
   reverse-mode tuning uses) against central differences, for all 44 free numbers; at
@@ -141,7 +143,7 @@ stride_frequency_hz = 1.0
      "need lo < hi"),
     ('"cpg.hip_threshold" = {lo = -0.2, hi = 0.5}', '"cpg.omegaa" = {lo = 1.0, hi = 30.0}',
      "free.cpg.omegaa"),
-    # bounds that exclude the default's hip threshold (0.341 rad; controller_v1: 0.185)
+    # bounds that exclude the default's hip threshold (0.049 rad; controller_clean 0.341, controller_v1 0.185)
     ('"cpg.hip_threshold" = {lo = -0.2, hi = 0.5}', '"cpg.hip_threshold" = {lo = 0.4, hi = 0.5}',
      "strictly inside"),
     ("hi = [1.0, 2.7, 3.7, 5.5]", "hi = [1.0, 2.7, 3.7]", "does not fit the parameter's shape (4,)"),
