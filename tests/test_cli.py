@@ -75,7 +75,11 @@ def f(tmp_path_factory):
   ns.sweep = lambda old="", new="": edited(good_sweep, old, new)
   paper = (SWEEPS_DIR / "paper.toml").read_text()
   ns.paper = lambda old, new: edited(paper, old, new)
+  # its [tune] controller is relative to sweeps/: the copy under d names the same file
   tune = (SWEEPS_DIR / "tune_gait.toml").read_text()
+  rel = 'controller = "../models/controller_v1.toml"'
+  assert rel in tune
+  tune = tune.replace(rel, f'controller = "{(SWEEPS_DIR / ".." / "models" / "controller_v1.toml").resolve()}"')
   ns.tune = lambda old="", new="": edited(tune, old, new)
   return ns
 
@@ -115,7 +119,7 @@ def _cases():
   add("experiment", "zero", lambda f: ["experiment", "--config",
       f.paper("y_max = 1.0", "y_max = 0.0")], "cerebellum.y_max = 0.0: must be > 0")
   add("experiment", "nan", lambda f: ["experiment", "--config",
-      f.paper("alpha = 0.6", "alpha = nan")], "cerebellum.alpha = nan: must be finite")
+      f.paper("alpha = 0.4", "alpha = nan")], "cerebellum.alpha = nan: must be finite")
   add("experiment", "inf", lambda f: ["experiment", "--config",
       f.paper("duration_s = 50.0", "duration_s = inf")], "protocol.duration_s = inf")
   add("experiment", "range", lambda f: ["experiment", "--config",

@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+import pytest
 
 from mjx_mouse.core import model, params as P, posture, protocol, rollout as R
 
@@ -87,6 +88,9 @@ def test_rollout_is_deterministic(hindlimb, default):
     np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+# Holds for the default (problem 6b) and controller_v1; it did not for models/controller_clean.toml
+# (the default briefly, branch issue14f: a touchdown bounce at step 665 in one batched member,
+# 3 vs 2 touchdowns), where it was a strict xfail.
 def test_vmap_rollout_equals_single(hindlimb, default):
   """jit(vmap(rollout)) over different parameter sets equals each rollout run alone.
 
