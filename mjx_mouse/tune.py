@@ -773,12 +773,15 @@ def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
                             "rate": float(np.mean([bool(j["reached"]) for j in judged]))}
       progress(f"success: {sum(bool(j['reached']) for j in judged)} of {t['starts']} starts "
                f"reach the [success] criteria in the ordinary rollout")
-  for i, x in enumerate(rec.own_x):  # every start's best, as a controller file (screens)
-    if x is not None:
-      (out / "starts").mkdir(exist_ok=True)
-      _write_best(cfg, setup, {"loss": float(rec.own_best[i]), "step": rec.own_step[i],
-                               "start": i, "x": x}, rec.names, out / "starts",
-                  controller_only=f"start_{i}.toml")
+  # every start's best, as a controller file (screens), in the precision tuned.toml was written
+  # in (outside it float64 values were cut to float32: start files 1e-5 off tuned.toml's)
+  with jax.enable_x64(t["precision"] == "float64"):
+    for i, x in enumerate(rec.own_x):
+      if x is not None:
+        (out / "starts").mkdir(exist_ok=True)
+        _write_best(cfg, setup, {"loss": float(rec.own_best[i]), "step": rec.own_step[i],
+                                 "start": i, "x": x}, rec.names, out / "starts",
+                    controller_only=f"start_{i}.toml")
   (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
   progress(f"best loss {best['loss']:.4g} (start {best['start']}, iteration {best['step']}); "
            f"initial {loss0:.4g}; {len(rec.hist) - 1} iterations, {rec.spent} rollouts per "
