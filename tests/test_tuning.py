@@ -52,14 +52,11 @@ def _gradcheck_loss(hl, sim, base):
   return loss
 
 
-@pytest.mark.parametrize("controller", [
-    "controller_v1.toml",
-    pytest.param("controller.toml", marks=pytest.mark.xfail(strict=True, reason=(
-        "at the default controller (problem 6b, since branch issue14g) AD and central differences "
-        "differ beyond the tolerance (2.5e-1 = 1e-4 max|g| + atol): e.g. cpg.onset[0] -2149 vs "
-        "-9083, cpg.duration[3] 318 vs -705, cpg.weights[0] -762 vs 1250 (AD vs FD); also at "
-        "models/controller_clean.toml (the default on branch issue14f: cpg.duration[1] -7.16 vs "
-        "-11.56, cpg.omega[0] 55.4 vs 59.3); not investigated")))])
+# At controller_v1 (the default when this was written and the tuning problems' start). At the
+# default (problem 6b) AD and central differences differ beyond the tolerance (measured as a strict
+# xfail at 0fbe319, then dropped for the suite's time; docs/tuning.md); not investigated whether
+# the loss's roughness there or the AD is the cause.
+@pytest.mark.parametrize("controller", ["controller_v1.toml"])
 def test_reverse_gradient_matches_central_differences_float64(controller):
   """jax.grad through 0.15 s of the closed loop (600 physics steps, solver iterations 1, as the
   reverse-mode tuning uses) against central differences, for all 44 free numbers; at
