@@ -773,15 +773,12 @@ def run(cfg: dict, out_dir: str | Path | None = None, steps: int | None = None,
                             "rate": float(np.mean([bool(j["reached"]) for j in judged]))}
       progress(f"success: {sum(bool(j['reached']) for j in judged)} of {t['starts']} starts "
                f"reach the [success] criteria in the ordinary rollout")
-  # every start's best, as a controller file (screens), in the precision tuned.toml was written
-  # in (outside it float64 values were cut to float32: start files 1e-5 off tuned.toml's)
-  with jax.enable_x64(t["precision"] == "float64"):
-    for i, x in enumerate(rec.own_x):
-      if x is not None:
-        (out / "starts").mkdir(exist_ok=True)
-        _write_best(cfg, setup, {"loss": float(rec.own_best[i]), "step": rec.own_step[i],
-                                 "start": i, "x": x}, rec.names, out / "starts",
-                    controller_only=f"start_{i}.toml")
+  for i, x in enumerate(rec.own_x):  # every start's best, as a controller file (screens)
+    if x is not None:
+      (out / "starts").mkdir(exist_ok=True)
+      _write_best(cfg, setup, {"loss": float(rec.own_best[i]), "step": rec.own_step[i],
+                               "start": i, "x": x}, rec.names, out / "starts",
+                  controller_only=f"start_{i}.toml")
   (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
   progress(f"best loss {best['loss']:.4g} (start {best['start']}, iteration {best['step']}); "
            f"initial {loss0:.4g}; {len(rec.hist) - 1} iterations, {rec.spent} rollouts per "
@@ -796,17 +793,21 @@ def _write_best(cfg: dict, setup: dict, best: dict, names, out: Path,
                 controller_only: str | None = None) -> None:
   """Writes ``tuned.toml``, ``fixed.toml`` and ``best.json`` for ``best``; with
   ``controller_only`` only the controller file, under that name."""
+  import jax
   import jax.numpy as jnp
   from mjx_mouse.core import params as P
-  params = setup["assemble"]({n: jnp.asarray(v, setup["dtype"]) for n, v in best["x"].items()})
-  params = params._replace(cerebellum=params.cerebellum._replace(enabled=jnp.asarray(False)))
+  # in the tuning precision whatever the caller's x64 state (the start files are written after
+  # the tuning's x64 block: float64 values were cut to float32, 1e-5 off tuned.toml's)
   header = [f"tuned by `mjx-mouse tune {cfg['path']}`: objective {cfg['raw']['tune']['objective']},"
             f" loss {best['loss']:.6g} (start {best['start']}, step {best['step']})",
             "free: " + ", ".join(cfg["free"]), "the cerebellum is off here as during tuning; "
             "the experiment switches it per run"]
   tuned = {"objective": cfg["raw"]["tune"]["objective"], "loss": best["loss"],
            "step": float(best["step"]), "start": float(best["start"])}
-  text = P.controller_text(params, names, header, tuned, setup["sim"])
+  with jax.enable_x64(setup["dtype"] == jnp.float64):
+    params = setup["assemble"]({n: jnp.asarray(v, setup["dtype"]) for n, v in best["x"].items()})
+    params = params._replace(cerebellum=params.cerebellum._replace(enabled=jnp.asarray(False)))
+    text = P.controller_text(params, names, header, tuned, setup["sim"])
   if controller_only:
     atomic_write(out / controller_only, text)
     return
