@@ -6,27 +6,25 @@ sys.path.insert(0, str(__import__('pathlib').Path(__file__).resolve().parents[1]
 from mjx_mouse.analysis import gait
 from mjx_mouse.core import params as P
 f_on = float(np.asarray(P.default_params()[0].cpg.onset)[0])
-for path in sys.argv[1:]:
+
+
+def liftoff_to_next(path, crossings):
+  """ms from each liftoff after 2 s to the next index of ``crossings(phase of one leg)``."""
   d = np.load(path); t, c, ph = d['time'], d['contact'], d['phase']
   after = []
   for leg in range(2):
     at, new = gait._transitions(c[:, leg], 10)
-    p = ph[:, leg]
-    on = np.flatnonzero((p[:-1] < f_on) & (p[1:] >= f_on)) + 1
+    on = crossings(ph[:, leg])
     for lo in at[~new][t[at[~new]] >= 2.0]:
       nxt = on[on >= lo]
       if nxt.size: after.append(t[nxt[0]] - t[lo])
-  a = np.array(after) * 1e3
+  return np.array(after) * 1e3
+
+
+for path in sys.argv[1:]:
+  a = liftoff_to_next(path, lambda p: np.flatnonzero((p[:-1] < f_on) & (p[1:] >= f_on)) + 1)
   print(path, f"f_on={f_on:.3f} liftoff-to-F-onset ms: min {a.min():.1f} max {a.max():.1f} median {np.median(a):.1f} n {a.size}")
 # also: liftoff to the next phase reset/wrap (phase back to 0), as clean_swing.py's lead
 for path in sys.argv[1:]:
-  d = np.load(path); t, c, ph = d['time'], d['contact'], d['phase']
-  after = []
-  for leg in range(2):
-    at, new = gait._transitions(c[:, leg], 10)
-    on = np.flatnonzero(np.diff(ph[:, leg]) < -np.pi) + 1
-    for lo in at[~new][t[at[~new]] >= 2.0]:
-      nxt = on[on >= lo]
-      if nxt.size: after.append(t[nxt[0]] - t[lo])
-  a = np.array(after) * 1e3
+  a = liftoff_to_next(path, lambda p: np.flatnonzero(np.diff(p) < -np.pi) + 1)
   print(path, f"liftoff-to-reset ms: min {a.min():.1f} max {a.max():.1f} n {a.size}")
