@@ -62,3 +62,9 @@ def test_the_budget_model_matches_what_tune_counted(method):
     row = json.loads((ROOT / "docs" / "tuning" / d / f"{d.split('_')[2]}_{method}"
                       / "benchmark_row.json").read_text())
     assert _spent(method, row["overrides"]) == row["budget_rollouts"]
+
+
+def test_tables_of_a_directory_without_results_is_one_line(tmp_path, capsys):
+  assert B.main(["--tables", str(tmp_path)]) == 2
+  err = capsys.readouterr().err.strip()
+  assert len(err.splitlines()) == 1 and str(tmp_path) in err and "benchmark.json" in err

@@ -158,6 +158,11 @@ def main(argv=None) -> int:
                        "with the command and commit of each, and run nothing")
   args = ap.parse_args(argv)
   if args.tables:
+    missing = [d for d in args.tables if not (Path(d) / "benchmark.json").is_file()]
+    if missing:
+      print(f"benchmark.py: error: --tables {missing[0]}: no benchmark.json there (a finished "
+            "benchmark's --out directory)", file=sys.stderr)
+      return 2
     print(combined(args.tables))
     return 0
   out = Path(args.out)
