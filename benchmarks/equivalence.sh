@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Writes the outputs that a refactor must leave unchanged, value by value, into OUT:
 #   run3/        mjx-mouse run --duration 3 (trace.npz, summary.json)
-#   experiment/  mjx-mouse experiment (the default: sweeps/paper.toml, 8 seeds)
-#   individuals/ the experiment of sweeps/paper_individuals.toml, 2 seeds (a sweep with a seed
+#   experiment/  mjx-mouse experiment (the default: configs/paper.toml, 8 seeds)
+#   individuals/ the experiment of configs/paper_individuals.toml, 2 seeds (a sweep with a seed
 #                axis and parameter jitter)
 #   x64/         a float64 sweep (12 cells, 2 s)
 #   tune_METHOD/ one start of each tuning method, a few steps (history.json, best.json)
@@ -14,7 +14,7 @@ mkdir -p "$out"
 tmp=$(mktemp -d)
 $cli run --duration 3 --out "$out/run3" --json > "$out/run3.log" 2>&1
 $cli experiment --out "$out/experiment" --json > "$out/experiment.log" 2>&1
-$cli experiment --config "$(dirname "$0")/../sweeps/paper_individuals.toml" --seeds 2 \
+$cli experiment --config "$(dirname "$0")/../configs/paper_individuals.toml" --seeds 2 \
   --out "$out/individuals" --json > "$out/individuals.log" 2>&1
 cat > "$tmp/x64.toml" <<TOML
 [sweep]

@@ -11,13 +11,13 @@
 # Usage on the device machine: bash benchmarks/gpu_run.sh STAGE...
 #   issue 16: bench16 (closed loop at the 4096 sweep's batch, 2048), sweep4096s (its grid and
 #   chunks with a 5 s protocol, benchmarks/sweep_4096_5s.toml: the timeline at a tenth of the
-#   device time), sweep4096 (the shipped sweeps/ratio_x_learning_rate_4096.toml: two chunks of
+#   device time), sweep4096 (the shipped configs/ratio_x_learning_rate_4096.toml: two chunks of
 #   2048, its per-chunk timeline),
 #   bench100k (closed loop at the 100k sweep's chunk, 12500, with MuJoCo C), sweep100k
-#   (CHUNKS_100K chunks of sweeps/ratio_x_learning_rate_100k.toml, --resume; PROCESS=I/N takes
+#   (CHUNKS_100K chunks of configs/ratio_x_learning_rate_100k.toml, --resume; PROCESS=I/N takes
 #   chunk share I of N, so a fresh machine can compute a chunk that another call did not);
-#   issue 15: learning (sweeps/learning_rules.toml, its dataset and tables);
-#   issue 17: tuning (sweeps/tuning/benchmark.py, TUNE_PROBLEMS x TUNE_METHODS);
+#   issue 15: learning (configs/learning_rules.toml, its dataset and tables);
+#   issue 17: tuning (studies/tuning/benchmark.py, TUNE_PROBLEMS x TUNE_METHODS);
 #   issue 18: backends (JAX vs Warp at 16384 and 65536 worlds);
 #   issue 5: bench, check, sweep512, variants, ab.
 # Output under $OUT (or runs/gpu when unset); each sweep stage leaves OUT/NAME_meta.tgz (its
@@ -51,30 +51,30 @@ for stage in "$@"; do
       timeout -s KILL "$(left)" python3 -m mjx_mouse.cli sweep benchmarks/sweep_4096_5s.toml
       rc=$?; meta sweep_4096_5s ;;
     sweep4096) rm -rf runs/ratio_x_learning_rate_4096
-      timeout -s KILL "$(left)" python3 -m mjx_mouse.cli sweep sweeps/ratio_x_learning_rate_4096.toml
+      timeout -s KILL "$(left)" python3 -m mjx_mouse.cli sweep configs/ratio_x_learning_rate_4096.toml
       rc=$?; meta ratio_x_learning_rate_4096 ;;
     sweep100k) timeout -s KILL "$(left)" python3 -m mjx_mouse.cli sweep \
-        sweeps/ratio_x_learning_rate_100k.toml --resume --max-chunks "${CHUNKS_100K:-1}" \
+        configs/ratio_x_learning_rate_100k.toml --resume --max-chunks "${CHUNKS_100K:-1}" \
         ${PROCESS:+--process "$PROCESS"}
       rc=$?; meta ratio_x_learning_rate_100k ;;
-    learning) # issue 15: sweeps/learning_rules.toml (9 rules x 7 ratios x 6 seeds, 40 s), its
-        # netCDF export gzipped to OUT and its tables (sweeps/learning_tables.py) under OUT, then
-        # sweeps/learning_sensitivity_gpu.toml
+    learning) # issue 15: configs/learning_rules.toml (9 rules x 7 ratios x 6 seeds, 40 s), its
+        # netCDF export gzipped to OUT and its tables (studies/learning_tables) under OUT, then
+        # configs/learning_sensitivity_gpu.toml
         rm -rf runs/learning_rules
-        timeout -s KILL "$(left)" python3 -m mjx_mouse.cli sweep sweeps/learning_rules.toml \
+        timeout -s KILL "$(left)" python3 -m mjx_mouse.cli sweep configs/learning_rules.toml \
           --no-progress --netcdf && gzip -c runs/learning_rules/dataset.nc > "$OUT/learning_rules.nc.gz" \
-          && python3 sweeps/learning_tables.py --rules runs/learning_rules --out "$OUT/learning_tables" \
+          && python -m studies.learning_tables --rules runs/learning_rules --out "$OUT/learning_tables" \
                --commit "${COMMIT:-unknown}"
         rc=$?; meta learning_rules
         rm -rf runs/learning_sensitivity_gpu  # the dense e_t(y) grid (docs/learning.md)
-        timeout -s KILL "$(left)" python3 -m mjx_mouse.cli sweep sweeps/learning_sensitivity_gpu.toml \
+        timeout -s KILL "$(left)" python3 -m mjx_mouse.cli sweep configs/learning_sensitivity_gpu.toml \
           --no-progress --netcdf \
           && gzip -c runs/learning_sensitivity_gpu/dataset.nc > "$OUT/learning_sensitivity_gpu.nc.gz"
         rc=$((rc + $?)) ;;
     tuning) # issue 17: the tuning benchmark (16 starts, budget 161) on TUNE_PROBLEMS (default
         # p1 p2 p3) x TUNE_METHODS (default all four); a finished (problem, method) is kept
         # in OUT/tuning, so a later call with the rest of the pairs adds to the table
-        timeout -s KILL "$(left)" python3 sweeps/tuning/benchmark.py --problems ${TUNE_PROBLEMS:-p1 p2 p3} \
+        timeout -s KILL "$(left)" python -m studies.tuning.benchmark --problems ${TUNE_PROBLEMS:-p1 p2 p3} \
           --methods ${TUNE_METHODS:-gradient smoothed cma_es hybrid} --starts 16 --budget 161 \
           --out "$OUT/tuning" --resume; rc=$? ;;
     backends) # issue 18: the closed loop with MJX's JAX and then its Warp backend, same device
@@ -94,7 +94,7 @@ for stage in "$@"; do
         mm bench --kinds closed --batches 4096 --duration 0.5 --out "$OUT/after"; rc=$? ;;
     check) rm -rf runs/gpu_check; mm sweep benchmarks/gpu_check.toml --no-progress --netcdf \
              && cp runs/gpu_check/dataset.nc "$OUT/gpu_check.nc"; rc=$? ;;
-    sweep512) rm -rf runs/ratio_x_learning_rate; mm sweep sweeps/ratio_x_learning_rate.toml \
+    sweep512) rm -rf runs/ratio_x_learning_rate; mm sweep configs/ratio_x_learning_rate.toml \
              && mm summarize runs/ratio_x_learning_rate | tail -5; rc=$? ;;
     *) echo "unknown stage $stage"; rc=2 ;;
   esac

@@ -3,7 +3,7 @@
   python docs/generate.py EXPERIMENT_DIR [--reproducibility REPRO_DIR] [--out docs/results.md]
 
 EXPERIMENT_DIR is an `mjx-mouse experiment --out DIR` output (summary.csv, claims.json,
-run.json, sweep/results.zarr); REPRO_DIR a `sweeps/reproducibility.py --out DIR` output
+run.json, sweep/results.zarr); REPRO_DIR a `studies/reproducibility --out DIR` output
 (reproducibility.json). Every number in the page is read from those files; the page is stamped
 with the commit and machine of each run and of this generation. Rerun it after a new run.
 """
@@ -188,15 +188,14 @@ def _inside_other_spread(table: list, summary: Path) -> tuple[int, int, list]:
 
 
 def reproducibility_section(d: Path, others: dict | None = None) -> list[str]:
-  sys.path.insert(0, str(ROOT / "sweeps"))
-  import reproducibility as RP
+  from studies.reproducibility import __main__ as RP
   s = json.loads((d / "reproducibility.json").read_text())
   ev = s.get("events_vs_batch6", {})
   x64 = s.get("x64_events_batch1_vs_batch6")
   comp = ", ".join(f"`{k}` ({v} cells, {g(s['wall_s'].get(k), digits=4)} s)"
                    for k, v in s["compositions"].items())
   out = ["## Batch composition against seed spread", "",
-         f"Source: `{d}` (`sweeps/reproducibility.py`), commit `{s['commit']}`, device "
+         f"Source: `{d}` (`studies/reproducibility`), commit `{s['commit']}`, device "
          f"{s['device']} ({s['backend']}), host {s['host']} ({s['cpus']} CPUs), jax "
          f"{s['jax_version']}, created {s['created']}, {g(s['total_wall_s'], digits=4)} s in all.",
          "", f"Compositions: {comp}. The same cell (ratio, cerebellum, seed) in different batches "

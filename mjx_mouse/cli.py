@@ -20,7 +20,7 @@ from pathlib import Path
 from mjx_mouse.config import bounds as B
 from mjx_mouse.config.errors import ConfigError, UsageError  # noqa: F401 (cli.UsageError)
 from mjx_mouse.config.output import check_dir, check_stem
-from mjx_mouse.paths import MODELS_DIR, SWEEPS_DIR
+from mjx_mouse.paths import MODELS_DIR, CONFIGS_DIR
 
 EXIT_USAGE = 2   # bad input, refused before any work
 EXIT_FAILED = 3  # the result failed: non-finite (diverged) or no gait
@@ -159,7 +159,7 @@ def cmd_experiment(args) -> int:
 
 
 # Rough throughput used by --dry-run (closed-loop env-steps/s, batched), measured on the 2-core
-# CPU machine: sweeps/ratio_x_learning_rate_short.toml, 512 cells x 36000 steps in 7 min 57 s
+# CPU machine: configs/ratio_x_learning_rate_short.toml, 512 cells x 36000 steps in 7 min 57 s
 # (chunks of ~100 cells); no GPU calibration yet.
 CPU_STEPS_PER_S = 3.8e4
 
@@ -513,7 +513,7 @@ def build_parser() -> argparse.ArgumentParser:
   r.set_defaults(func=cmd_run)
   e = add("experiment", help="the paper's split-belt runs as one batch: per-stride results, "
           "summary.csv and figures")
-  e.add_argument("--config", default=str(SWEEPS_DIR / "paper.toml"), help="experiment TOML")
+  e.add_argument("--config", default=str(CONFIGS_DIR / "paper.toml"), help="experiment TOML")
   e.add_argument("--out", default="runs/experiment", help="output directory")
   e.add_argument("--seeds", type=int, default=None, help="individuals (seeds 1..N) per "
                  "condition (default: the config's [runs] seeds, else 8)")
@@ -522,7 +522,7 @@ def build_parser() -> argparse.ArgumentParser:
   e.set_defaults(func=cmd_experiment)
   w = add("sweep", help="a batched parameter sweep from a TOML config")
   w.add_argument("config", help="sweep TOML ([sweep], [protocol], [fixed], [axes]; e.g. "
-                 "sweeps/ratio_x_learning_rate_short.toml)")
+                 "configs/ratio_x_learning_rate_short.toml)")
   w.add_argument("--resume", action="store_true", help="continue: compute only missing (or "
                  "unreadable) chunks")
   w.add_argument("--dry-run", action="store_true", help="check the config and the output, "
@@ -543,7 +543,7 @@ def build_parser() -> argparse.ArgumentParser:
   u = add("tune", help="gradient-based tuning of controller parameters (optax) from a TOML "
           "config: tuned controller file and loss curves")
   u.add_argument("config", help="tuning TOML ([tune], [sim], [free], ...; e.g. "
-                 "sweeps/tune_gait.toml)")
+                 "configs/tune_gait.toml)")
   u.add_argument("--out", default=None, help="output directory (default: the config's "
                  "tune.output)")
   u.add_argument("--steps", type=int, default=None, help="optimiser steps (default: the "

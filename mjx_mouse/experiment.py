@@ -3,7 +3,7 @@ on/off, each over N seeds ("individual mice"), written as per-stride and per-run
 summary over seeds (mean, SD, bootstrap CI, n), the paper's claims tested over seeds, and the
 paper's figures (mean with a CI band over seeds).
 
-``load_config`` validates ``sweeps/paper.toml``; ``sweep_config`` turns it into a sweep over
+``load_config`` validates ``configs/paper.toml``; ``sweep_config`` turns it into a sweep over
 ``protocol.ratio`` x ``cerebellum.enabled`` x ``seed`` (the learning rule as ``[fixed]``
 values); ``run_experiment`` runs that sweep (``sweep.run``: one analysis path and one status
 vocabulary for both) and reads the runs back from its dataset.
@@ -23,13 +23,13 @@ from mjx_mouse.config.errors import ConfigError  # noqa: F401 (experiment.Config
 from mjx_mouse.config.spec import FAST_SIDES, check_sim_backend
 from mjx_mouse.config.tables import (PROTOCOL_SCHEMA, check, check_protocol,  # noqa: F401
                                      check_tables, read_toml, resolve_controller, to_toml)
-from mjx_mouse.paths import SWEEPS_DIR
+from mjx_mouse.paths import CONFIGS_DIR
 
 LIMBS = ("slow", "fast")
 PERIOD_NAMES = ("baseline", "early_split", "split", "late_split", "early_post", "post",
                 "late_post")
 
-PAPER_CONFIG = SWEEPS_DIR / "paper.toml"  # the six runs
+PAPER_CONFIG = CONFIGS_DIR / "paper.toml"  # the six runs
 _SCHEMA = {
     "protocol": PROTOCOL_SCHEMA,
     "runs": {"ratio": list, "cerebellum": list, "seeds": int},

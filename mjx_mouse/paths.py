@@ -3,5 +3,6 @@
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-MODELS_DIR = REPO / "models"   # hindlimb.xml, muscles.toml, controller.toml
-SWEEPS_DIR = REPO / "sweeps"   # shipped sweep / experiment / tuning configs
+MODELS_DIR = REPO / "models"     # hindlimb.xml, muscles.toml, controller.toml
+CONFIGS_DIR = REPO / "configs"   # shipped sweep / experiment / tuning configs (tuning problems: tuning/)
+STUDIES_DIR = REPO / "studies"   # studies: one folder each, run as python -m studies.NAME

@@ -25,7 +25,7 @@ from mjx_mouse.config import spec as SP
 from mjx_mouse.config.errors import ConfigError
 from mjx_mouse.core import model, params as P, rollout as R
 from mjx_mouse.core.model import mjx
-from mjx_mouse.paths import SWEEPS_DIR
+from mjx_mouse.paths import CONFIGS_DIR
 
 from conftest import GAIT_SPEEDS, sweep_config as _config
 
@@ -257,7 +257,7 @@ def test_sweep_sim_backend_warp_reaches_the_model(tmp_path):
 
 
 def test_experiment_sim_backend_is_checked(tmp_path):
-  text = (SWEEPS_DIR / "paper.toml").read_text()
+  text = (CONFIGS_DIR / "paper.toml").read_text()
   assert "[sim]" not in text
   for value, needle in (('"mjx"', "sim.backend = 'mjx': one of ['jax', 'warp']"),
                         ('"warp"\nx64 = true', "sim.x64 = True: float64 runs on the JAX")):
@@ -271,10 +271,10 @@ def test_experiment_sim_backend_is_checked(tmp_path):
 
 
 def test_gradient_tuning_refuses_warp(tmp_path):
-  text = (SWEEPS_DIR / "tune_gait.toml").read_text()
-  # its [tune] controller is relative to sweeps/: the copy in tmp_path names the same file
+  text = (CONFIGS_DIR / "tune_gait.toml").read_text()
+  # its [tune] controller is relative to configs/: the copy in tmp_path names the same file
   text = text.replace('controller = "../models/controller_v1.toml"',
-                      f'controller = "{(SWEEPS_DIR / ".." / "models" / "controller_v1.toml").resolve()}"')
+                      f'controller = "{(CONFIGS_DIR / ".." / "models" / "controller_v1.toml").resolve()}"')
   text = text.replace("[sim]\n", '[sim]\nbackend = "warp"\n', 1)
   path = tmp_path / "tune.toml"
   path.write_text(text)

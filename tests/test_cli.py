@@ -16,7 +16,7 @@ import jax
 import pytest
 
 from mjx_mouse import cli
-from mjx_mouse.paths import SWEEPS_DIR
+from mjx_mouse.paths import CONFIGS_DIR
 
 # Every XLA compilation in this process (seconds): a refused input must not add any of weight.
 COMPILES: list[float] = []
@@ -73,13 +73,13 @@ def f(tmp_path_factory):
 
   good_sweep = SWEEP.format(out=d / "sweep_out")
   ns.sweep = lambda old="", new="": edited(good_sweep, old, new)
-  paper = (SWEEPS_DIR / "paper.toml").read_text()
+  paper = (CONFIGS_DIR / "paper.toml").read_text()
   ns.paper = lambda old, new: edited(paper, old, new)
-  # its [tune] controller is relative to sweeps/: the copy under d names the same file
-  tune = (SWEEPS_DIR / "tune_gait.toml").read_text()
+  # its [tune] controller is relative to configs/: the copy under d names the same file
+  tune = (CONFIGS_DIR / "tune_gait.toml").read_text()
   rel = 'controller = "../models/controller_v1.toml"'
   assert rel in tune
-  tune = tune.replace(rel, f'controller = "{(SWEEPS_DIR / ".." / "models" / "controller_v1.toml").resolve()}"')
+  tune = tune.replace(rel, f'controller = "{(CONFIGS_DIR / ".." / "models" / "controller_v1.toml").resolve()}"')
   ns.tune = lambda old="", new="": edited(tune, old, new)
   return ns
 

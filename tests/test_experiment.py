@@ -10,7 +10,7 @@ from mjx_mouse import cli, experiment as X
 
 from mjx_mouse.core import protocol
 
-PAPER = Path(__file__).resolve().parent.parent / "sweeps" / "paper.toml"
+PAPER = Path(__file__).resolve().parent.parent / "configs" / "paper.toml"
 
 
 def _write(tmp_path, text):

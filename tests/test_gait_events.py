@@ -20,7 +20,7 @@ def test_short_runs_between_runs_of_one_state_are_no_event():
   ev = gait.detect_events(c[:, None], 3)
   # a 2-sample loss inside the stance and a 1-sample touch in mid-swing move nothing
   np.testing.assert_array_equal(ev.touchdown[0], [])  # the trace starts in stance
-  at, new = gait._transitions(c, 3)
+  at, new = gait.transitions(c, 3)
   np.testing.assert_array_equal(at, [14])
   np.testing.assert_array_equal(new, [False])
 

@@ -75,7 +75,7 @@ def test_flexion_starts_before_the_toe_leaves(hindlimb, default, gait_trials, ra
   f_on = float(np.asarray(default[0].cpg.onset)[0])
   for name, t, c, toe, phase, _ in _all(gait_trials, range_trials):
     for leg in range(2):
-      at, new = gait._transitions(c[:, leg], 10)
+      at, new = gait.transitions(c[:, leg], 10)
       p = phase[:, leg]
       onsets = np.flatnonzero((p[:-1] < f_on) & (p[1:] >= f_on)) + 1
       los = at[~new][t[at[~new]] >= SETTLE]

@@ -14,6 +14,7 @@ from mjx_mouse.config import spec as SP
 from mjx_mouse.config.errors import ConfigError
 from mjx_mouse.core import cerebellum as cb
 from mjx_mouse.core import params as P
+from mjx_mouse.paths import CONFIGS_DIR
 from mjx_mouse.core import recorder
 
 SLOW, FAST = jnp.int32(0), jnp.int32(1)
@@ -219,8 +220,8 @@ def test_bad_learning_values_are_one_line(make, message):
 
 def test_sweep_and_experiment_configs_check_rules(tmp_path):
   from mjx_mouse import experiment as X, sweep as S
-  text = (S.REPO / "sweeps" / "learning_rules_short.toml").read_text()
-  paper = (S.REPO / "sweeps" / "paper.toml").read_text()
+  text = (CONFIGS_DIR / "learning_rules_short.toml").read_text()
+  paper = (CONFIGS_DIR / "paper.toml").read_text()
   q = tmp_path / "x.toml"
   for load, base, old, new, message in [
       (S.load_config, text, '"linear"', '"lineal"', "cerebellum.rule = 'lineal': must be one of"),

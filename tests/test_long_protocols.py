@@ -35,10 +35,10 @@ def _nbytes(tree) -> int:
 
 
 def test_short_protocols_equal_main_value_by_value():
-  """tests/data/main_f4bfaf4_short.npz: recorder buffers, final qpos and y of three 4-s runs
+  """tests/data/rollout_reference_bounded_linear_off.npz: recorder buffers, final qpos and y of three 4-s runs
   (bounded, linear alpha 1, off; 2.0x split, seed 3) computed on main at f4bfaf4
-  (tests/data/make_main_reference.py): every value is the same."""
-  ref = np.load(DATA / "main_f4bfaf4_short.npz")
+  (tests/data/make_rollout_reference.py): every value is the same."""
+  ref = np.load(DATA / "rollout_reference_bounded_linear_off.npz")
   for name, lr in (("bounded", {}), ("linear", dict(e_max=float("inf"), alpha=1.0)),
                    ("off", dict(enabled=False))):
     learning = dict(enabled=True) | lr
@@ -56,8 +56,8 @@ def test_short_protocols_equal_main_value_by_value():
 
 
 def test_default_rule_sweep_equals_main(tmp_path):
-  """tests/data/main_1ceaca1_sweep.npz: every variable of a 4-cell sweep (the default bounded
-  rule, two alphas, individuals' jitter, one chunk; tests/data/make_main_sweep_reference.py)
+  """tests/data/sweep_reference_alpha_seed_individuals.npz: every variable of a 4-cell sweep (the default bounded
+  rule, two alphas, individuals' jitter, one chunk; tests/data/make_sweep_reference.py)
   run by main's engine at 1ceaca1, before the learning rules. Every event, stride parameter,
   metric and status is the same here, value by value; the recorded y only to 2 float32 ulps:
   XLA compiles the rules' one graph with other roundings of the update in some cells (here 2
@@ -65,12 +65,12 @@ def test_default_rule_sweep_equals_main(tmp_path):
   too small to move an event in this sweep."""
   import sys
   sys.path.insert(0, str(DATA))
-  from make_main_sweep_reference import SWEEP
+  from make_sweep_reference import SWEEP
   from mjx_mouse import sweep as S
   p = tmp_path / "s.toml"
   p.write_text(SWEEP.replace("{out}", str(tmp_path / "out")) + f'[controller]\nfile = "{V1}"\n')
   flat = S.open_store(S.run(S.load_config(p), progress=False)).load()
-  ref = np.load(DATA / "main_1ceaca1_sweep.npz")
+  ref = np.load(DATA / "sweep_reference_alpha_seed_individuals.npz")
   assert set(ref.files) == set(flat.data_vars)
   assert np.all(ref["status"] == 0) and np.isfinite(ref["y"]).sum() > 100
   for v in ref.files:

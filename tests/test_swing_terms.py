@@ -59,7 +59,7 @@ def test_gait_loss_weights_the_new_terms_with_their_scales():
 
 
 def test_problem_4_starts_from_its_controller_file(tmp_path):
-  path = ROOT / "sweeps" / "tuning" / "problems" / "p4_clean_entrained.toml"
+  path = ROOT / "configs" / "tuning" / "p4_clean_entrained.toml"
   cfg = TU.load_config(path)
   assert Path(cfg["raw"]["tune"]["controller"]) == ROOT / "models" / "controller_p3.toml"
   assert cfg["free"]["cpg.hip_threshold"]["x0"] == pytest.approx(0.185626)  # p3's, not default's

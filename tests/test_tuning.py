@@ -204,8 +204,8 @@ def test_cli_tune_refuses_bad_config_before_compiling(tmp_path, capsys):
 
 
 def test_shipped_configs_validate():
-  g = TU.load_config(ROOT / "sweeps" / "tune_gait.toml")
-  s = TU.load_config(ROOT / "sweeps" / "tune_symmetry.toml")
+  g = TU.load_config(ROOT / "configs" / "tune_gait.toml")
+  s = TU.load_config(ROOT / "configs" / "tune_symmetry.toml")
   assert g["raw"]["tune"]["objective"] == "gait" and s["raw"]["tune"]["objective"] == "symmetry"
   # the gait start is perturbed away from the values of its controller file (controller_v1)
   assert g["raw"]["tune"]["controller"].endswith("controller_v1.toml")
@@ -362,7 +362,7 @@ def test_soft_gait_terms_match_the_hard_summary_of_the_same_trajectory(hindlimb,
 
 def test_experiment_config_takes_a_controller_file(tmp_path):
   from mjx_mouse import experiment as X
-  text = (ROOT / "sweeps" / "paper.toml").read_text()
+  text = (ROOT / "configs" / "paper.toml").read_text()
   good = _write(tmp_path, text + '\n[controller]\nfile = "%s"\n' % (model.MODELS_DIR / "controller.toml"))
   assert X.load_config(good)["controller"]["file"] == str(model.MODELS_DIR / "controller.toml")
   bad = tmp_path / "bad.toml"

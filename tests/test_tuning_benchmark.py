@@ -1,17 +1,12 @@
-"""The tuning benchmark's bookkeeping (sweeps/tuning/benchmark.py): equal budgets per method and
+"""The tuning benchmark's bookkeeping (studies/tuning/benchmark.py): equal budgets per method and
 the combined table of finished runs. No rollouts."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("tuning_benchmark",
-                                               ROOT / "sweeps" / "tuning" / "benchmark.py")
-B = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(B)
+from mjx_mouse.paths import REPO as ROOT
+from studies.tuning import benchmark as B
 
 
 def _spent(method: str, o: dict) -> int:

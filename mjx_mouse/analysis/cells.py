@@ -1,6 +1,6 @@
 """Per-cell analysis of a batch of runs on the host: recorder buffers -> status, split-belt
 metrics and per-stride parameters. The one analysis path of ``sweep`` (hence of ``experiment``)
-and ``sweeps/reproducibility.py``.
+and ``studies/reproducibility``.
 
 Every cell is analysed by :func:`gait.recorder_strides`, :func:`status` and
 :func:`gait.split_metrics` (float64, scipy's least squares for the adaptation fits), exactly as

@@ -39,7 +39,7 @@ def contact_runs(contact: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
   return starts, lengths, c[starts]
 
 
-def _transitions(contact: np.ndarray, min_samples: int) -> tuple[np.ndarray, np.ndarray]:
+def transitions(contact: np.ndarray, min_samples: int) -> tuple[np.ndarray, np.ndarray]:
   """Indices and new values of the debounced contact's changes (1-D bool trace).
 
   A run persists when it lasts at least ``min_samples`` samples (the first run, the trace's
@@ -60,12 +60,12 @@ def _transitions(contact: np.ndarray, min_samples: int) -> tuple[np.ndarray, np.
 
 
 def debounce(contact: np.ndarray, min_samples: int) -> np.ndarray:
-  """The debounced 1-D contact trace (see :func:`_transitions`): the initial state, then a change
+  """The debounced 1-D contact trace (see :func:`transitions`): the initial state, then a change
   at the first raw change of every transition that ends in a run of ``min_samples`` or more."""
   c = np.asarray(contact, bool)
   if c.size == 0:
     return c.copy()
-  at, new = _transitions(c, min_samples)
+  at, new = transitions(c, min_samples)
   out = np.empty_like(c)
   bounds = np.concatenate([[0], at, [c.size]])
   vals = np.concatenate([[c[0]], new])
@@ -84,7 +84,7 @@ def detect_events(contact: np.ndarray, min_samples: int) -> Events:
   """
   tds, los = [], []
   for leg in range(contact.shape[1]):
-    at, new = _transitions(contact[:, leg], min_samples)
+    at, new = transitions(contact[:, leg], min_samples)
     td, lo = at[new], at[~new]
     lo = np.array([lo[lo > t][0] if np.any(lo > t) else -1 for t in td], int)
     tds.append(td); los.append(lo)
@@ -125,7 +125,7 @@ def swing_clearance(time: np.ndarray, contact: np.ndarray, toe_z: np.ndarray, ra
   n = max(1, int(round(min_run / dt)))
   out = []
   for leg in range(contact.shape[1]):
-    at, new = _transitions(np.asarray(contact)[:, leg] > 0.5, n)
+    at, new = transitions(np.asarray(contact)[:, leg] > 0.5, n)
     td, lo = at[new], at[~new]
     vals = []
     for l in lo:

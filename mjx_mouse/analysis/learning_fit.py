@@ -2,7 +2,7 @@
 
 The learning loop is a map per update: the error e_n = F(d_n) that the body produces with the
 cerebellar output held at d = y_fast - y_slow (measured per ratio by
-``sweeps/learning_sensitivity*.toml``: the plant), and the rule's update of the fast leg's
+``configs/learning_sensitivity*.toml``: the plant), and the rule's update of the fast leg's
 processes x_k <- a_k x_k + b_k e (the slow leg mirrors it, so d = 2 (x_1 + x_2);
 ``core/cerebellum.py``). :func:`simulate` runs that map for many parameter sets at once (the
 surrogate of the full simulation; its validity is checked against full runs in
@@ -80,7 +80,7 @@ def _interp(d: np.ndarray, grid: np.ndarray, e: np.ndarray) -> np.ndarray:
 
 
 def plant_from_curves(curves: list[dict], ratio: float) -> Plant:
-  """A Plant from ``sensitivity_curves.json`` curves (``sweeps/learning_tables.py``)."""
+  """A Plant from ``sensitivity_curves.json`` curves (``studies/learning_tables``)."""
   by = {round(c["ratio"], 6): c for c in curves}
   s, t = by[round(ratio, 6)], by[1.0]
   d = np.asarray(s["d"], float)

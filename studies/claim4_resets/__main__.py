@@ -2,7 +2,7 @@
 stance, swing and stride times, and where in the cycle each leg's stance ends (the hip-reflex
 phase reset), with the cerebellar output held at y = 0 and at an adapted value.
 
-  python sweeps/claim4_resets.py [--out docs/learning/claim4.json] [--d RATIO=D ...]
+  python -m studies.claim4_resets [--out docs/learning/claim4.json] [--d RATIO=D ...]
 
 Learning off; y0 = (-d/2, +d/2) (slow left, fast right) from the start; 1 s tied, then the split
 to the end (``--duration``); the strides of the last ``--window`` s are summarised. Per leg:
@@ -24,14 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+import jax
 
-import jax  # noqa: E402
-
-from mjx_mouse.analysis import gait  # noqa: E402
-from mjx_mouse.config import spec as SP  # noqa: E402
-from mjx_mouse.core import params as P, rollout as R  # noqa: E402
+from mjx_mouse import experiment as X
+from mjx_mouse.analysis import gait
+from mjx_mouse.config import spec as SP
+from mjx_mouse.core import params as P, rollout as R
+from mjx_mouse.paths import REPO
+from studies.provenance import git_commit
 
 
 def measure(trace, fast: int, t0: float, window_lo: float, thr: float) -> dict:
@@ -82,7 +82,8 @@ def measure(trace, fast: int, t0: float, window_lo: float, thr: float) -> dict:
 
 
 def main(argv=None) -> int:
-  ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  ap = argparse.ArgumentParser(prog="python -m studies.claim4_resets",
+                               description=__doc__.splitlines()[0])
   ap.add_argument("--out", type=Path, default=REPO / "docs" / "learning" / "claim4.json")
   ap.add_argument("--d", nargs="*", default=["1.5=0", "1.5=0.724", "2.0=0", "2.0=1.18"],
                   help="RATIO=D pairs (D = y_fast - y_slow, rad)")
@@ -114,10 +115,9 @@ def main(argv=None) -> int:
     one = jax.tree.map(lambda x: np.asarray(x)[c], trace)
     rows.append({"ratio": q, "d_rad": d, "seed": seeds[c],
                  **measure(one, 1, a.duration - a.window, lo, thr)})
-  from mjx_mouse import experiment as X, sweep as S
   res = {"rows": rows, "reset_window_rad": np.asarray(r.params.cpg.reset_window).tolist(),
          "hip_threshold_rad": thr, "seeds": a.seeds,
-         "duration_s": a.duration, "window_s": a.window, "commit": S._git_commit(),
+         "duration_s": a.duration, "window_s": a.window, "commit": git_commit(),
          "machine": X.machine_info(wall_s=round(wall, 1)),
          "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
   a.out.parent.mkdir(parents=True, exist_ok=True)

@@ -11,8 +11,8 @@
 3. The experiment screens (``search_swing.py --screen-only``): seed means of the claims'
    quantities and the shared check's failures.
 
-  python sweeps/gait_tuning/report_swing.py --doc docs/controller_search.md \\
-      --probes sweeps/gait_tuning/records/probe*.json --screens sweeps/gait_tuning/records/screen*.json
+  python -m studies.controller_search.report_swing --doc docs/controller_search.md \\
+      --probes studies/controller_search/records/probe*.json --screens studies/controller_search/records/screen*.json
 """
 
 from __future__ import annotations

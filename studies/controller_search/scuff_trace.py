@@ -2,8 +2,8 @@
 phase and the toe's clearance and position at each edge, and the F-pulse onsets (phase wraps
 or resets to 0): where the toe leaves the belt, comes back and leaves again (issue 14).
 
-  python sweeps/gait_tuning/scuff_trace.py 6 > sweeps/gait_tuning/records/scuff_default_6.txt
-  python sweeps/gait_tuning/scuff_trace.py 6 --controller models/controller_issue14.toml
+  python -m studies.controller_search.scuff_trace 6 > studies/controller_search/records/scuff_default_6.txt
+  python -m studies.controller_search.scuff_trace 6 --controller models/controller_issue14.toml
 """
 
 import argparse
@@ -11,10 +11,6 @@ import functools
 
 import jax
 import numpy as np
-
-import sys as _sys  # this checkout's mjx_mouse first, not a copy installed from another
-from pathlib import Path as _Path
-_sys.path.insert(0, str(_Path(__file__).resolve().parents[2]))
 
 from mjx_mouse.core import model, params as P, protocol, rollout as R
 

@@ -5,8 +5,8 @@ drawn around the current parameter file (weights log-normally, timings normally)
 at 6 and 12 m/min tied belts in one vmapped batch, and scored on the issue's gait criteria.
 Writes every candidate's gait numbers and the best candidates to --out (JSON).
 
-  python sweeps/gait_tuning/search.py --n 16 --duration 4          # CPU smoke run
-  python sweeps/gait_tuning/search.py --n 2048 --duration 7 --out runs/search.json   # GPU
+  python -m studies.controller_search.search --n 16 --duration 4          # CPU smoke run
+  python -m studies.controller_search.search --n 2048 --duration 7 --out runs/search.json   # GPU
 """
 
 from __future__ import annotations
@@ -21,15 +21,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
-import sys as _sys  # this checkout's mjx_mouse first, not a copy installed from another
-from pathlib import Path as _Path
-_sys.path.insert(0, str(_Path(__file__).resolve().parents[2]))
-
-from mjx_mouse.core import model, muscles, params as P, rollout as R
-
-# Free weights (muscle, pulse) with anatomical meaning; all other weights stay as in the file.
-
 from mjx_mouse.analysis import gait
+from mjx_mouse.core import model, muscles, params as P, rollout as R
 
 # Free weights (muscle, pulse) with anatomical meaning; all other weights stay as in the file.
 FREE_WEIGHTS = [

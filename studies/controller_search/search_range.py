@@ -12,8 +12,8 @@ belts ``--splits`` in one batch, and is scored on
   moving with the belt) and the joint limits.
 Rounds (``--rounds N:W_SIGMA:T_SIGMA,...``) each start from the best candidate so far.
 
-  python sweeps/gait_tuning/search_range.py --rounds 2:0.3:0.2 --duration 3 --out runs/smoke.json
-  python sweeps/gait_tuning/search_range.py --rounds 1024:0.35:0.25,1024:0.15:0.1 --out $OUT/s.json
+  python -m studies.controller_search.search_range --rounds 2:0.3:0.2 --duration 3 --out runs/smoke.json
+  python -m studies.controller_search.search_range --rounds 1024:0.35:0.25,1024:0.15:0.1 --out $OUT/s.json
 """
 
 from __future__ import annotations
@@ -24,18 +24,15 @@ import json
 import math
 import multiprocessing as mp
 import os
-import sys
 import time
 from pathlib import Path
 
 import jax
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from search import PULSE  # noqa: E402
-
-from mjx_mouse.analysis import gait  # noqa: E402
-from mjx_mouse.core import model, muscles, params as P, protocol, rollout as R  # noqa: E402
+from mjx_mouse.analysis import gait
+from mjx_mouse.core import model, muscles, params as P, protocol, rollout as R
+from studies.controller_search.search import PULSE
 
 # The weights of search.py plus co-activations a stance that extends the hip may need.
 FREE_WEIGHTS = [
@@ -91,7 +88,24 @@ def conditions(speeds, splits, t_split):
 
 # --- per-simulation metrics (NumPy, in worker processes) -------------------------------
 
-_G = {}
+_G = {}  # the batch of map_batch, inherited by its forked workers (the traces are not pickled)
+
+
+def _call(fn, k: int):
+  return fn(_G, k)
+
+
+def map_batch(fn, batch: dict, workers: int) -> list:
+  """``[fn(batch, k) for k]`` over the simulations k of ``batch`` (per-simulation arrays with a
+  leading simulation axis, ``time`` among them, and shared constants), in ``workers`` forked
+  processes when ``workers`` > 1; ``fn`` is a module-level function (it is pickled)."""
+  _G.clear()
+  _G.update(batch)
+  n = len(batch["time"])
+  if workers <= 1:
+    return [fn(batch, k) for k in range(n)]
+  with mp.get_context("fork").Pool(workers) as pool:
+    return pool.map(functools.partial(_call, fn), range(n), chunksize=8)
 
 
 def lead_ms(time, contact, phase, n_debounce):
@@ -100,7 +114,7 @@ def lead_ms(time, contact, phase, n_debounce):
   dt = float(time[1] - time[0])
   out = []
   for leg in range(2):
-    at, new = gait._transitions(contact[:, leg], n_debounce)
+    at, new = gait.transitions(contact[:, leg], n_debounce)
     onsets = np.flatnonzero(np.diff(phase[:, leg]) < -math.pi) + 1
     vals = []
     for i in np.flatnonzero(new):
@@ -115,8 +129,8 @@ def lead_ms(time, contact, phase, n_debounce):
   return out
 
 
-def metrics(k: int) -> dict:
-  a = _G
+def metrics(a: dict, k: int) -> dict:
+  """The gait numbers of simulation ``k`` of the batch ``a`` (see :func:`map_batch`)."""
   t, c = a["time"][k], a["contact"][k] > 0.5
   settle, radius = a["settle"], a["radius"]
   m = t >= settle
@@ -216,9 +230,10 @@ def main(argv=None):
   cfg = R.SimConfig(duration=args.duration, record_every=max(1, int(round(1e-3 / hl.timestep))))
   run = jax.jit(jax.vmap(functools.partial(R.rollout, hl, cfg)))
   toe_geom = hl.mj_model.geom("toe_l").id
-  _G.update(settle=args.settle, flicker_from=max(0.5, args.t_split + 0.5 if splits else 0.5),
-            radius=float(hl.mj_model.geom_size[toe_geom, 0]),
-            joint_lo=np.asarray(hl.joint_range)[0, :, 0], joint_hi=np.asarray(hl.joint_range)[0, :, 1])
+  consts = dict(settle=args.settle, flicker_from=max(0.5, args.t_split + 0.5 if splits else 0.5),
+                radius=float(hl.mj_model.geom_size[toe_geom, 0]),
+                joint_lo=np.asarray(hl.joint_range)[0, :, 0],
+                joint_hi=np.asarray(hl.joint_range)[0, :, 1])
   rng = np.random.default_rng(args.seed)
   t_all = time.time()
   history, best = [], None
@@ -236,14 +251,13 @@ def main(argv=None):
       tc = time.time()
       batch = P.stack(sims[s0:s0 + chunk])
       st, tr = run(batch)
-      _G.update(time=np.asarray(tr.time), contact=np.asarray(tr.contact), toe=np.asarray(tr.toe),
-                belt=np.asarray(tr.belt_speed), n_resets=np.asarray(tr.n_resets),
-                phase=np.asarray(tr.phase), angles=np.asarray(tr.angles),
-                finite=np.asarray(st.finite))
+      sims_batch = dict(consts, time=np.asarray(tr.time), contact=np.asarray(tr.contact),
+                        toe=np.asarray(tr.toe), belt=np.asarray(tr.belt_speed),
+                        n_resets=np.asarray(tr.n_resets), phase=np.asarray(tr.phase),
+                        angles=np.asarray(tr.angles), finite=np.asarray(st.finite))
       del tr
       t_sim = time.time() - tc
-      with mp.get_context("fork").Pool(args.workers) as pool:
-        results += pool.map(metrics, range(len(_G["time"])), chunksize=8)
+      results += map_batch(metrics, sims_batch, args.workers)
       print(f"round {r_i}: {min(s0 + chunk, n_real)}/{n_real} sims, sim {t_sim:.0f} s, "
             f"+analysis {time.time() - tc - t_sim:.0f} s", flush=True)
     results = results[:n_real]

@@ -27,9 +27,9 @@ batch, and the claims of ``mjx_mouse.analysis.claims`` and ``shared/checks/exper
 are evaluated per candidate. ``--screen-only JSON`` screens candidates of an earlier result
 (``--picks ROUND:RANK ...``; ``base`` = the start file itself).
 
-  python sweeps/gait_tuning/search_swing.py --rounds 4:0.2:0.1 --duration 3 --screen 2 \\
+  python -m studies.controller_search.search_swing --rounds 4:0.2:0.1 --duration 3 --screen 2 \\
       --screen-seeds 1 --exp-duration 8 --t-split 2 --t-post 6 --out runs/smoke_swing.json
-  python sweeps/gait_tuning/search_swing.py --rounds 1024:0.3:0.15,512:0.12:0.06 --screen 24 \\
+  python -m studies.controller_search.search_swing --rounds 1024:0.3:0.15,512:0.12:0.06 --screen 24 \\
       --out $OUT/swing.json                                         # GPU
 """
 
@@ -39,9 +39,7 @@ import argparse
 import functools
 import json
 import math
-import multiprocessing as mp
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -49,15 +47,13 @@ from pathlib import Path
 import jax
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import search_range as S  # noqa: E402
-from search import PULSE  # noqa: E402
+from mjx_mouse.analysis import gait
+from mjx_mouse.analysis.claims import mean_checks
+from mjx_mouse.core import model, muscles, params as P, protocol, rollout as R
+from mjx_mouse.paths import CONFIGS_DIR
+from studies.controller_search import search_range as S
+from studies.controller_search.search import PULSE
 
-from mjx_mouse.analysis import gait  # noqa: E402
-from mjx_mouse.analysis.claims import mean_checks  # noqa: E402
-from mjx_mouse.core import model, muscles, params as P, protocol, rollout as R  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[2]
 FREE_WEIGHTS = [
     ("PMA", "F"), ("TA", "F"), ("POP", "F"), ("SM", "F"),
     ("SOL", "E3"), ("LG", "E3"), ("CF", "E3"), ("RF", "E3"), ("TA", "E3"),
@@ -162,7 +158,7 @@ def lead_ms(time, contact, phase, on_f, n_debounce):
   """Per leg: liftoff minus the last F onset before it (within 100 ms), ms."""
   out = []
   for leg in range(2):
-    ev_at, new = gait._transitions(contact[:, leg], n_debounce)
+    ev_at, new = gait.transitions(contact[:, leg], n_debounce)
     los = ev_at[~new]
     on = f_onsets(phase[:, leg], on_f)
     vals = []
@@ -190,9 +186,10 @@ def split_asym(rec, k: int, t_split: float) -> tuple[float, float]:
   return float(np.mean(e[:gait.EARLY_STRIDES])), float(np.mean(e[-gait.LATE_STRIDES:]))
 
 
-def metrics(k: int) -> dict:
-  a = S._G
-  g = S.metrics(k)  # search_range's numbers (its lead assumes F onset 0: replaced below)
+def metrics(a: dict, k: int) -> dict:
+  """search_range's gait numbers of simulation ``k`` of the batch ``a``, with this search's
+  flexion lead, split asymmetry and flicker count."""
+  g = S.metrics(a, k)  # search_range's numbers (its lead assumes F onset 0: replaced below)
   t, c = a["time"][k], a["contact"][k] > 0.5
   m = t >= a["settle"]
   dt = float(t[1] - t[0])
@@ -332,10 +329,10 @@ def run_search(a, base, names, log=print) -> dict:
   cfg = R.SimConfig(duration=a.duration, record_every=max(1, int(round(1e-3 / hl.timestep))))
   run = jax.jit(jax.vmap(functools.partial(R.rollout, hl, cfg)))
   toe_geom = hl.mj_model.geom("toe_l").id
-  S._G.update(settle=a.settle, flicker_from=max(0.5, a.t_split + 0.5 if splits else 0.5),
-              radius=float(hl.mj_model.geom_size[toe_geom, 0]), t_split=a.t_split,
-              joint_lo=np.asarray(hl.joint_range)[0, :, 0],
-              joint_hi=np.asarray(hl.joint_range)[0, :, 1])
+  consts = dict(settle=a.settle, flicker_from=max(0.5, a.t_split + 0.5 if splits else 0.5),
+                radius=float(hl.mj_model.geom_size[toe_geom, 0]), t_split=a.t_split,
+                joint_lo=np.asarray(hl.joint_range)[0, :, 0],
+                joint_hi=np.asarray(hl.joint_range)[0, :, 1])
   rng = np.random.default_rng(a.seed)
   t_all = time.time()
   history, best, every = [], None, []
@@ -357,20 +354,17 @@ def run_search(a, base, names, log=print) -> dict:
     for s0 in range(0, len(sims), chunk):
       tc = time.time()
       st, tr = run(P.stack(sims[s0:s0 + chunk]))
-      S._G.update(time=np.asarray(tr.time), contact=np.asarray(tr.contact), toe=np.asarray(tr.toe),
-                  belt=np.asarray(tr.belt_speed), n_resets=np.asarray(tr.n_resets),
-                  phase=np.asarray(tr.phase), angles=np.asarray(tr.angles),
-                  rec={n: np.asarray(getattr(st.recorder, n)) for n in
-                       ("td_t", "td_x", "td_x_other", "lo_t", "lo_x", "ds", "e_t", "y")},
-                  finite=np.asarray(st.finite),
-                  f_on=np.asarray(f_on[s0:s0 + chunk]))
+      sims_batch = dict(
+          consts, time=np.asarray(tr.time), contact=np.asarray(tr.contact),
+          toe=np.asarray(tr.toe), belt=np.asarray(tr.belt_speed),
+          n_resets=np.asarray(tr.n_resets), phase=np.asarray(tr.phase),
+          angles=np.asarray(tr.angles),
+          rec={n: np.asarray(getattr(st.recorder, n)) for n in
+               ("td_t", "td_x", "td_x_other", "lo_t", "lo_x", "ds", "e_t", "y")},
+          finite=np.asarray(st.finite), f_on=np.asarray(f_on[s0:s0 + chunk]))
       del tr
       t_sim = time.time() - tc
-      if a.workers > 1:
-        with mp.get_context("fork").Pool(a.workers) as pool:
-          results += pool.map(metrics, range(len(S._G["time"])), chunksize=8)
-      else:
-        results += [metrics(k) for k in range(len(S._G["time"]))]
+      results += S.map_batch(metrics, sims_batch, a.workers)
       log(f"round {r_i}: {min(s0 + chunk, n_real)}/{n_real} sims, sim {t_sim:.0f} s, "
           f"+analysis {time.time() - tc - t_sim:.0f} s", flush=True)
     results = results[:n_real]
@@ -443,7 +437,7 @@ def main(argv=None):
   ap.add_argument("--screen-only", default=None, help="a result JSON: screen its --picks")
   ap.add_argument("--picks", nargs="*", default=[], help="ROUND:RANK or 'base'")
   ap.add_argument("--screen-seeds", type=int, default=1)
-  ap.add_argument("--config", default=str(ROOT / "sweeps" / "paper.toml"))
+  ap.add_argument("--config", default=str(CONFIGS_DIR / "paper.toml"))
   ap.add_argument("--t-split-exp", type=float, default=None)
   ap.add_argument("--t-post-exp", type=float, default=None)
   ap.add_argument("--exp-duration", type=float, default=None)

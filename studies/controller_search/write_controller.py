@@ -1,8 +1,8 @@
 """Writes the best candidate of a search JSON into a controller.toml (keeps its other tables).
 
-  python sweeps/gait_tuning/write_controller.py runs/cpu_r2.json models/controller.toml \
+  python -m studies.controller_search.write_controller runs/cpu_r2.json models/controller.toml \
       --note "search round 2 (seed 2), CPU"
-  python sweeps/gait_tuning/write_controller.py runs/gait_range_search_h200.json \
+  python -m studies.controller_search.write_controller runs/gait_range_search_h200.json \
       models/controller.toml --pick 1:5 --note "..."   # round 1, rank 5 of search_range.py
 
 A candidate with ``reset_window`` (search_range.py) also writes the window and turns the stance
@@ -14,12 +14,8 @@ import json
 import re
 from pathlib import Path
 
-import sys as _sys  # this checkout's mjx_mouse first, not a copy installed from another
-from pathlib import Path as _Path
-_sys.path.insert(0, str(_Path(__file__).resolve().parents[2]))
-
 from mjx_mouse.core.muscles import load_params
-from mjx_mouse.core.model import MODELS_DIR
+from mjx_mouse.paths import MODELS_DIR
 
 
 def fmt(xs, nd=4):

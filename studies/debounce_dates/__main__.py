@@ -6,7 +6,7 @@ split from 2 s; the cerebellum on in the splits unless ``--no-learning``) with t
 shift of any touchdown or liftoff date against the 10 ms debounce, in physics timesteps
 (issue 14: at most one timestep between 5 and 20 ms), and whether the event counts agree.
 
-  python sweeps/debounce_dates.py [--duration 10] [--out runs/debounce_dates.json]
+  python -m studies.debounce_dates [--duration 10] [--out runs/debounce_dates.json]
 """
 
 from __future__ import annotations
@@ -15,17 +15,15 @@ import argparse
 import functools
 import json
 import time
-import sys
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))  # this checkout's mjx_mouse, not an installed one
 
 
 def main(argv=None):
-  ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  ap = argparse.ArgumentParser(prog="python -m studies.debounce_dates",
+                               description=__doc__.splitlines()[0])
   ap.add_argument("--speeds", default="3,6,9,12,15", help="tied belt speeds, m/min (the default controller's stated range)")
   ap.add_argument("--ratios", default="1.5,2.0", help="split ratios on 6 m/min (cerebellum on)")
   ap.add_argument("--debounces", default="0.005,0.01,0.02", help="s")

@@ -1,8 +1,8 @@
 """Fits of the retention and two-rate rules to the reference curves of
 models/learning_targets.toml (docs/learning.md), and their check by full simulations.
 
-  python sweeps/learning_fits.py fit [--curves docs/learning/sensitivity_curves.json]
-  python sweeps/learning_fits.py check --human runs/learning_fit_human --mouse runs/learning_fit_mouse
+  python -m studies.learning_fits fit [--curves docs/learning/sensitivity_curves.json]
+  python -m studies.learning_fits check --human runs/learning_fit_human --mouse runs/learning_fit_mouse
 
 ``fit``: grid then least squares on the surrogate loop (``analysis/learning_fit.py``: the plant
 e(d) measured by the sensitivity sweep at the target's ratio, the rule's update once per
@@ -10,8 +10,8 @@ stride) for each target (human two-rate curve, mouse-like DS adaptation) and rul
 two-rate); writes ``docs/learning/fits.json`` (parameters, RMS error of the grid optimum and of
 the refined fit in units of the first split error, surrogate and target curves).
 
-``check``: the full simulations of the fitted rules (``sweeps/learning_fit_human.toml``,
-``sweeps/learning_fit_mouse.toml``, rules ``*_fit`` of models/learning_rules.toml): the fast
+``check``: the full simulations of the fitted rules (``configs/learning_fit_human.toml``,
+``configs/learning_fit_mouse.toml``, rules ``*_fit`` of models/learning_rules.toml): the fast
 leg's e_t per stride over split and washout, normalised by the surrogate's e0, per seed; RMS
 error against the target per seed; writes ``docs/learning/fit_runs.npz`` and
 ``docs/learning/fit_check.json``.
@@ -28,11 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "sweeps"))
-
-from mjx_mouse.analysis import gait, learning_fit as F, stats  # noqa: E402
+from mjx_mouse.analysis import gait, learning_fit as F, stats
+from mjx_mouse.paths import REPO
+from studies.learning_tables.__main__ import load
 
 OUT = REPO / "docs" / "learning"
 TARGETS = {"human": (F.human_reference, 2.0), "mouse": (F.mouse_reference, None)}
@@ -83,7 +81,6 @@ def do_check(paths: dict, commit: str | None) -> dict:
   for name, path in paths.items():
     if path is None:
       continue
-    from learning_tables import load
     ds = load(path)
     c = ds.attrs.get("git_commit", "unknown")
     prov = {"file": str(path), "commit": (commit if c in ("", "unknown") and commit else c)[:10],
@@ -119,7 +116,8 @@ def do_check(paths: dict, commit: str | None) -> dict:
 
 
 def main(argv=None) -> int:
-  ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  ap = argparse.ArgumentParser(prog="python -m studies.learning_fits",
+                               description=__doc__.splitlines()[0])
   sub = ap.add_subparsers(dest="cmd", required=True)
   f = sub.add_parser("fit")
   f.add_argument("--curves", type=Path, default=OUT / "sensitivity_curves.json")

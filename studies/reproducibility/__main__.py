@@ -1,8 +1,8 @@
-"""Batch composition against seed spread: the same cells of the experiment (sweeps/paper.toml)
+"""Batch composition against seed spread: the same cells of the experiment (configs/paper.toml)
 run in batches of 1, 6 and 64 and in two sweep chunk sizes; the spread of each metric over
 these compositions is set beside the spread over seeds (individuals).
 
-  python sweeps/reproducibility.py [--experiment runs/exp_seeds] [--out runs/reproducibility]
+  python -m studies.reproducibility [--experiment runs/exp_seeds] [--out runs/reproducibility]
                                    [--seeds 8] [--chunk-seeds 4] [--chunk 8] [--x64]
 
 Compositions (every cell is one (ratio, cerebellum, seed) of the experiment; seeds 1..N):
@@ -38,10 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from mjx_mouse.cli import enable_compilation_cache  # noqa: E402
+from mjx_mouse.cli import enable_compilation_cache
+from mjx_mouse.paths import CONFIGS_DIR, REPO as ROOT
 
 METRICS = ("early_split_asym_s", "late_split_asym_s", "strides_to_adapt", "aftereffect_s",
            "strides_to_deadapt", "tau_sat_strides", "late_split_stance_slow_s",
@@ -90,8 +88,9 @@ def run_batch(fn, plist, duration):
 
 
 def main(argv=None) -> int:
-  ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-  ap.add_argument("--config", default=str(ROOT / "sweeps" / "paper.toml"))
+  ap = argparse.ArgumentParser(prog="python -m studies.reproducibility",
+                               description=__doc__.split("\n")[0])
+  ap.add_argument("--config", default=str(CONFIGS_DIR / "paper.toml"))
   ap.add_argument("--experiment", default=None, help="an experiment output of the same config "
                   "(its sweep/results.zarr is the 'experiment' composition)")
   ap.add_argument("--out", default="runs/reproducibility")

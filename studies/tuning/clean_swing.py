@@ -2,13 +2,13 @@
 
 Each controller runs at every ``--speeds`` belt speed with its own ``[sim]`` table (smooth
 pulses for tuned files), 1 ms traces; the per-trial numbers are those of
-``sweeps/gait_tuning/search_range.py`` (``metrics``): stride frequency, duty factor, phase, toe
+``studies/controller_search/search_range.py`` (``metrics``): stride frequency, duty factor, phase, toe
 speed ratio, contact runs < 8 ms per stride (``flk``, worst leg; ``gait.flickers``), the lowest toe
 height in the middle half of the swings (``clearance_min_mm``; tests/test_gait_range.py asks
 > 1 mm), the shortest time from a flexion onset to the liftoff that follows (``lead_min_ms``,
 negative: the toe left first; the test asks 5-50 ms) and hip-reflex resets per stride.
 
-  python sweeps/tuning/clean_swing.py models/controller.toml runs/x/tuned.toml --out cs.json
+  python -m studies.tuning.clean_swing models/controller.toml runs/x/tuned.toml --out cs.json
 """
 
 from __future__ import annotations
@@ -23,13 +23,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "sweeps" / "gait_tuning"))
-
-import search_range as SR  # noqa: E402
-
-from mjx_mouse.core import model, params as P, protocol, rollout as R  # noqa: E402
+from mjx_mouse.core import model, params as P, protocol, rollout as R
+from studies.controller_search import search_range as SR
 
 KEYS = ("stride_frequency_hz", "duty_factor_left", "duty_factor_right", "relative_phase_rad",
         "stance_toe_speed_ratio_left", "stance_toe_speed_ratio_right", "flickers_per_stride",
@@ -48,9 +43,9 @@ def main(argv=None) -> int:
   hl = model.load()
   every = max(1, int(round(1e-3 / hl.timestep)))
   toe = hl.mj_model.geom("toe_l").id
-  SR._G.update(settle=a.settle, flicker_from=0.5, radius=float(hl.mj_model.geom_size[toe, 0]),
-               joint_lo=np.asarray(hl.joint_range)[0, :, 0],
-               joint_hi=np.asarray(hl.joint_range)[0, :, 1])
+  consts = dict(settle=a.settle, flicker_from=0.5, radius=float(hl.mj_model.geom_size[toe, 0]),
+                joint_lo=np.asarray(hl.joint_range)[0, :, 0],
+                joint_hi=np.asarray(hl.joint_range)[0, :, 1])
   out = {}
   for f in a.controllers:
     base, sim = P.default_params(controller_file=f)
@@ -58,13 +53,13 @@ def main(argv=None) -> int:
     batch = P.stack([base._replace(protocol=protocol.tied(v / 60)) for v in speeds])
     t0 = time.time()
     st, tr = jax.jit(jax.vmap(functools.partial(R.rollout, hl, cfg)))(batch)
-    SR._G.update(time=np.asarray(tr.time), contact=np.asarray(tr.contact), toe=np.asarray(tr.toe),
-                 belt=np.asarray(tr.belt_speed), n_resets=np.asarray(tr.n_resets),
-                 phase=np.asarray(tr.phase), angles=np.asarray(tr.angles),
-                 finite=np.asarray(st.finite))
+    sims_batch = dict(consts, time=np.asarray(tr.time), contact=np.asarray(tr.contact),
+                      toe=np.asarray(tr.toe), belt=np.asarray(tr.belt_speed),
+                      n_resets=np.asarray(tr.n_resets), phase=np.asarray(tr.phase),
+                      angles=np.asarray(tr.angles), finite=np.asarray(st.finite))
     rows = {}
     for k, v in enumerate(speeds):
-      g = SR.metrics(k)
+      g = SR.metrics(sims_batch, k)
       rows[f"{v:g}"] = {n: g.get(n) for n in KEYS} | {"finite": bool(g.get("finite", True))}
     out[f] = {"smooth_pulses": bool(cfg.smooth_pulses), "wall_s": time.time() - t0, "speeds": rows}
     print(f"{f} ({'smooth' if cfg.smooth_pulses else 'rectangular'} pulses, "

@@ -1,7 +1,7 @@
-"""Objective (b) at 1.5x: the gradient solution (``mjx-mouse tune sweeps/tune_symmetry.toml``)
-against what the cerebellar rule learns (the experiment's 1.5x runs, sweeps/paper.toml).
+"""Objective (b) at 1.5x: the gradient solution (``mjx-mouse tune configs/tune_symmetry.toml``)
+against what the cerebellar rule learns (the experiment's 1.5x runs, configs/paper.toml).
 
-  python sweeps/tuning/compare_symmetry.py runs/tune_symmetry [--exp-out runs/exp_1.5]
+  python -m studies.tuning.compare_symmetry runs/tune_symmetry [--exp-out runs/exp_1.5]
 
 Prints a Markdown table: knob values y (slow, fast) and the residual double-support asymmetry
 e_t = DS_slow - DS_fast, (i) in the experiment (late split, cerebellum learning online), and
@@ -15,23 +15,17 @@ from pathlib import Path
 
 import numpy as np
 
-import sys as _sys  # this checkout's mjx_mouse first, not a copy installed from another
-from pathlib import Path as _Path
-_sys.path.insert(0, str(_Path(__file__).resolve().parents[2]))
-
+from mjx_mouse import experiment as X, tune as TU
 from mjx_mouse.cli import enable_compilation_cache
-
-enable_compilation_cache()
-from mjx_mouse import experiment as X, tune as TU  # noqa: E402
-from mjx_mouse.config import spec as SP  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[2]
+from mjx_mouse.config import spec as SP
+from mjx_mouse.paths import CONFIGS_DIR
 
 
 def main():
+  enable_compilation_cache()
   ap = argparse.ArgumentParser()
   ap.add_argument("tune_out")
-  ap.add_argument("--config", default=str(ROOT / "sweeps" / "tune_symmetry.toml"))
+  ap.add_argument("--config", default=str(CONFIGS_DIR / "tune_symmetry.toml"))
   ap.add_argument("--exp-out", default=None, help="also write the experiment's CSVs here")
   a = ap.parse_args()
   summ = json.loads((Path(a.tune_out) / "summary.json").read_text())
@@ -39,7 +33,7 @@ def main():
   fast = SP.FAST_SIDES.index(tcfg["raw"]["sim"]["fast_side"])
   slow = 1 - fast
 
-  cfg = X.load_config(ROOT / "sweeps" / "paper.toml")
+  cfg = X.load_config(CONFIGS_DIR / "paper.toml")
   cfg["runs"]["ratio"] = [1.5]
   cfg["runs"]["cerebellum"] = [False, True]
   cfg["runs"]["seeds"] = 1  # one individual (seed 1), as the tuning compares one solution

@@ -1,7 +1,8 @@
 """Measurements behind the choices of the differentiable rollout (``rollout.DIFFERENTIABLE``) (mode, precision, solver iterations).
 
-  python sweeps/tuning/measure.py fidelity   # soft terms vs gait.tied_summary; iterations 1 vs 4
-  python sweeps/tuning/measure.py gradients  # reverse/forward, float32/float64: time, finiteness
+  python -m studies.tuning.measure fidelity   # soft terms vs gait.tied_summary; iterations 1 vs 4
+  python -m studies.tuning.measure gradients  # reverse/forward, float32/float64: time, finiteness
+  python -m studies.tuning.measure descent configs/tune_gait.toml 0.5  # is -gradient a descent direction
 Prints one JSON line per measurement (CPU, single world).
 """
 
@@ -14,16 +15,12 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.flatten_util import ravel_pytree
 
-import sys as _sys  # this checkout's mjx_mouse first, not a copy installed from another
-from pathlib import Path as _Path
-_sys.path.insert(0, str(_Path(__file__).resolve().parents[2]))
-
+from mjx_mouse import tune as TU
+from mjx_mouse.analysis import gait, objectives as O
 from mjx_mouse.cli import enable_compilation_cache
-
-enable_compilation_cache()
-from mjx_mouse.core import model, params as P, rollout as R  # noqa: E402
-from mjx_mouse.analysis import gait, objectives as O  # noqa: E402
+from mjx_mouse.core import model, params as P, rollout as R
 
 TARGETS = {"stride_frequency_hz": 3.0, "duty_factor": 0.54, "relative_phase_rad": 3.14159,
            "stance_toe_speed_ratio": 1.0, "step_length_m": 0.0}
@@ -81,14 +78,9 @@ def gradients(horizon=1.0, settle=0.25):
            max_rss_gib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20)
 
 
-if __name__ == "__main__" and sys.argv[1] in ("fidelity", "gradients"):
-  {"fidelity": fidelity, "gradients": gradients}[sys.argv[1]](*map(float, sys.argv[2:]))
-
-
-def descent(config="sweeps/tune_gait.toml", *truncs):
+def descent(config="configs/tune_gait.toml", *truncs):
   """Loss along the normalised negative gradient (unbounded space) from the config's start,
   for the full-horizon gradient and truncated-window gradients: is -g a descent direction?"""
-  from mjx_mouse import tune as TU
   cfg = TU.load_config(config)
   for tr in (0.0,) + tuple(float(t) for t in truncs):
     cfg["raw"]["sim"]["truncate_s"] = tr
@@ -98,8 +90,8 @@ def descent(config="sweeps/tune_gait.toml", *truncs):
       t0 = time.time()
       (v, _), g = jax.jit(jax.value_and_grad(setup["loss"], has_aux=True))(z0)
       gt = time.time() - t0
-      flat, unravel = ravel_pytree_(z0)
-      gf = ravel_pytree_(g)[0]
+      flat, unravel = ravel_pytree(z0)
+      gf = ravel_pytree(g)[0]
       d = -gf / jnp.linalg.norm(gf)
       alphas = jnp.array([0.01, 0.03, 0.1, 0.3, 1.0])
       vals = jax.jit(jax.vmap(lambda a: setup["loss"](unravel(flat + a * d))[0]))(alphas)
@@ -107,10 +99,15 @@ def descent(config="sweeps/tune_gait.toml", *truncs):
            grad_s=gt, alphas=np.asarray(alphas).tolist(), losses=np.asarray(vals).tolist())
 
 
-def ravel_pytree_(t):
-  from jax.flatten_util import ravel_pytree
-  return ravel_pytree(t)
+def main(argv=None) -> None:
+  """``fidelity | gradients [NUMBERS...]`` or ``descent [CONFIG [TRUNCATE_S...]]``."""
+  what, *rest = sys.argv[1:] if argv is None else argv
+  enable_compilation_cache()
+  if what == "descent":
+    descent(*rest)
+  else:
+    {"fidelity": fidelity, "gradients": gradients}[what](*map(float, rest))
 
 
-if __name__ == "__main__" and sys.argv[1] == "descent":
-  descent(*sys.argv[2:])
+if __name__ == "__main__":
+  main()

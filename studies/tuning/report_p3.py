@@ -6,7 +6,7 @@ Reads DIR (docs/tuning/benchmark_cpu_p3): benchmark.json / benchmark.md, p3_cma_
 checker's output in experiment/check.txt); replaces the text between ``<!-- p3 -->`` and
 ``<!-- /p3 -->`` of the doc (or prints it).
 
-  python sweeps/tuning/report_p3.py docs/tuning/benchmark_cpu_p3 --doc docs/tuning.md
+  python -m studies.tuning.report_p3 docs/tuning/benchmark_cpu_p3 --doc docs/tuning.md
 """
 
 from __future__ import annotations
@@ -77,7 +77,7 @@ def checks(d: Path, controller: str, screened: str = "the successful starts") ->
     p = j["protocol"]
     out += [f"Pre-screen of {screened} (`screen.json`, `screen_claims.py`): {j['seeds']} "
             f"seed, tied to {p['t_split_s']:g} s, split to {p['t_post_s']:g} s, tied to "
-            f"{p['duration_s']:g} s, learning rule of sweeps/paper.toml; the shared checker's tests "
+            f"{p['duration_s']:g} s, learning rule of configs/paper.toml; the shared checker's tests "
             "on the seed's values:", "",
             "| controller | no-cerebellum e_t early / late (ms), 1.5 / 1.7 / 2.0x | late e_t with (ms) "
             "| strides to adapt | after-effect (ms) | fails |", "|---|---|---|---|---|---|"]
@@ -136,7 +136,7 @@ def checks(d: Path, controller: str, screened: str = "the successful starts") ->
   if (ex / "summary.csv").is_file():
     rows = list(csv.DictReader(open(ex / "summary.csv")))
     run = json.loads((ex / "run_meta.json").read_text()) if (ex / "run_meta.json").is_file() else {}
-    out += [f"The experiment (`experiment/`, `mjx-mouse experiment`, sweeps/paper.toml's protocol "
+    out += [f"The experiment (`experiment/`, `mjx-mouse experiment`, configs/paper.toml's protocol "
             f"and learning rule{run.get('note', '')}), seed means [95 % CI]:", "",
             "| ratio | cerebellum | ok / seeds | early split e_t (ms) | late split e_t (ms) | "
             "strides to adapt | after-effect (ms) |", "|---|---|---|---|---|---|---|"]

@@ -7,7 +7,7 @@ report_p3.py writes them (screen.json, clean_swing.json, run/, experiment/), and
 DIR/start_*/ (another start's, with its own controller.txt); replaces the text
 between ``<!-- NAME -->`` and ``<!-- /NAME -->`` of the doc, NAME = DIR's name (or prints it).
 
-  python sweeps/tuning/report_p4.py docs/controller_search/p4 --doc docs/controller_search.md
+  python -m studies.tuning.report_p4 docs/controller_search/p4 --doc docs/controller_search.md
 """
 
 from __future__ import annotations
@@ -17,10 +17,8 @@ import sys
 import tomllib
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import report_p3 as R  # noqa: E402
+from mjx_mouse.paths import REPO as ROOT
+from studies.tuning import report_p3 as R
 
 f = R.f
 
@@ -34,7 +32,7 @@ def start_file(s: dict) -> str:
   """The controller file the problem started from (its [tune] controller, relative to the
   problem file), as a path from the repository root."""
   cfg = ROOT / s["config"]
-  rel = tomllib.loads(cfg.read_text())["tune"].get("controller", "../../../models/controller.toml")
+  rel = tomllib.loads(cfg.read_text())["tune"].get("controller", "../../models/controller.toml")
   return str((cfg.parent / rel).resolve().relative_to(ROOT))
 
 

@@ -7,7 +7,7 @@ than by the batch). Prints the checks of shared/checks/experiment_summary.py on 
 seed means. A screen only: the result to report comes from ``mjx-mouse experiment`` and the
 shared checker.
 
-  python sweeps/tuning/screen_claims.py A.toml B.toml --t-split 2 --t-post 22 --duration 24 \
+  python -m studies.tuning.screen_claims A.toml B.toml --t-split 2 --t-post 22 --duration 24 \
       --seeds 1 --out screen.json
 """
 
@@ -25,13 +25,11 @@ from pathlib import Path
 import jax
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
-
-from mjx_mouse import experiment as X, sweep as S  # noqa: E402
-from mjx_mouse.analysis import gait  # noqa: E402
-from mjx_mouse.analysis.claims import mean_checks  # noqa: E402
-from mjx_mouse.core import rollout as R  # noqa: E402
+from mjx_mouse import experiment as X, sweep as S
+from mjx_mouse.analysis import gait
+from mjx_mouse.analysis.claims import mean_checks
+from mjx_mouse.core import rollout as R
+from mjx_mouse.paths import CONFIGS_DIR
 
 KEYS = ("early_split_asym_s", "late_split_asym_s", "aftereffect_s", "strides_to_adapt")
 
@@ -39,7 +37,7 @@ KEYS = ("early_split_asym_s", "late_split_asym_s", "aftereffect_s", "strides_to_
 def main(argv=None) -> int:
   ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   ap.add_argument("controllers", nargs="+", help="controller TOML files")
-  ap.add_argument("--config", default=str(ROOT / "sweeps" / "paper.toml"))
+  ap.add_argument("--config", default=str(CONFIGS_DIR / "paper.toml"))
   ap.add_argument("--t-split", type=float, default=None)
   ap.add_argument("--t-post", type=float, default=None)
   ap.add_argument("--duration", type=float, default=None)

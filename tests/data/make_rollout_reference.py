@@ -1,7 +1,8 @@
-"""Writes main_f4bfaf4_short.npz: recorder buffers, final qpos and y of three short runs, computed
-with the code of main at f4bfaf4 (run it with that checkout first on PYTHONPATH):
+"""Writes rollout_reference_bounded_linear_off.npz: recorder buffers, final qpos and y of three
+short runs (learning bounded, linear, off), computed with the code of main at f4bfaf4 (run it
+with that checkout first on PYTHONPATH):
 
-  PYTHONPATH=/path/to/main-checkout python tests/data/make_main_reference.py OUT.npz
+  PYTHONPATH=/path/to/main-checkout python tests/data/make_rollout_reference.py OUT.npz
 
 tests/test_long_protocols.py compares the current code with it value by value."""
 import functools

@@ -1,8 +1,8 @@
-"""Writes main_1ceaca1_sweep.npz: every variable of the sweep results.zarr of SWEEP below (4
-cells x 6 s at 1.5x, individuals' jitter, one chunk), computed with the code of main at 1ceaca1
-(run it from that checkout, so that ``import mjx_mouse`` finds it):
+"""Writes sweep_reference_alpha_seed_individuals.npz: every variable of the sweep results.zarr of
+SWEEP below (4 cells: alpha x seed, 6 s at 1.5x, individuals' jitter, one chunk), computed with
+the code of main at 1ceaca1 (run it from that checkout, so that ``import mjx_mouse`` finds it):
 
-  cd /path/to/main-checkout && python /path/to/tests/data/make_main_sweep_reference.py OUT.npz
+  cd /path/to/main-checkout && python /path/to/tests/data/make_sweep_reference.py OUT.npz
 
 tests/test_long_protocols.py runs the same sweep with the current code and compares."""
 import sys

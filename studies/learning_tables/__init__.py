@@ -1,0 +1,1 @@
+"""Tables of the learning-rule evidence (docs/learning.md) from sweep outputs (python -m studies.learning_tables)."""

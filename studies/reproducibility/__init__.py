@@ -1,0 +1,1 @@
+"""Batch composition against seed spread (python -m studies.reproducibility)."""

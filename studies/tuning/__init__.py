@@ -1,0 +1,1 @@
+"""The tuning benchmark, its reports and the measurements behind the differentiable rollout (python -m studies.tuning.SCRIPT)."""
