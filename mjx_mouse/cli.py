@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from mjx_mouse.config import bounds as B
-from mjx_mouse.config.errors import ConfigError, UsageError  # noqa: F401 (cli.UsageError)
+from mjx_mouse.config.errors import ConfigError, UsageError, check_file  # noqa: F401 (cli.UsageError)
 from mjx_mouse.config.output import check_dir, check_stem
 from mjx_mouse.paths import MODELS_DIR, CONFIGS_DIR
 
@@ -47,8 +47,8 @@ def _backend(name: str, value: str) -> str:
 
 
 def _existing(name: str, value: str | None) -> str | None:
-  if value is not None and not Path(value).is_file():
-    raise UsageError(f"{name} = {value!r}: no such file")
+  if value is not None:
+    check_file(name, value)
   return value
 
 
@@ -162,6 +162,11 @@ def cmd_experiment(args) -> int:
 # CPU machine: configs/ratio_x_learning_rate_short.toml, 512 cells x 36000 steps in 7 min 57 s
 # (chunks of ~100 cells); no GPU calibration yet.
 CPU_STEPS_PER_S = 3.8e4
+# Cold compilation (empty cache) of a sweep's closed loop, measured on that machine: 382 s for
+# the 4-cell, 5 s sweep of tests/conftest.py (SWEEP_CONFIG: init and a 4000-step segment), with
+# the machine shared (load average about 12 on its 2 cores). Long protocols and other segment
+# lengths compile more; from the persistent compilation cache it takes seconds.
+CPU_COMPILE_S = 382
 
 
 def cmd_sweep(args) -> int:
@@ -197,8 +202,11 @@ def cmd_sweep(args) -> int:
           "computes the rest)" if done else "no chunks yet"), file=msg)
     if jax.default_backend() == "cpu":
       eta = pl["n_cells"] * pl["steps"] / CPU_STEPS_PER_S
-      print(f"estimated time on this CPU: {eta / 60:.1f} min (+ ~30 s compile), from "
-            f"{CPU_STEPS_PER_S:.3g} steps/s (calibrated on a 2-core CPU machine)", file=msg)
+      print(f"estimated time on this CPU: {eta / 60:.1f} min, from {CPU_STEPS_PER_S:.3g} "
+            "steps/s (calibrated on a 2-core CPU machine); compile: about "
+            f"{CPU_COMPILE_S / 60:.0f} min on a 2-core CPU with a cold compilation cache "
+            "(measured on a shared machine), more for long protocols, seconds from the cache",
+            file=msg)
     else:
       print("estimated time: no calibration for this backend yet", file=msg)
     return 0
@@ -470,15 +478,19 @@ class _Parser(argparse.ArgumentParser):
     self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
-class _Help(argparse.ArgumentDefaultsHelpFormatter):
-  """Shows every default: argparse's "(default: X)", unless the help text says it already (the
-  options whose default depends on something else) or the option is a flag (default off)."""
+class _Help(argparse.HelpFormatter):
+  """Shows every default as "(default: X)" (a list as its values, space-separated), unless the
+  help text says it already ("default:", the options whose default depends on something else),
+  the option is a flag (default off) or a positional argument."""
 
   def _get_help_string(self, action):
     h = action.help or ""
-    if "default" in h or action.default is None or action.nargs == 0:
+    if ("default:" in h or not action.option_strings or action.nargs == 0
+        or action.default in (None, argparse.SUPPRESS)):
       return h
-    return super()._get_help_string(action)
+    d = action.default
+    shown = " ".join(map(str, d)) if isinstance(d, (list, tuple)) else str(d)
+    return f"{h} (default: {shown.replace('%', '%%')})"
 
 
 def _model_timestep_ms() -> str:
@@ -513,7 +525,8 @@ def build_parser() -> argparse.ArgumentParser:
   r.set_defaults(func=cmd_run)
   e = add("experiment", help="the paper's split-belt runs as one batch: per-stride results, "
           "summary.csv and figures")
-  e.add_argument("--config", default=str(CONFIGS_DIR / "paper.toml"), help="experiment TOML")
+  e.add_argument("--config", default=str(CONFIGS_DIR / "paper.toml"),
+                 help="experiment TOML (default: configs/paper.toml)")
   e.add_argument("--out", default="runs/experiment", help="output directory")
   e.add_argument("--seeds", type=int, default=None, help="individuals (seeds 1..N) per "
                  "condition (default: the config's [runs] seeds, else 8)")
@@ -568,7 +581,7 @@ def build_parser() -> argparse.ArgumentParser:
   la.add_argument("--wait", action="store_true", help="wait for every task and print its result")
   la.set_defaults(func=cmd_launch)
   m = add("summarize", help="print the per-cell summary table of a sweep result (with a "
-          "seed axis: mean [95 % CI] n over the seeds)")
+          "seed axis: mean [95 %% CI] n over the seeds)")
   m.add_argument("results", help="sweep output directory, its results.zarr or a dataset.nc")
   m.set_defaults(func=cmd_summarize)
   b = add("bench", help="throughput: closed loop vs bare MJX vs MuJoCo C")
@@ -633,7 +646,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-  args, extra = build_parser().parse_known_args(argv)
+  parser = build_parser()
+  argv = sys.argv[1:] if argv is None else list(argv)
+  if not argv:  # no command: the top-level help (what the commands are), as a usage error
+    parser.print_help(sys.stderr)
+    return EXIT_USAGE
+  args, extra = parser.parse_known_args(argv)
   if extra:  # named with the subcommand (argparse would say only "mjx-mouse: error: ...")
     print(f"mjx-mouse {args.command}: error: unrecognized arguments: {' '.join(extra)}",
           file=sys.stderr)

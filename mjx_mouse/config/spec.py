@@ -23,7 +23,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from mjx_mouse.config import bounds as B
-from mjx_mouse.config.errors import ConfigError
+from mjx_mouse.config.errors import ConfigError, check_file
 from mjx_mouse.paths import MODELS_DIR
 
 FAST_SIDES = ("left", "right")
@@ -96,8 +96,8 @@ def check_sim_backend(sim: dict) -> None:
 
 
 def _file(key: str, v):
-  if v is not None and not Path(v).is_file():
-    _fail(key, str(v), "no such file")
+  if v is not None:
+    check_file(key, v, ConfigError)
 
 
 @dataclasses.dataclass(frozen=True)

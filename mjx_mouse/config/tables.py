@@ -11,7 +11,7 @@ import math
 import tomllib
 from pathlib import Path
 
-from mjx_mouse.config.errors import ConfigError
+from mjx_mouse.config.errors import ConfigError, check_file
 
 # [protocol] of experiment and sweep configs (ProtocolSpec fields)
 PROTOCOL_SCHEMA = {"base_speed_m_per_min": float, "t_split_s": float, "t_post_s": float,
@@ -26,7 +26,7 @@ def check(cond: bool, key: str, value, allowed: str) -> None:
 def read_toml(path: str | Path) -> tuple[dict, str]:
   """(parsed table, text) of a config file; ConfigError if missing or not TOML."""
   path = Path(path)
-  check(path.is_file(), "config", str(path), "no such file")
+  check_file("config", path, ConfigError)
   text = path.read_text()
   try:
     return tomllib.loads(text), text
@@ -87,7 +87,7 @@ def resolve_controller(raw: dict, path: str | Path) -> None:
   given = raw["controller"].get("file", "")
   f = Path(given)
   f = f if f.is_absolute() or f.is_file() else Path(path).parent / f
-  check(f.is_file(), "controller.file", given, "no such file")
+  check_file("controller.file", f, ConfigError, given=given)
   try:
     SP.resolve(SP.RunSpec(controller=SP.ControllerSpec(file=str(f))))
   except ConfigError as e:
