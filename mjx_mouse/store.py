@@ -26,6 +26,7 @@ from __future__ import annotations
 import os
 import shutil
 import uuid
+import warnings
 import zlib
 from pathlib import Path
 
@@ -82,6 +83,7 @@ def create(path: Path, *, n_cells: int, chunk: int, n_strides: int, metrics: tup
                     dimension_names=["stride"])[:] = np.arange(n_strides, dtype=np.int64)
   root.create_array("cell", shape=(n_cells,), chunks=(max(1, n_cells),), dtype="int64",
                     dimension_names=["cell"])[:] = np.arange(n_cells)
+  _consolidate(tmp)
   try:
     os.rename(tmp, path)  # atomic; fails if another process created it first
   except OSError:
@@ -152,11 +154,23 @@ def read_region(path: Path, start: int, stop: int, names) -> dict[str, np.ndarra
   return {n: np.asarray(root[n][start:stop]) for n in names}
 
 
+def _consolidate(path: Path) -> None:
+  """Writes the arrays' metadata into the root ``zarr.json`` (Zarr's consolidated metadata), so
+  that ``xarray.open_zarr`` opens the store in one read and without a warning. The arrays'
+  metadata never changes after :func:`create`, so this stays true while regions are written."""
+  import zarr
+  with warnings.catch_warnings():  # "not part of the Zarr format 3 specification": known, wanted
+    warnings.filterwarnings("ignore", "Consolidated metadata", UserWarning)
+    zarr.consolidate_metadata(str(path))
+
+
 def set_attrs(path: Path, attrs: dict) -> None:
-  """Adds attributes to the root group (one atomic rewrite of its ``zarr.json``)."""
+  """Adds attributes to the root group (one atomic rewrite of its ``zarr.json``, consolidated
+  metadata included)."""
   import zarr
   root = zarr.open_group(str(path), mode="r+")
   root.attrs.update(attrs)
+  _consolidate(path)
 
 
 def attrs(path: Path) -> dict:
