@@ -108,6 +108,15 @@ def map_batch(fn, batch: dict, workers: int) -> list:
     return pool.map(functools.partial(_call, fn), range(n), chunksize=8)
 
 
+def trace_batch(consts: dict, state, trace, **extra) -> dict:
+  """The batch of :func:`map_batch` from a vmapped rollout: ``consts``, the arrays of the
+  ``trace`` that :func:`metrics` reads, whether each simulation stayed finite, and ``extra``."""
+  return dict(consts, time=np.asarray(trace.time), contact=np.asarray(trace.contact),
+              toe=np.asarray(trace.toe), belt=np.asarray(trace.belt_speed),
+              n_resets=np.asarray(trace.n_resets), phase=np.asarray(trace.phase),
+              angles=np.asarray(trace.angles), finite=np.asarray(state.finite), **extra)
+
+
 def lead_ms(time, contact, phase, n_debounce):
   """Per leg and stance: liftoff minus the first flexion onset (a phase reset or wrap to the F
   onset at 0) after that stance's touchdown, ms; negative when the toe left before it."""
@@ -251,10 +260,7 @@ def main(argv=None):
       tc = time.time()
       batch = P.stack(sims[s0:s0 + chunk])
       st, tr = run(batch)
-      sims_batch = dict(consts, time=np.asarray(tr.time), contact=np.asarray(tr.contact),
-                        toe=np.asarray(tr.toe), belt=np.asarray(tr.belt_speed),
-                        n_resets=np.asarray(tr.n_resets), phase=np.asarray(tr.phase),
-                        angles=np.asarray(tr.angles), finite=np.asarray(st.finite))
+      sims_batch = trace_batch(consts, st, tr)
       del tr
       t_sim = time.time() - tc
       results += map_batch(metrics, sims_batch, args.workers)

@@ -354,14 +354,10 @@ def run_search(a, base, names, log=print) -> dict:
     for s0 in range(0, len(sims), chunk):
       tc = time.time()
       st, tr = run(P.stack(sims[s0:s0 + chunk]))
-      sims_batch = dict(
-          consts, time=np.asarray(tr.time), contact=np.asarray(tr.contact),
-          toe=np.asarray(tr.toe), belt=np.asarray(tr.belt_speed),
-          n_resets=np.asarray(tr.n_resets), phase=np.asarray(tr.phase),
-          angles=np.asarray(tr.angles),
+      sims_batch = S.trace_batch(
+          consts, st, tr, f_on=np.asarray(f_on[s0:s0 + chunk]),
           rec={n: np.asarray(getattr(st.recorder, n)) for n in
-               ("td_t", "td_x", "td_x_other", "lo_t", "lo_x", "ds", "e_t", "y")},
-          finite=np.asarray(st.finite), f_on=np.asarray(f_on[s0:s0 + chunk]))
+               ("td_t", "td_x", "td_x_other", "lo_t", "lo_x", "ds", "e_t", "y")})
       del tr
       t_sim = time.time() - tc
       results += S.map_batch(metrics, sims_batch, a.workers)

@@ -53,10 +53,7 @@ def main(argv=None) -> int:
     batch = P.stack([base._replace(protocol=protocol.tied(v / 60)) for v in speeds])
     t0 = time.time()
     st, tr = jax.jit(jax.vmap(functools.partial(R.rollout, hl, cfg)))(batch)
-    sims_batch = dict(consts, time=np.asarray(tr.time), contact=np.asarray(tr.contact),
-                      toe=np.asarray(tr.toe), belt=np.asarray(tr.belt_speed),
-                      n_resets=np.asarray(tr.n_resets), phase=np.asarray(tr.phase),
-                      angles=np.asarray(tr.angles), finite=np.asarray(st.finite))
+    sims_batch = SR.trace_batch(consts, st, tr)
     rows = {}
     for k, v in enumerate(speeds):
       g = SR.metrics(sims_batch, k)
