@@ -4,6 +4,7 @@ public API of mjx_mouse only (no sys.path edits, no private names of the package
 import ast
 import importlib
 
+import numpy as np
 import pytest
 
 from mjx_mouse.paths import STUDIES_DIR
@@ -52,3 +53,15 @@ def test_study_uses_only_public_names_and_no_sys_path(path):
 @pytest.mark.parametrize("path", FILES, ids=lambda p: str(p.relative_to(STUDIES_DIR)))
 def test_study_module_imports(path):
   importlib.import_module(_module(path))
+
+
+def _row_sum(batch, k):
+  return float(batch["time"][k].sum()) + batch["offset"]
+
+
+@pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")  # JAX warns about forking
+@pytest.mark.parametrize("workers", [1, 2])
+def test_map_batch_gives_each_simulation_the_whole_batch(workers):
+  from studies.controller_search import search_range as SR
+  batch = {"time": np.arange(12.0).reshape(4, 3), "offset": 0.5}
+  assert SR.map_batch(_row_sum, batch, workers) == [3.5, 12.5, 21.5, 30.5]
