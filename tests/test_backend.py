@@ -78,6 +78,7 @@ def stepped():
   return get
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_both_backends_load_and_step(backend, stepped):
   hl, (d, (dist, _)) = stepped(backend)
@@ -92,6 +93,7 @@ def test_both_backends_load_and_step(backend, stepped):
   assert np.max(np.abs((np.asarray(d.qpos) - qpos0)[hl.joint_qpos])) > 1e-3
 
 
+@pytest.mark.slow
 def test_toe_distance_of_jax_equals_the_geometric_one_of_warp(stepped):
   """The Warp path's sphere-box distance from the geom positions equals JAX's pair contact
   distance at every step, contact (negative) or not (1.0), on the JAX backend's trajectory."""
@@ -102,6 +104,7 @@ def test_toe_distance_of_jax_equals_the_geometric_one_of_warp(stepped):
   np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
 
 
+@pytest.mark.slow
 @needs_warp
 def test_warp_contacts_equal_the_geometric_toe_distance(stepped):
   """Warp's own contact buffer (one world: no other world's contacts in it) against
@@ -120,6 +123,7 @@ def test_warp_contacts_equal_the_geometric_toe_distance(stepped):
   assert in_contact > 100
 
 
+@pytest.mark.slow
 @needs_warp
 def test_warp_flags_worlds_whose_contacts_did_not_fit():
   """A Warp model sized for fewer worlds than the batch has too small a contact buffer: the

@@ -8,6 +8,7 @@ import pytest
 from mjx_mouse import bench as B, cli
 
 
+@pytest.mark.slow
 def test_memory_per_simulation_is_independent_of_protocol_length():
   short = B.closed_loop(2, 0.02)
   long = B.closed_loop(2, 0.08)
@@ -30,6 +31,7 @@ def test_bad_variant_is_refused(capsys):
   assert cli.main(["bench", "--batches", "0"]) == 2
 
 
+@pytest.mark.slow
 def test_replay_follows_the_closed_loop_trajectory():
   """The replay ceiling is the same physics: replaying the closed loop's torques and belt
   speeds lands on the closed loop's joint angles (0.05 s, through touchdowns at the start)."""

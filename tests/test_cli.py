@@ -285,6 +285,7 @@ def test_help_shows_every_default_and_positionals_have_help(command):
     assert "(default: 10.0)" in text and "0.25 ms" in text  # --duration, --timestep
 
 
+@pytest.mark.slow
 def test_run_json(tmp_path):
   out = subprocess.run(
       [sys.executable, "-m", "mjx_mouse.cli", "run", "--json", "--duration", "1.5",

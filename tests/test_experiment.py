@@ -93,6 +93,7 @@ def short_experiment(tmp_path_factory):
   return res, out
 
 
+@pytest.mark.slow
 def test_short_experiment_shapes_and_signs(short_experiment):
   res, out = short_experiment
   assert res["seeds"] == [1, 2] and len(res["runs"]) == 8 and len(res["summary"]) == 4
@@ -122,6 +123,7 @@ def test_short_experiment_shapes_and_signs(short_experiment):
   assert len((out / "runs.csv").read_text().splitlines()) == 9
 
 
+@pytest.mark.slow
 def test_summary_is_the_statistics_of_the_runs(short_experiment):
   """Every summary column is what stats.describe gives for the ok runs of that condition."""
   from mjx_mouse.analysis import stats
@@ -136,6 +138,7 @@ def test_summary_is_the_statistics_of_the_runs(short_experiment):
         assert (got == want) or (np.isnan(got) and np.isnan(want)), (m, st, got, want)
 
 
+@pytest.mark.slow
 def test_claims_and_the_shared_check_read_the_files(short_experiment):
   import json
   import subprocess
@@ -158,6 +161,7 @@ def test_claims_and_the_shared_check_read_the_files(short_experiment):
   assert [lab["seed"] for lab in back["labels"]] == [lab["seed"] for lab in res["labels"]]
 
 
+@pytest.mark.slow
 def test_online_ds_matches_appendix_a(short_experiment):
   """The cerebellum's online DS equals the Appendix A DS of every stride (to a timestep).
 
@@ -175,6 +179,7 @@ def test_online_ds_matches_appendix_a(short_experiment):
       assert (ds[ok] < 0).any()  # the split really produces airborne gaps
 
 
+@pytest.mark.slow
 def test_docs_are_generated_from_the_files(short_experiment, tmp_path):
   import csv
   import importlib.util

@@ -11,6 +11,10 @@ import pytest
 from conftest import GAIT_SPEEDS, SETTLE
 from mjx_mouse.analysis import gait
 
+# Every test here reads the session's gait trials (7 s closed-loop runs at 3 speeds, and at
+# half the timestep).
+pytestmark = pytest.mark.slow
+
 
 def _summary(trials, i):
   finite, tr = trials

@@ -17,6 +17,9 @@ from conftest import GAIT_DURATION, GAIT_SPEEDS, SETTLE
 from mjx_mouse.analysis import gait
 from mjx_mouse.core import params as P, protocol, recorder, rollout as R
 
+# Every test here reads closed-loop trials over the belt-speed range (7 s runs, 1 ms traces).
+pytestmark = pytest.mark.slow
+
 RANGE = (("tied", 3.0), ("tied", 15.0), ("split", 9.0), ("split", 12.0))  # split: 6 m/min slow, 9 or 12 fast
 
 

@@ -53,6 +53,7 @@ def _region_file(dst, var, k):
   return dst / S.ST.NAME / var / a.metadata.encode_chunk_key((k,) + (0,) * (a.ndim - 1))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["truncated", "rewritten", "deleted"])
 def test_corrupt_chunk_is_named_and_recomputed_on_resume(finished, tmp_path, capsys, how):
   """A chunk's region of results.zarr damaged after its marker was written (truncated by a full
@@ -92,6 +93,7 @@ def test_corrupt_chunk_is_named_and_recomputed_on_resume(finished, tmp_path, cap
     np.testing.assert_array_equal(ds[v].values, ds_full[v].values, err_msg=v)
 
 
+@pytest.mark.slow
 def test_summarize_refuses_a_netcdf_export_older_than_its_chunks(finished, tmp_path, capsys):
   cfg, copy = _copy(finished, tmp_path, "copy")
   rc, _, err, _ = _cli(["sweep", cfg, "--resume", "--no-progress", "--netcdf"], capsys)
@@ -110,6 +112,7 @@ def test_summarize_refuses_a_netcdf_export_older_than_its_chunks(finished, tmp_p
   assert rc == 0 and table2 == table, err
 
 
+@pytest.mark.slow
 def test_sweep_whose_every_cell_fails_exits_3(tmp_path, capsys):
   path = sweep_config(tmp_path, "diverging", **{'"cerebellum.enabled" = true':
                                                  '"cerebellum.enabled" = true\n"muscle.f_max" = 100.0'})
@@ -146,6 +149,7 @@ def test_run_timestep_above_2ms_is_refused(tmp_path):
   assert wall < 30 and not (tmp_path / "r").exists()
 
 
+@pytest.mark.slow
 def test_nonfinite_run_exits_3_with_one_line(tmp_path, capsys):
   """Muscles 100 N strong (instead of 0.3-4 N) blow the state up within 1.5 s; the run writes
   its outputs, reports `diverged` and exits 3 (was: NON-FINITE and exit 0)."""
@@ -188,6 +192,7 @@ def test_no_gl_backend_is_one_line_naming_libosmesa6(monkeypatch, tmp_path, caps
   assert "KeyError" not in RD._gl_hint("?", OSError("x"))  # was KeyError('?')
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("ci", ["", "true"])
 def test_render_tests_skip_without_a_backend_except_in_ci(ci):
   """With a backend that cannot render here (glfw, no display) the pixel tests are skipped with

@@ -255,6 +255,7 @@ def _short_sweep(tmp_path, name, fixed, axes):
       axes})
 
 
+@pytest.mark.slow
 def test_a_rule_axis_runs_in_one_batch_and_labels_the_dataset(tmp_path):
   """Rules are parameters of one graph: a sweep over rules runs them in one compiled batch; the
   dataset's rule coordinate holds the names; each cell's params are its resolved spec's."""

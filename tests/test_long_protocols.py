@@ -16,6 +16,9 @@ from mjx_mouse.config import spec as SP
 from mjx_mouse.core import recorder
 from mjx_mouse.core import rollout as R
 
+# Every test here compiles and runs closed-loop rollouts or sweeps (segments, long protocols).
+pytestmark = pytest.mark.slow
+
 DATA = Path(__file__).parent / "data"
 # The references were made on main with the default controller of their time, which is
 # models/controller_v1.toml since issue 14 (same values): these tests run with it.
@@ -146,13 +149,15 @@ def test_ring_holds_4500_strides_per_leg_through_a_small_device_buffer():
 
   contact_dev = jnp.asarray(np.concatenate([contact, np.zeros((seg, 2), bool)]))
   rec = recorder.init(64)
-  host = {b: np.full((2, 5000), np.nan, np.float32) for b in recorder.BUFFERS}
+  sink = R.StrideSink(5000)  # the host side of streaming: 5000 strides per leg
   release = jax.jit(recorder.release)
   for start in range(0, steps, seg):
     rec = segment(rec, jnp.int32(start))
-    n_new = R._drain(jax.device_get(rec), host)
+    n_new = sink.drain(jax.device_get(rec))
     rec = release(rec, jnp.asarray(n_new))
-  R._drain(jax.device_get(rec), host)
+  sink.drain(jax.device_get(rec))
+  host = sink.host
+  assert host["td_t"].shape == (2, 5000) and host["td_t"].dtype == np.float32
   assert not bool(rec.overflow) and rec.td_t.shape == (2, 64)
   n = np.asarray(rec.n_td)
   assert np.all(n >= n_strides)

@@ -13,6 +13,9 @@ from mjx_mouse.core import model, params as P, posture, protocol, rollout as R
 from mjx_mouse.analysis import gait
 from mjx_mouse.core.model import mjx
 
+# Every test here compiles closed-loop or bare MJX rollouts (MJX against MuJoCo C).
+pytestmark = pytest.mark.slow
+
 N_STEPS = 1000
 
 

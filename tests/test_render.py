@@ -69,6 +69,7 @@ def test_parse_and_select_cell():
     RD.parse_cell("ratio=fast")
 
 
+@pytest.mark.slow
 def test_replay_follows_the_protocol(replay):
   assert replay.finite and replay.fast_side == 1
   assert len(replay.time) == 10 and abs(replay.time[0] - T_START) < 1e-3
@@ -81,6 +82,7 @@ def test_replay_follows_the_protocol(replay):
   assert np.ptp(replay.angles[:, :, 0]) > 0.01  # the hips move
 
 
+@pytest.mark.slow
 def test_frames_not_blank_and_changing(gl, replay):
   imgs = np.stack(list(RD.frames(replay, W, H, FRAME_DT, overlay=True, t_split=0.1,
                                  t_post=T_END + 1.0)))
@@ -91,6 +93,7 @@ def test_frames_not_blank_and_changing(gl, replay):
   assert min(diffs) > 0.5, diffs
 
 
+@pytest.mark.slow
 def test_belt_cue_moves_on_the_belt_pixels(gl, replay):
   period = RD.checker_period(0.2, FRAME_DT)
   with RD.GaitRenderer(W, H, fast_side=1, period=period) as r:
@@ -121,6 +124,7 @@ def test_bad_render_input_is_refused(argv, needle, capsys):
   assert needle in capsys.readouterr().err
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")  # reading the MP4 runs ffmpeg
 def test_cli_writes_mp4_and_gif(gl, tmp_path, replay):
   import imageio.v3 as iio
@@ -158,6 +162,7 @@ seed = { list = [0, 1] }
 """
 
 
+@pytest.mark.slow
 def test_sweep_cell_rebuilds_the_cell_params(tmp_path):
   import xarray as xr
 
@@ -198,6 +203,7 @@ def _write(tmp_path, text):
   return path
 
 
+@pytest.mark.slow
 def test_sweep_cell_with_its_own_sim_table_re_simulates_that_cell(tmp_path):
   """A sweep with a non-default [sim] table (0.5 ms timestep, 4 muscle sub-steps, a controller
   file with smooth pulses): the cell's run specification resolves to that model and those

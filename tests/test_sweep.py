@@ -57,6 +57,7 @@ def full_run(small_sweep):
   return small_sweep.cfg, small_sweep.ds
 
 
+@pytest.mark.slow
 def test_dataset_is_labelled(full_run):
   cfg, ds = full_run
   assert ds.sizes["protocol.ratio"] == 2 and ds.sizes["cerebellum.alpha"] == 2
@@ -90,6 +91,7 @@ def _single_vs_batched(full_run):
   return dt_max, dm_max, n
 
 
+@pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
     "issue target not met in float32: batched and unbatched kernels differ by rounding, and "
     "over a 5 s cell with learning single touchdowns drift by up to 6 steps (1.5 ms measured); "
@@ -124,6 +126,7 @@ def test_in_float64_each_cell_equals_its_single_run_exactly(full_run):
   assert n > 80
 
 
+@pytest.mark.slow
 def test_resume_after_kill_gives_identical_dataset(tmp_path, full_run):
   cfg_full, ds_full = full_run
   path = _config(tmp_path, name="killed")
@@ -151,6 +154,7 @@ def test_resume_after_kill_gives_identical_dataset(tmp_path, full_run):
     np.testing.assert_array_equal(ds[v].values, ds_full[v].values, err_msg=v)
 
 
+@pytest.mark.slow
 def test_processes_share_the_chunks_and_the_last_assembles(tmp_path, full_run):
   """Two processes of a job (index k of 2, as jax.distributed or a job array would number them)
   take alternate chunks of one output's store; once the second has finished it holds the same
@@ -171,6 +175,7 @@ def test_processes_share_the_chunks_and_the_last_assembles(tmp_path, full_run):
   assert cli.main(["sweep", str(_config(tmp_path, name="p")), "--process", "3/2"]) == 2
 
 
+@pytest.mark.slow
 def test_distributed_initialises_before_jax_is_used(tmp_path):
   """`--distributed` must call jax.distributed.initialize() before any JAX backend use (JAX
   refuses it afterwards, and loading a config creates arrays): a one-process job runs the
@@ -189,6 +194,7 @@ def test_distributed_initialises_before_jax_is_used(tmp_path):
   assert "4 cells" in r.stdout and (tmp_path / "dist" / "results.zarr" / "zarr.json").is_file()
 
 
+@pytest.mark.slow
 def test_diverging_cell_is_flagged_and_neighbours_unchanged(tmp_path):
   # the good cell: muscles.toml's own f_max (the default controller has no gait with every
   # muscle at one value, e.g. 1.338, which controller_v1 walked with); the other: 100 N each
@@ -208,6 +214,7 @@ def test_diverging_cell_is_flagged_and_neighbours_unchanged(tmp_path):
   np.testing.assert_array_equal(ds.t_touchdown.values[..., 0, :, :], ds1.t_touchdown.values[..., 0, :, :])
 
 
+@pytest.mark.slow
 def test_four_cpu_devices_equal_one(tmp_path, full_run):
   """The same sweep sharded over 4 forced host devices gives the same events and metrics."""
   cfg_full, ds_full = full_run
@@ -261,6 +268,7 @@ def test_adaptation_tau_recovers_a_synthetic_time_constant():
   assert np.isnan(gait.adaptation_tau(e[:5]))
 
 
+@pytest.mark.slow
 def test_sweep_plots(full_run, tmp_path):
   from mjx_mouse.analysis import plots
   _, ds = full_run

@@ -50,6 +50,7 @@ def _assert_same(ds, ref):
 
 # --- the engine gives what the engine before issue 16 gave ------------------------------------
 
+@pytest.mark.slow
 def test_the_engine_equals_one_rollout_call_per_chunk_and_the_per_cell_loop(one_process):
   """Before issue 16 a chunk was one jitted vmap of the whole rollout (init included) over
   ``P.stack`` of the cells' params (the last chunk padded with its last cell), analysed by a
@@ -89,6 +90,7 @@ def test_the_engine_equals_one_rollout_call_per_chunk_and_the_per_cell_loop(one_
   assert n_ok == len(grid)
 
 
+@pytest.mark.slow
 def test_analysis_in_worker_processes_equals_the_main_process(tmp_path, one_process):
   """The host analysis split over worker processes (``spawn``), as on an accelerator's host,
   stores the same numbers as the analysis in the main process."""
@@ -103,6 +105,7 @@ def test_analysis_in_worker_processes_equals_the_main_process(tmp_path, one_proc
   assert all(m["analysis_cpu_s"] > 0 for m in _markers(tmp_path / "workers"))
 
 
+@pytest.mark.slow
 def test_x64_sweep_runs_its_chunks_in_float64(tmp_path):
   """``jax.enable_x64`` is per thread: the dispatcher thread enters the sweep's precision, so
   an x64 sweep's chunks run in float64 and equal the pre-issue-16 engine's, cell by cell."""
@@ -159,6 +162,7 @@ def test_chunk_params_equal_the_stacked_cell_params(tmp_path, extra):
 
 # --- store: processes, resume, timeline ---------------------------------------------------
 
+@pytest.mark.slow
 def test_two_processes_write_one_zarr_store_equal_to_one_process(tmp_path, one_process):
   """`mjx-mouse sweep --process 0/2` and `1/2` started together on one output: each writes its
   own chunks' regions; the store equals the one-process run and opens with xarray.open_zarr."""
@@ -197,6 +201,7 @@ def _check_timeline(ev):
     assert a["written"] < b["ready"]        # and this one is written while the next computes
 
 
+@pytest.mark.slow
 def test_timeline_shows_overlap_and_timing_attributes(one_process):
   """Chunk k+1 is enqueued before chunk k is written, and chunk k is written before chunk k+1
   is done; the wall-time split is in the attributes."""
@@ -212,6 +217,7 @@ def test_timeline_shows_overlap_and_timing_attributes(one_process):
   assert 0 < ds.attrs["wall_s"] and ds.attrs["chunk_cells"] == ST.chunk_cells(path)
 
 
+@pytest.mark.slow
 def test_overlap_holds_when_enqueuing_blocks_as_on_the_gpu(tmp_path, monkeypatch, one_process):
   """On the GPU (H100, jax 0.11.2) enqueuing a chunk returned only when its computation was
   about done, so an engine that enqueued chunk k+1 on the host's own thread wrote chunk k only
@@ -241,6 +247,7 @@ def test_overlap_holds_when_enqueuing_blocks_as_on_the_gpu(tmp_path, monkeypatch
     assert a["written"] > b["ready"]  # chunk k written only after chunk k+1 was done
 
 
+@pytest.mark.slow
 def test_half_written_chunk_is_recomputed_alone(tmp_path, one_process):
   """A chunk whose region was half written (no marker: the process died while writing) is
   recomputed on --resume; chunks already marked are not touched; --netcdf exports the result
@@ -270,6 +277,7 @@ def test_half_written_chunk_is_recomputed_alone(tmp_path, one_process):
   assert nc["status"].dims == ("protocol.ratio", "cerebellum.alpha")
 
 
+@pytest.mark.slow
 def test_max_chunks_stops_and_resume_continues(tmp_path, one_process):
   _, _, ref = one_process
   path = _config(tmp_path, "part")
@@ -283,6 +291,7 @@ def test_max_chunks_stops_and_resume_continues(tmp_path, one_process):
   assert cli.main(["sweep", str(path), "--max-chunks", "0"]) == 2
 
 
+@pytest.mark.slow
 def test_submitit_local_executor_runs_the_sweep_as_two_tasks(tmp_path, one_process):
   from mjx_mouse import launch as L
   _, _, ref = one_process

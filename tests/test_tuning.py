@@ -56,6 +56,7 @@ def _gradcheck_loss(hl, sim, base):
 # default (problem 6b) AD and central differences differ beyond the tolerance (measured as a strict
 # xfail at 0fbe319, then dropped for the suite's time; docs/tuning.md); not investigated whether
 # the loss's roughness there or the AD is the cause.
+@pytest.mark.slow
 @pytest.mark.parametrize("controller", ["controller_v1.toml"])
 def test_reverse_gradient_matches_central_differences_float64(controller):
   """jax.grad through 0.15 s of the closed loop (600 physics steps, solver iterations 1, as the
@@ -327,6 +328,7 @@ def test_backtracking_undoes_bad_steps_and_halves_them(tmp_path, monkeypatch):
   assert summary["best"]["loss"] < 0.05 * summary["loss_start0_initial"]
 
 
+@pytest.mark.slow
 def test_soft_gait_terms_match_the_hard_summary_of_the_same_trajectory(hindlimb, default):
   """The objective's soft terms against gait.tied_summary on the same 3 s trajectory (hard
   contact = clearance below the contact threshold), default controller at 6 m/min. The duty
@@ -387,6 +389,7 @@ def test_tuned_knobs_are_written_and_read_back(tmp_path):
   np.testing.assert_array_equal(np.asarray(back.knobs.flexion_duration), [0.0, 0.0])
 
 
+@pytest.mark.slow
 def test_differentiable_loop_with_hard_switches_is_the_sweep_rollout(hindlimb, default):
   """The one closed loop: with hard settings (hard reset, rectangular pulses) the tuning
   configuration (no event logic, checkpointed steps) gives the sweep rollout's joint
@@ -544,6 +547,7 @@ def test_each_method_lowers_the_loss_and_counts_its_rollouts(tmp_path, monkeypat
   assert jax.tree.all(jax.tree.map(lambda a, b: bool(np.array_equal(a, b)), got, want))
 
 
+@pytest.mark.slow
 def test_cma_es_on_the_real_rollout_lowers_the_gait_loss(tmp_path):
   """A tiny real problem: CMA-ES (the file's solver, no gradient) on the hip threshold and
   omega from a perturbed start, 0.6 s rollouts at 6 m/min, 2 starts x 6 points x 3 generations."""
