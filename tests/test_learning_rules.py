@@ -141,6 +141,7 @@ def _reference_protocol(p, g=0.5, n=(200, 400, 400)):
   return np.array(es), np.array(ys)
 
 
+@pytest.mark.slow
 def test_two_rate_step_response_matches_the_reference_computation():
   """Roemmich et al. 2016 parameters (reference file §8): with g = 0.5 the fast leg's processes
   are the reference's x_f and x_s, and the computed step response is reproduced: 50 / 63 / 90 /

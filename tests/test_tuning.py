@@ -240,6 +240,7 @@ def _nan_gradient_at_call(monkeypatch, n: int):
   monkeypatch.setattr(TU, "value_and_grad", vg)
 
 
+@pytest.mark.slow
 def test_driver_reports_nonfinite_gradient_and_keeps_best_on_disk(tmp_path, monkeypatch):
   """A cheap quadratic loss stands in for the rollout; the driver, optax, the safeguards and
   the files are the real ones. Start 1's gradient is made NaN at step 2."""
@@ -307,6 +308,7 @@ def test_backtracking_undoes_a_nonfinite_step_instead_of_freezing(tmp_path, monk
   assert hist.shape == (9, 2) and np.nanmin(hist[3:, 1]) < hist[2, 1]   # start 1 goes on
 
 
+@pytest.mark.slow
 def test_backtracking_undoes_bad_steps_and_halves_them(tmp_path, monkeypatch):
   """Normalised gradient descent with a step far too long for a quadratic bowl: each step
   that raises the loss is undone and halved, so the loss still falls by > 95 %."""
@@ -419,6 +421,7 @@ def test_differentiable_loop_with_hard_switches_is_the_sweep_rollout(hindlimb, d
 
 # --- The methods (issue 17): smoothed gradient, CMA-ES, hybrid ------------------------------
 
+@pytest.mark.slow
 def test_smoothed_gradient_is_exact_on_a_quadratic_and_smooths_a_rough_loss():
   """Antithetic pairs make the smoothed gradient of a quadratic its exact gradient; on a
   quadratic plus a fast ripple (period 0.06 in z, sigma 0.2) it is the quadratic's gradient,
@@ -493,6 +496,7 @@ def _rough_bowl(x):
   return _bowl(x) + 0.02 * jnp.sum(jnp.sin(x["cpg.onset"] / 0.003) ** 2)
 
 
+@pytest.mark.slow
 def test_plain_gradient_stalls_on_the_ripple_where_smoothing_and_cma_es_do_not(tmp_path,
                                                                               monkeypatch):
   """The reason for the other methods, on a stand-in loss: the same 12 iterations from the same
@@ -511,6 +515,7 @@ def test_plain_gradient_stalls_on_the_ripple_where_smoothing_and_cma_es_do_not(t
   assert best["smoothed"] < 0.5 * best["gradient"] and best["cma_es"] < 0.5 * best["gradient"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method,extra,steps", [
     ("gradient", 'optimizer = "sgd"\nbacktrack = true\nlearning_rate = 0.4', 12),
     ("smoothed", 'optimizer = "sgd"\nlearning_rate = 0.4\nsmooth_samples = 8\nsmooth_sigma = 0.2', 12),
