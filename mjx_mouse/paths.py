@@ -3,5 +3,6 @@
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-MODELS_DIR = REPO / "models"   # hindlimb.xml, muscles.toml, controller.toml
+MODELS_DIR = REPO / "models"   # hindlimb.xml, muscles.toml, controller.toml (the default)
+CONTROLLERS_DIR = MODELS_DIR / "controllers"  # the other controller files (README.md: the index)
 SWEEPS_DIR = REPO / "sweeps"   # shipped sweep / experiment / tuning configs

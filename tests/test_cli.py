@@ -77,9 +77,9 @@ def f(tmp_path_factory):
   ns.paper = lambda old, new: edited(paper, old, new)
   # its [tune] controller is relative to sweeps/: the copy under d names the same file
   tune = (SWEEPS_DIR / "tune_gait.toml").read_text()
-  rel = 'controller = "../models/controller_v1.toml"'
+  rel = 'controller = "../models/controllers/random_search_6_12.toml"'
   assert rel in tune
-  tune = tune.replace(rel, f'controller = "{(SWEEPS_DIR / ".." / "models" / "controller_v1.toml").resolve()}"')
+  tune = tune.replace(rel, f'controller = "{(SWEEPS_DIR / ".." / "models" / "controllers" / "random_search_6_12.toml").resolve()}"')
   ns.tune = lambda old="", new="": edited(tune, old, new)
   return ns
 

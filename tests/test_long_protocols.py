@@ -15,11 +15,12 @@ import pytest
 from mjx_mouse.config import spec as SP
 from mjx_mouse.core import recorder
 from mjx_mouse.core import rollout as R
+from mjx_mouse.paths import CONTROLLERS_DIR
 
 DATA = Path(__file__).parent / "data"
 # The references were made on main with the default controller of their time, which is
-# models/controller_v1.toml since issue 14 (same values): these tests run with it.
-V1 = Path(__file__).resolve().parent.parent / "models" / "controller_v1.toml"
+# models/controllers/random_search_6_12.toml since issue 14 (same values): these tests run with it.
+V1 = CONTROLLERS_DIR / "random_search_6_12.toml"
 FIELDS = recorder.BUFFERS + ("n_td", "n_lo", "overflow")
 
 

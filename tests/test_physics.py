@@ -88,7 +88,7 @@ def test_rollout_is_deterministic(hindlimb, default):
     np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
-# Holds for the default (problem 6b) and controller_v1; it did not for models/controller_clean.toml
+# Holds for the default (problem 6b) and random_search_6_12; it did not for models/controllers/clean_6_15.toml
 # (the default briefly, branch issue14f: a touchdown bounce at step 665 in one batched member,
 # 3 vs 2 touchdowns), where it was a strict xfail.
 def test_vmap_rollout_equals_single(hindlimb, default):

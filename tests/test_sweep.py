@@ -191,7 +191,7 @@ def test_distributed_initialises_before_jax_is_used(tmp_path):
 
 def test_diverging_cell_is_flagged_and_neighbours_unchanged(tmp_path):
   # the good cell: muscles.toml's own f_max (the default controller has no gait with every
-  # muscle at one value, e.g. 1.338, which controller_v1 walked with); the other: 100 N each
+  # muscle at one value, e.g. 1.338, which random_search_6_12 walked with); the other: 100 N each
   good = "[1.338, 0.554, 1.916, 0.307, 4.162, 2.422, 0.591, 3.784]"
   text = CONFIG.replace('"cerebellum.alpha" = {{ log = [0.1, 1.0, 2] }}',
                         '"muscle.f_max" = {{ list = [%s, [%s]] }}' % (good, ", ".join(["100.0"] * 8)))

@@ -61,7 +61,7 @@ def test_gait_loss_weights_the_new_terms_with_their_scales():
 def test_problem_4_starts_from_its_controller_file(tmp_path):
   path = ROOT / "sweeps" / "tuning" / "problems" / "p4_clean_entrained.toml"
   cfg = TU.load_config(path)
-  assert Path(cfg["raw"]["tune"]["controller"]) == ROOT / "models" / "controller_p3.toml"
+  assert Path(cfg["raw"]["tune"]["controller"]) == ROOT / "models" / "controllers" / "mouse_duty.toml"
   assert cfg["free"]["cpg.hip_threshold"]["x0"] == pytest.approx(0.185626)  # p3's, not default's
   check = {"finite": True, "relative_phase_rad": 3.13, "stance_toe_speed_ratio_left": 1.05,
            "stance_toe_speed_ratio_right": 1.04, "flickers_per_stride": 0.0,
@@ -71,7 +71,7 @@ def test_problem_4_starts_from_its_controller_file(tmp_path):
   per["per_speed"][1]["flickers_per_stride"] = 0.1
   assert TU.success(cfg, per)["reached"] is False
   bad = tmp_path / "p.toml"
-  bad.write_text(path.read_text().replace("../../../models/controller_p3.toml", "nope.toml"))
+  bad.write_text(path.read_text().replace("../../../models/controllers/mouse_duty.toml", "nope.toml"))
   with pytest.raises(cli.UsageError) as e:
     TU.load_config(bad)
   assert "tune.controller = 'nope.toml': a controller TOML relative to the config" in str(e.value)

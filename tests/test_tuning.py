@@ -52,15 +52,15 @@ def _gradcheck_loss(hl, sim, base):
   return loss
 
 
-# At controller_v1 (the default when this was written and the tuning problems' start). At the
+# At random_search_6_12 (the default when this was written and the tuning problems' start). At the
 # default (problem 6b) AD and central differences differ beyond the tolerance (measured as a strict
 # xfail at 0fbe319, then dropped for the suite's time; docs/tuning.md); not investigated whether
 # the loss's roughness there or the AD is the cause.
-@pytest.mark.parametrize("controller", ["controller_v1.toml"])
+@pytest.mark.parametrize("controller", ["controllers/random_search_6_12.toml"])
 def test_reverse_gradient_matches_central_differences_float64(controller):
   """jax.grad through 0.15 s of the closed loop (600 physics steps, solver iterations 1, as the
   reverse-mode tuning uses) against central differences, for all 44 free numbers; at
-  controller_v1 (the default when this was written) and at the default."""
+  random_search_6_12 (the default when this was written) and at the default."""
   with jax.enable_x64(True):
     hl = model.load(iterations=1, x64=True)
     base, _ = P.default_params(controller_file=model.MODELS_DIR / controller)
@@ -140,7 +140,7 @@ stride_frequency_hz = 1.0
      "need lo < hi"),
     ('"cpg.hip_threshold" = {lo = -0.2, hi = 0.5}', '"cpg.omegaa" = {lo = 1.0, hi = 30.0}',
      "free.cpg.omegaa"),
-    # bounds that exclude the default's hip threshold (0.049 rad; controller_clean 0.341, controller_v1 0.185)
+    # bounds that exclude the default's hip threshold (0.049 rad; clean_6_15 0.341, random_search_6_12 0.185)
     ('"cpg.hip_threshold" = {lo = -0.2, hi = 0.5}', '"cpg.hip_threshold" = {lo = 0.4, hi = 0.5}',
      "strictly inside"),
     ("hi = [1.0, 2.7, 3.7, 5.5]", "hi = [1.0, 2.7, 3.7]", "does not fit the parameter's shape (4,)"),
@@ -207,8 +207,8 @@ def test_shipped_configs_validate():
   g = TU.load_config(ROOT / "sweeps" / "tune_gait.toml")
   s = TU.load_config(ROOT / "sweeps" / "tune_symmetry.toml")
   assert g["raw"]["tune"]["objective"] == "gait" and s["raw"]["tune"]["objective"] == "symmetry"
-  # the gait start is perturbed away from the values of its controller file (controller_v1)
-  assert g["raw"]["tune"]["controller"].endswith("controller_v1.toml")
+  # the gait start is perturbed away from the values of its controller file (random_search_6_12)
+  assert g["raw"]["tune"]["controller"].endswith("controllers/random_search_6_12.toml")
   base, _ = P.default_params(controller_file=g["raw"]["tune"]["controller"])
   assert not np.allclose(g["free"]["cpg.weights"]["x0"], np.asarray(base.cpg.weights))
   assert list(s["free"]) == ["knob.y"]

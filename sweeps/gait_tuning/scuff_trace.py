@@ -3,7 +3,7 @@ phase and the toe's clearance and position at each edge, and the F-pulse onsets 
 or resets to 0): where the toe leaves the belt, comes back and leaves again (issue 14).
 
   python sweeps/gait_tuning/scuff_trace.py 6 > sweeps/gait_tuning/records/scuff_default_6.txt
-  python sweeps/gait_tuning/scuff_trace.py 6 --controller models/controller_issue14.toml
+  python sweeps/gait_tuning/scuff_trace.py 6 --controller models/controllers/stance_hold_3_15.toml
 """
 
 import argparse

@@ -63,7 +63,7 @@ def section(d: Path) -> str:
                    f"{f(c['stance_toe_speed_ratio_right'])} | "
                    f"{'yes' if s['success']['starts_reached'][i] else 'no'} |")
     out.append("")
-  out.append(checks(d, "models/controller_p3.toml"))
+  out.append(checks(d, "models/controllers/mouse_duty.toml"))
   return "\n".join(out)
 
 
