@@ -151,14 +151,25 @@ ARCHIVED = ("summary.csv", "runs.csv", "claims.csv", "claims.json", "run.json", 
             "reproducibility.csv", "reproducibility.json")
 
 
+# run.json's copies of the rows of summary.csv, runs.csv and claims.json: left out of the
+# archived run.json, which keeps what the page reads (config, machine, commit, times, seeds)
+RUN_ROWS = ("summary", "runs", "claims")
+
+
 def archive(src: Path, dest: Path, attrs: dict | None = None) -> Path:
-  """Copies the small source files of a section (:data:`ARCHIVED`, and the dataset's
-  attributes as dataset_attrs.json) to ``dest``, so that the page's sources stay with it."""
+  """Copies the small source files of a section (:data:`ARCHIVED`, run.json without
+  :data:`RUN_ROWS`, and the dataset's attributes as dataset_attrs.json) to ``dest``, so that
+  the page's sources stay with it."""
   import shutil
   dest.mkdir(parents=True, exist_ok=True)
   for name in ARCHIVED:
     if (src / name).is_file() and (src / name).resolve() != (dest / name).resolve():
-      shutil.copy2(src / name, dest / name)
+      if name == "run.json":
+        run = json.loads((src / name).read_text())
+        (dest / name).write_text(json.dumps({k: v for k, v in run.items() if k not in RUN_ROWS},
+                                            indent=1) + "\n")
+      else:
+        shutil.copy2(src / name, dest / name)
   if attrs:
     (dest / "dataset_attrs.json").write_text(json.dumps(attrs, indent=1, default=str) + "\n")
   return dest
