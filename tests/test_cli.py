@@ -77,7 +77,7 @@ def f(tmp_path_factory):
   ns.paper = lambda old, new: edited(paper, old, new)
   # its [tune] controller is relative to configs/: the copy under d names the same file
   tune = (CONFIGS_DIR / "tune_gait.toml").read_text()
-  rel = 'controller = "../models/controller_v1.toml"'
+  rel = 'controller = "../models/controllers/random_search_6_12.toml"'
   assert rel in tune
   tune = tune.replace(rel, f'controller = "{(CONFIGS_DIR / ".." / "models" / "controller_v1.toml").resolve()}"')
   ns.tune = lambda old="", new="": edited(tune, old, new)
