@@ -3,8 +3,8 @@
 Every input is checked before anything is compiled: numbers against the one table of bounds
 (:mod:`mjx_mouse.config.bounds`), files, and that the output location can be written. Bad input
 is one line on stderr naming the option or key, the value and what is allowed, exit status 2
-(:data:`EXIT_USAGE`). A result that failed (the simulation diverged, or no gait) is one line
-too, after the results are written, exit status 3 (:data:`EXIT_FAILED`).
+(:data:`EXIT_USAGE`). A result that failed (the simulation diverged, no gait, or too short to
+measure) is one line too, after the results are written, exit status 3 (:data:`EXIT_FAILED`).
 """
 
 from __future__ import annotations
@@ -23,7 +23,10 @@ from mjx_mouse.config.output import check_dir, check_stem
 from mjx_mouse.paths import MODELS_DIR, SWEEPS_DIR
 
 EXIT_USAGE = 2   # bad input, refused before any work
-EXIT_FAILED = 3  # the result failed: non-finite (diverged) or no gait
+EXIT_FAILED = 3  # the result failed: non-finite (diverged), no gait, or too short to measure
+# what to do about a failed `mjx-mouse run` (otherwise: read its outputs)
+RUN_ADVICE = {"too_short": "lengthen --duration or shorten --settle (at ~3 Hz a gait needs "
+              "about 1 s of measured time)"}
 
 
 class ResultError(Exception):
@@ -52,20 +55,6 @@ def _existing(name: str, value: str | None) -> str | None:
   return value
 
 
-def _parameter_files(controller: str | None, muscles: str | None) -> None:
-  """--controller / --muscles exist and load (valid TOML, known keys), before any compile."""
-  _existing("--controller", controller)
-  _existing("--muscles", muscles)
-  from mjx_mouse.core import muscles as M, params as P
-  for opt, f, load in (("--muscles", muscles, M.load_params),
-                       ("--controller", controller, lambda f: P.default_params(controller_file=f))):
-    if f is not None:
-      try:
-        load(f)
-      except (ValueError, KeyError, TypeError) as e:  # tomllib.TOMLDecodeError is a ValueError
-        raise UsageError(f"{opt} = {f!r}: not a valid parameter file ({e})") from None
-
-
 def cmd_run(args) -> int:
   duration = B.check("duration_s", args.duration, "--duration")
   speed = B.check("belt_speed_m_per_min", args.belt_speed, "--belt-speed")
@@ -74,8 +63,15 @@ def cmd_run(args) -> int:
     raise UsageError(f"--settle = {settle!r}: must be below --duration = {duration!r}")
   if args.timestep is not None:
     B.check("timestep_s", args.timestep, "--timestep")
-  _parameter_files(args.controller, args.muscles)
+  _existing("--controller", args.controller)
+  _existing("--muscles", args.muscles)
   _backend("--backend", args.backend)
+  from mjx_mouse.config import spec as SP
+  spec = SP.RunSpec(protocol=SP.ProtocolSpec.tied(speed, duration),  # checks the files
+                    model=SP.ModelSpec(timestep_s=args.timestep, backend=args.backend),
+                    controller=SP.ControllerSpec(file=args.controller, muscles=args.muscles,
+                                                 reset_enabled=not args.no_reset),
+                    sim=SP.SimSpec(record_every_s=1e-3))  # 1 ms traces
   out = check_dir("--out", args.out)
 
   enable_compilation_cache()
@@ -84,22 +80,16 @@ def cmd_run(args) -> int:
   import jax
   import numpy as np
 
-  from mjx_mouse import sweep as S
-  from mjx_mouse.analysis import gait, plots
-  from mjx_mouse.config import spec as SP
+  from mjx_mouse.analysis import cells as AC, gait, plots
   from mjx_mouse.core import muscles, rollout as R
 
-  spec = SP.RunSpec(protocol=SP.ProtocolSpec.tied(speed, duration),
-                    model=SP.ModelSpec(timestep_s=args.timestep, backend=args.backend),
-                    controller=SP.ControllerSpec(file=args.controller, muscles=args.muscles,
-                                                 reset_enabled=not args.no_reset),
-                    sim=SP.SimSpec(record_every_s=1e-3))  # 1 ms traces
   hl, cfg, params, _ = SP.resolve(spec)
   t0 = time.time()
   state, trace = jax.jit(functools.partial(R.rollout, hl, cfg))(params)
   jax.block_until_ready(state)
   wall = time.time() - t0
-  status = S.run_status(bool(state.finite), jax.tree.map(np.asarray, state.recorder), duration)
+  status = AC.STATUS[AC.status(bool(state.finite), jax.tree.map(np.asarray, state.recorder),
+                               duration, t_start=settle)]
   summary = gait.summary_from_trace(trace, bool(state.finite), t_start=settle)
   summary.update({"status": status, "belt_speed_m_per_min": speed, "duration_s": duration,
                   "timestep_s": hl.timestep, "backend": hl.backend, "wall_time_s": round(wall, 2)})
@@ -122,9 +112,9 @@ def cmd_run(args) -> int:
           f"right {f['stance_toe_speed_ratio_right']:.2f}")
     print(f"  phase resets      {f.get('resets_per_stride', float('nan')):.2f} per stride")
     print(f"wrote {out / 'trace.npz'}, {png}, {out / 'summary.json'} ({wall:.1f} s)")
-  if status in S.FAILED:
-    raise ResultError(f"status = {status!r}: {S.STATUS_MEANING[status]}; the outputs in "
-                      f"{out} show what happened")
+  if status in AC.FAILED:
+    raise ResultError(f"status = {status!r}: {AC.STATUS_MEANING[status]}; " + RUN_ADVICE.get(
+        status, f"the outputs in {out} show what happened"))
   return 0
 
 
@@ -492,7 +482,7 @@ def _model_timestep_ms() -> str:
 def build_parser() -> argparse.ArgumentParser:
   ap = _Parser(prog="mjx-mouse", description="Batched neuromechanical mouse hindlimb "
                "simulations on a split-belt treadmill (MuJoCo MJX). Exit status: 0 done, 2 bad "
-               "input (refused before any work), 3 the result failed (diverged or no gait).")
+               "input (refused before any work), 3 the result failed (diverged, no gait, or too short to measure).")
   sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
   add = lambda name, **kw: sub.add_parser(name, formatter_class=_Help, **kw)
   r = add("run", help="one tied-belt trial: gait summary, traces and a plot")

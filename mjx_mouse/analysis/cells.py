@@ -17,11 +17,16 @@ import numpy as np
 
 from mjx_mouse.analysis import gait
 
-STATUS = ("ok", "diverged", "no_gait", "buffer_overflow")
+# new statuses go at the end: stored datasets hold the index
+STATUS = ("ok", "diverged", "no_gait", "buffer_overflow", "too_short")
+MIN_STRIDES = 2  # complete strides (touchdown to touchdown) per leg a trial needs to be measured
 STATUS_MEANING = {"ok": "a gait to the end", "diverged": "the state became non-finite (the "
                   "simulation diverged)", "no_gait": "a leg without touchdown for 1 s",
-                  "buffer_overflow": "more strides than the recorder holds"}
-FAILED = ("diverged", "no_gait")  # results that make `mjx-mouse run` / `experiment` exit 3
+                  "buffer_overflow": "more strides than the recorder holds",
+                  "too_short": f"a leg with fewer than {MIN_STRIDES} complete strides (touchdown "
+                  "to touchdown) in the measured time: too short to measure a gait"}
+# results that make `mjx-mouse run` / `experiment` exit 3
+FAILED = ("diverged", "no_gait", "too_short")
 NO_GAIT_S = 1.0  # a leg without touchdown for this long (s) means the gait broke down
 METRICS = ("early_split_asym_s", "late_split_asym_s", "strides_to_adapt", "tau_adapt_strides",
            "aftereffect_s", "strides_to_deadapt", "baseline_asym_s", "late_post_asym_s",
@@ -38,18 +43,20 @@ STRIDE_VARS = gait.STRIDE_FIELDS
 RECORDER_FIELDS = ("td_t", "td_x", "td_x_other", "lo_t", "lo_x", "ds", "e_t", "y")
 
 
-def status(finite: bool, rec, duration: float) -> int:
+def status(finite: bool, rec, duration: float, t_start: float = 0.0) -> int:
   """Status index (:data:`STATUS`) of one run from its finiteness and (unbatched, NumPy)
-  recorder; ``duration`` in s."""
+  recorder; ``duration`` in s; the gait is measured from ``t_start`` (s) on."""
   if not finite:
     return STATUS.index("diverged")
   if bool(rec.overflow):
     return STATUS.index("buffer_overflow")
-  for leg in range(2):
-    t = np.asarray(rec.td_t[leg])
-    t = np.concatenate([[0.0], t[np.isfinite(t)], [duration]])
-    if np.max(np.diff(t)) > NO_GAIT_S:
+  touchdowns = [np.asarray(rec.td_t[leg]) for leg in range(2)]
+  touchdowns = [t[np.isfinite(t)] for t in touchdowns]
+  for t in touchdowns:
+    if np.max(np.diff(np.concatenate([[0.0], t, [duration]]))) > NO_GAIT_S:
       return STATUS.index("no_gait")
+  if any(np.sum(t >= t_start) - 1 < MIN_STRIDES for t in touchdowns):
+    return STATUS.index("too_short")
   return STATUS.index("ok")
 
 

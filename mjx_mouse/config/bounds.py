@@ -9,7 +9,8 @@ where the upper bound is inf and closed (``e_max_s``: the linear learning rule).
 
 :data:`PARAMS` maps dotted parameter names to bounds in the parameters' SI units, derived from
 :data:`BOUNDS` (``protocol.base_speed`` in m/s from ``belt_speed_m_per_min``). Parameters not
-listed there need only be finite.
+listed there need only be finite. :data:`PARAMETER_FILES` bounds the other keys of the controller
+and muscle files.
 """
 
 from __future__ import annotations
@@ -175,10 +176,57 @@ PARAMS: dict[str, Bound] = {
     "muscle.f_max": Bound(0, 100, "N", "maximal isometric muscle force"),
 }
 
+# Keys of the controller and muscle files (config/parameter_files.py) that the tables above do
+# not bound, by the parameter they set, in the files' units; each with the reason for its range.
+# Keys listed nowhere need only be finite (cpg.onset, cpg.reset_phase, cpg.reset_window: phases
+# taken mod 2 pi; [weights]; [knobs]).
+TWO_PI = 2 * math.pi
+PARAMETER_FILES: dict[str, Bound] = {
+    # a pulse covers an arc of the cycle: 0 is never on, 2 pi always
+    "cpg.duration": Bound(0, TWO_PI, "rad", "CPG pulse durations"),
+    # the smooth pulses divide by it; more than a cycle is no edge
+    "cpg.edge_width": Bound(0, TWO_PI, "rad", "sigmoid edge width of the smooth pulses",
+                            lo_open=True),
+    # lengths and speeds are magnitudes, and the muscle equations divide by each
+    "muscle.l_opt": Bound(0, INF, "m", "optimal CE length", lo_open=True, hi_open=True),
+    "muscle.l_slack": Bound(0, INF, "m", "tendon slack length", lo_open=True, hi_open=True),
+    "muscle.v_max": Bound(0, INF, "l_opt/s", "maximal CE shortening speed (a magnitude)",
+                          lo_open=True, hi_open=True),
+    # the share of a joint's arc-length change the MTU sees (pennation): at most all of it
+    "muscle.rho": Bound(0, 1, "", "Geyer's rho", lo_open=True),
+    # a moment arm is a length; its sign is the muscle's direction (cw / ccw)
+    "muscle.r0": Bound(0, INF, "m", "peak moment arm of a crossed joint", lo_open=True,
+                       hi_open=True),
+    # one turn either way in the joint convention of models/hindlimb.xml
+    "muscle.theta_deg": Bound(-360, 360, "deg", "theta_ref_deg / theta_max_deg of a crossed "
+                              "joint"),
+    # dA/dt = (S - A) / tau_act
+    "muscle.tau_act": Bound(0, INF, "s", "activation time constant", lo_open=True,
+                            hi_open=True),
+    # the stimulation is clipped to [s_min, 1]
+    "muscle.s_min": Bound(0, 1, "", "lower clip of the stimulation", hi_open=True),
+    # f_l = exp(c |(l - 1) / w|^3): w divides, c < 0 makes the curve fall off its optimum
+    "muscle.w": Bound(0, INF, "", "force-length width", lo_open=True, hi_open=True),
+    "muscle.c": Bound(-INF, 0, "", "force-length exponent (ln 0.05)", lo_open=True,
+                      hi_open=True),
+    # the inverse force-velocity curve divides by N - 1: lengthening is stronger than isometric
+    "muscle.n_ecc": Bound(1, INF, "", "eccentric force plateau N", lo_open=True, hi_open=True),
+    # Hill's hyperbola; 0 is the linear relation
+    "muscle.k_curv": Bound(0, INF, "", "force-velocity curvature K", hi_open=True),
+    # f_se = (strain / eps_ref)^2
+    "muscle.eps_ref": Bound(0, INF, "", "tendon strain at F_max", lo_open=True, hi_open=True),
+    # a blend of the constant (0) and the variable (1) moment arm
+    "muscle.arm_shape": Bound(0, 1, "", "moment-arm model"),
+}
+
 
 def bound(name: str) -> Bound:
-  """The bound of a :data:`BOUNDS` or :data:`PARAMS` name (KeyError for an unknown name)."""
-  return BOUNDS[name] if name in BOUNDS else PARAMS[name]
+  """The bound of a :data:`BOUNDS`, :data:`PARAMS` or :data:`PARAMETER_FILES` name (KeyError for
+  an unknown name)."""
+  for table in (BOUNDS, PARAMS, PARAMETER_FILES):
+    if name in table:
+      return table[name]
+  raise KeyError(name)
 
 
 def check(name: str, value, key: str | None = None, error: type = UsageError):

@@ -4,6 +4,8 @@
 status 2, before anything is compiled. Imports nothing of the package (no import cycles).
 """
 
+import difflib
+
 
 class UsageError(ValueError):
   """A bad command-line option (or anything a command refuses before its work)."""
@@ -16,3 +18,12 @@ class ConfigError(UsageError):
 def fail(key: str, value, allowed: str, error: type = UsageError):
   """Raises ``error("{key} = {value!r}: {allowed}")``."""
   raise error(f"{key} = {value!r}: {allowed}")
+
+
+def unknown(what: str, name: str, allowed) -> str:
+  """What is allowed instead of an unknown ``name``, with the nearest allowed name if one is
+  close (``difflib``): ``"unknown key (did you mean 'omega'?); allowed: [...]"``."""
+  allowed = sorted(allowed)
+  near = difflib.get_close_matches(str(name), allowed, n=1)
+  hint = f" (did you mean {near[0]!r}?)" if near else ""
+  return f"unknown {what}{hint}; allowed: {allowed}"

@@ -14,7 +14,7 @@ import math
 import tomllib
 
 from mjx_mouse.config import bounds as B
-from mjx_mouse.config.errors import ConfigError
+from mjx_mouse.config.errors import ConfigError, unknown
 from mjx_mouse.paths import MODELS_DIR
 
 RULES_FILE = MODELS_DIR / "learning_rules.toml"
@@ -39,8 +39,8 @@ def check_key(key: str, value, where: str) -> None:
   """One rule key against its bound (one-line ConfigError naming ``where.key``)."""
   spec = SHAPE_KEYS.get(key) or OTHER_KEYS.get(key)
   if spec is None:
-    raise ConfigError(f"{where}.{key} = {value!r}: unknown key; allowed: "
-                      f"{sorted(SHAPE_KEYS) + sorted(OTHER_KEYS)}")
+    raise ConfigError(f"{where}.{key} = {value!r}: "
+                      + unknown("key", key, [*SHAPE_KEYS, *OTHER_KEYS]))
   if spec[1] == "bool":
     if not isinstance(value, bool):
       raise ConfigError(f"{where}.{key} = {value!r}: must be true or false")

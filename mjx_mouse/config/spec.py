@@ -23,7 +23,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from mjx_mouse.config import bounds as B
-from mjx_mouse.config.errors import ConfigError
+from mjx_mouse.config import parameter_files as PF
+from mjx_mouse.config.errors import ConfigError, unknown
 from mjx_mouse.paths import MODELS_DIR
 
 FAST_SIDES = ("left", "right")
@@ -133,6 +134,25 @@ class ControllerSpec:
     _file("controller.file", self.file)
     _file("controller.muscles", self.muscles)
     _flag("controller.reset_enabled", self.reset_enabled)
+    _check_parameter_files(*self.paths())
+
+  def paths(self) -> tuple[Path, Path]:
+    """(controller file, muscle file), the defaults of models/ for None."""
+    return (Path(self.file or MODELS_DIR / "controller.toml"),
+            Path(self.muscles or MODELS_DIR / "muscles.toml"))
+
+
+def _check_parameter_files(controller: Path, muscles: Path) -> None:
+  """The one schema of the controller and muscle files (config/parameter_files.py), the
+  controller's ``[sim]`` table as a :class:`SimSpec`; checked once per file contents."""
+  stamp = lambda p: (str(p), p.stat().st_mtime_ns, p.stat().st_size)
+  _checked(stamp(controller), stamp(muscles))
+
+
+@functools.lru_cache(maxsize=64)
+def _checked(controller: tuple, muscles: tuple) -> None:
+  names = PF.check_muscles(muscles[0])
+  SimSpec.from_file_table(PF.check_controller(controller[0], names), controller[0])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -244,6 +264,25 @@ class SimSpec:
     _flag("sim.checkpoint", self.checkpoint, optional=True)
     _number("sim.truncate_s", self.truncate_s, 0.0, optional=True)
 
+  # fields a controller file's [sim] table names differently (by their SimConfig name)
+  FILE_KEYS = {"contact_threshold_m": "contact_threshold"}
+
+  @classmethod
+  def from_file_table(cls, table: dict, where: str) -> "SimSpec":
+    """The ``[sim]`` table of controller file ``where`` as a SimSpec: every field but the
+    record interval, by its ``SimConfig`` name; ConfigError ``"WHERE: sim.KEY = VALUE: ..."``."""
+    fields = {cls.FILE_KEYS.get(f.name, f.name): f.name for f in dataclasses.fields(cls)
+              if not f.name.startswith("record_every")}
+    for k, v in table.items():
+      if k not in fields:
+        _fail(f"{where}: sim.{k}", v, unknown("key", k, fields))
+      try:
+        cls(**{fields[k]: v})
+      except ConfigError as e:
+        own = f"sim.{fields[k]} = {v!r}: "
+        raise ConfigError(f"{where}: sim.{k} = {v!r}: " + str(e).removeprefix(own)) from None
+    return cls(**{fields[k]: v for k, v in table.items()})
+
   @classmethod
   def differentiable(cls, **overrides) -> "SimSpec":
     """The switches of gradient tuning (``rollout.DIFFERENTIABLE``), then ``overrides``."""
@@ -317,7 +356,7 @@ class RunSpec:
       known = {f.name for f in dataclasses.fields(typ)}
       bad = sorted(set(got) - known)
       if bad:
-        _fail(f"{name}.{bad[0]}", got[bad[0]], f"unknown key; allowed: {sorted(known)}")
+        _fail(f"{name}.{bad[0]}", got[bad[0]], unknown("key", bad[0], known))
       kw[name] = typ(**got)
     return cls(**kw, fixed=tuple(d.get("fixed", {}).items()), seed=d.get("seed", 0),
                individual_sd=d.get("individual_sd", 0.0))
@@ -325,8 +364,7 @@ class RunSpec:
   def files(self) -> list[Path]:
     """The files this spec reads (model, controller, muscles), resolved."""
     return [Path(self.model.file or MODELS_DIR / "hindlimb.xml").resolve(),
-            Path(self.controller.file or MODELS_DIR / "controller.toml").resolve(),
-            Path(self.controller.muscles or MODELS_DIR / "muscles.toml").resolve()]
+            *(p.resolve() for p in self.controller.paths())]
 
 
 def _frozen(v):
@@ -413,12 +451,8 @@ def resolve(spec: RunSpec) -> Resolved:
 
   from mjx_mouse.core import params as P, protocol, rollout as R
   hl = load_model(spec.model)
-  try:
-    params, table = P.default_params(muscle_file=spec.controller.muscles,
-                                     controller_file=spec.controller.file)
-  except (ValueError, KeyError, TypeError) as e:
-    raise ConfigError(f"controller.file = {spec.controller.file!r}: not a valid controller "
-                      f"file ({e})") from None
+  params, table = P.default_params(muscle_file=spec.controller.muscles,
+                                   controller_file=spec.controller.file)
   every = spec.sim.record_every or 0
   if spec.sim.record_every is None and spec.sim.record_every_s > 0:
     every = max(1, int(round(spec.sim.record_every_s / hl.timestep)))

@@ -11,7 +11,8 @@ import math
 import tomllib
 from pathlib import Path
 
-from mjx_mouse.config.errors import ConfigError
+from mjx_mouse.config import bounds as B, spec as SP
+from mjx_mouse.config.errors import ConfigError, unknown
 
 # [protocol] of experiment and sweep configs (ProtocolSpec fields)
 PROTOCOL_SCHEMA = {"base_speed_m_per_min": float, "t_split_s": float, "t_post_s": float,
@@ -38,13 +39,13 @@ def check_tables(raw: dict, schema: dict, optional: set = frozenset()) -> None:
   """Known tables only; in each typed table known keys of the right type, finite floats, and
   every key present unless ``"table.key"`` is in ``optional``. A table typed None is free-form."""
   for table in raw:
-    check(table in schema, table, "[table]", f"unknown table; allowed: {sorted(schema)}")
+    check(table in schema, table, "[table]", unknown("table", table, schema))
   for table, keys in schema.items():
     if keys is None:
       continue
     got = raw.get(table, {})
     for k, v in got.items():
-      check(k in keys, f"{table}.{k}", v, f"unknown key; allowed: {sorted(keys)}")
+      check(k in keys, f"{table}.{k}", v, unknown("key", k, keys))
       typ = keys[k]
       ok = (isinstance(v, typ) and (typ is bool or not isinstance(v, bool))) or (
           typ is float and isinstance(v, int) and not isinstance(v, bool))
@@ -58,7 +59,6 @@ def check_tables(raw: dict, schema: dict, optional: set = frozenset()) -> None:
 
 def check_protocol(p: dict) -> None:
   """Bounds (:mod:`mjx_mouse.config.bounds`) and order of a ``[protocol]`` table."""
-  from mjx_mouse.config import bounds as B
   B.check("belt_speed_m_per_min", p["base_speed_m_per_min"], "protocol.base_speed_m_per_min",
           ConfigError)
   B.check("duration_s", p["duration_s"], "protocol.duration_s", ConfigError)
@@ -73,29 +73,21 @@ def check_protocol(p: dict) -> None:
 def protocol_spec(p: dict):
   """A ``[protocol]`` table (checked) as the tied baseline of a ``ProtocolSpec``; the split
   values t_split_s / t_post_s / fast_side are kept, the ratio is set per run."""
-  from mjx_mouse.config.spec import ProtocolSpec
   check_protocol(p)
-  return ProtocolSpec(**{k: (float(v) if k != "fast_side" else v) for k, v in p.items()})
+  return SP.ProtocolSpec(**{k: (float(v) if k != "fast_side" else v) for k, v in p.items()})
 
 
 def resolve_controller(raw: dict, path: str | Path) -> None:
   """An optional ``[controller] file`` (e.g. the tuned.toml of `mjx-mouse tune`), relative to
-  the config's directory, made absolute in place; ConfigError if it does not load."""
+  the config's directory, made absolute in place and checked against the parameter files'
+  schema (``spec.ControllerSpec``: ConfigError naming the file, the key and the value)."""
   if "controller" not in raw:
     return
-  from mjx_mouse.config import spec as SP
   given = raw["controller"].get("file", "")
   f = Path(given)
   f = f if f.is_absolute() or f.is_file() else Path(path).parent / f
   check(f.is_file(), "controller.file", given, "no such file")
-  try:
-    SP.resolve(SP.RunSpec(controller=SP.ControllerSpec(file=str(f))))
-  except ConfigError as e:
-    msg = str(e)
-    if msg.startswith("controller.file = "):  # the resolver names the absolute path: name it once
-      msg = msg.split(": ", 1)[1]
-    raise ConfigError(f"controller.file = {given!r}: {msg}") from None
-  raw["controller"]["file"] = str(f)
+  raw["controller"]["file"] = str(SP.ControllerSpec(file=str(f)).paths()[0])
 
 
 def _value(v) -> str:
