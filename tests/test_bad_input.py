@@ -18,6 +18,8 @@ from mjx_mouse.config.errors import ConfigError, unknown
 from mjx_mouse.core import cerebellum, cpg, muscles, params as P
 from mjx_mouse.paths import MODELS_DIR, SWEEPS_DIR
 
+from conftest import sweep_config
+
 # Every XLA compilation in this process (seconds): a refused input must not add any.
 COMPILES: list[float] = []
 jax.monitoring.register_event_duration_secs_listener(
@@ -28,21 +30,6 @@ MAX_COMPILE_S = 1.0  # eager one-op kernels at most, never a rollout
 
 CONTROLLER = (MODELS_DIR / "controller.toml").read_text()
 MUSCLES = (MODELS_DIR / "muscles.toml").read_text()
-SWEEP = """
-[sweep]
-name = "t"
-output = "{out}"
-[protocol]
-base_speed_m_per_min = 6.0
-t_split_s = 1.0
-t_post_s = 2.0
-duration_s = 3.0
-fast_side = "right"
-[controller]
-file = "{controller}"
-[axes]
-"protocol.ratio" = {{ list = [1.5, 2.0] }}
-"""
 
 # (kind, old text, new text, needle after "FILE: "): one edit of models/controller.toml each
 CONTROLLER_CASES = [
@@ -117,9 +104,9 @@ def _tune_config(d, controller) -> str:
 
 
 def _sweep_config(d, controller) -> str:
-  p = d / "sweep.toml"
-  p.write_text(SWEEP.format(out=d / "sweep_out", controller=controller))
-  return str(p)
+  """The small sweep of conftest with its [controller] file = ``controller``."""
+  return str(sweep_config(d, "sweep_out", **{"[fixed]": f'[controller]\nfile = "{controller}"'
+                                                        '\n[fixed]'}))
 
 
 # how a user hands the file in: argv of mjx-mouse for a directory d and the file

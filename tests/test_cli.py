@@ -101,7 +101,7 @@ def _cases():
       "argument --duration: invalid float value: 'long'")
   add("run", "missing", lambda f: ["run", "--controller", f.missing], "--controller = '")
   add("run", "invalid-toml", lambda f: ["run", "--muscles", str(f.invalid)],
-      "--muscles = '")
+      "invalid.toml: not valid TOML (")
   add("run", "file-in-way", lambda f: ["run", "--out", str(f.blocked)],
       "--out = '")
   add("run", "read-only", lambda f: ["run", "--out", str(f.readonly)], "not writable")
@@ -112,7 +112,13 @@ def _cases():
   add("experiment", "invalid-toml", lambda f: ["experiment", "--config", str(f.invalid)],
       "not valid TOML")
   add("experiment", "unknown-key", lambda f: ["experiment", "--config",
-      f.paper("y_max = 1.0", "y_max = 1.0\nbeta = 2")], "cerebellum.beta = 2: unknown key")
+      f.paper("y_max = 1.0", "y_max = 1.0\nbeta = 2")], "cerebellum.beta = 2: unknown key; allowed: [")
+  add("experiment", "misspelt-key", lambda f: ["experiment", "--config",
+      f.paper("y_max = 1.0", "y_max = 1.0\nalpah = 2")],
+      "cerebellum.alpah = 2: unknown key (did you mean 'alpha'?); allowed: [")
+  add("experiment", "misspelt-table", lambda f: ["experiment", "--config",
+      f.paper("[cerebellum]", "[cerebelum]")],
+      "cerebelum = '[table]': unknown table (did you mean 'cerebellum'?); allowed: [")
   add("experiment", "negative", lambda f: ["experiment", "--config",
       f.paper("base_speed_m_per_min = 6.0", "base_speed_m_per_min = -6.0")],
       "protocol.base_speed_m_per_min = -6.0: must be > 0")
@@ -142,7 +148,7 @@ def _cases():
   add("sweep", "missing", lambda f: ["sweep", f.missing], "config = '")
   add("sweep", "invalid-toml", lambda f: ["sweep", str(f.invalid)], "not valid TOML")
   add("sweep", "unknown-key", lambda f: ["sweep", f.sweep('name = "t"', 'name = "t"\nspeed = 1')],
-      "sweep.speed = 1: unknown key")
+      "sweep.speed = 1: unknown key; allowed: [")
   add("sweep", "negative", lambda f: ["sweep", f.sweep("[fixed]", "[sim]\ntimestep_s = -1e-4\n[fixed]")],
       "sim.timestep_s = -0.0001: must be > 0")
   add("sweep", "zero", lambda f: ["sweep", f.sweep('name = "t"', 'name = "t"\nchunk_memory_mb = 0')],
@@ -169,7 +175,7 @@ def _cases():
   add("tune", "missing", lambda f: ["tune", f.missing], "config = '")
   add("tune", "invalid-toml", lambda f: ["tune", str(f.invalid)], "not valid TOML")
   add("tune", "unknown-key", lambda f: ["tune", f.tune("steps = 25", "steps = 25\nsteps_max = 4")],
-      "tune.steps_max = 4: unknown key")
+      "tune.steps_max = 4: unknown key (did you mean 'steps'?); allowed: [")
   add("tune", "negative", lambda f: ["tune", f.tune(), "--steps", "-1"], "--steps = -1: must be")
   add("tune", "zero", lambda f: ["tune", f.tune("clip_norm = 1.0", "clip_norm = 0.0")],
       "tune.clip_norm = 0.0: must be a finite number > 0")

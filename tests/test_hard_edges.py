@@ -9,12 +9,14 @@ import shutil
 import subprocess
 import sys
 import time
+import types
 import warnings
 
 import numpy as np
 import pytest
 
 from mjx_mouse import cli, render as RD, sweep as S
+from mjx_mouse.analysis import cells as AC
 from mjx_mouse.paths import MODELS_DIR, REPO
 
 from conftest import sweep_config  # the small sweep (conftest.SWEEP_CONFIG)
@@ -159,6 +161,39 @@ def test_nonfinite_run_exits_3_with_one_line(tmp_path, capsys):
                  f"(the simulation diverged); the outputs in {tmp_path / 'r'} show what "
                  "happened\n")
   assert "diverged" in out.splitlines()[0]
+  assert (tmp_path / "r" / "summary.json").is_file()
+
+
+def _recorder(left, right, k=16):
+  """A recorder with these touchdown times (s) per leg."""
+  td = np.full((2, k), np.nan)
+  for leg, t in enumerate((left, right)):
+    td[leg, :len(t)] = t
+  return types.SimpleNamespace(overflow=np.bool_(False), td_t=td)
+
+
+def test_too_short_needs_two_strides_per_leg_in_the_measured_time():
+  steady = list(np.arange(0.1, 3.0, 0.3))
+  assert AC.STATUS[AC.status(True, _recorder(steady, steady), 3.0)] == "ok"
+  # 3 touchdowns = 2 complete strides after t_start: still measured
+  assert AC.STATUS[AC.status(True, _recorder(steady, steady), 3.0, t_start=2.2)] == "ok"
+  assert AC.STATUS[AC.status(True, _recorder(steady, steady), 3.0, t_start=2.3)] == "too_short"
+  assert AC.STATUS[AC.status(True, _recorder(steady, [0.4, 0.9]), 1.0)] == "too_short"
+  # a gap over NO_GAIT_S is no gait, whatever the stride count
+  assert AC.STATUS[AC.status(True, _recorder(steady, [0.4, 0.7, 1.0]), 3.0)] == "no_gait"
+  assert "too_short" in AC.FAILED and AC.STATUS.index("too_short") == len(AC.STATUS) - 1
+
+
+def test_run_too_short_to_measure_exits_3_saying_what_to_do(tmp_path, capsys):
+  """0.3 s measured holds at most one stride per leg: the metrics would be NaN or one stride's;
+  the run writes its outputs, reports `too_short` and exits 3 (was: ok and exit 0)."""
+  rc, out, err, _ = _cli(["run", "--duration", "1.5", "--settle", "1.2", "--out", tmp_path / "r"],
+                         capsys)
+  assert rc == cli.EXIT_FAILED, err
+  assert err == ("mjx-mouse run: failed: status = 'too_short': " + AC.STATUS_MEANING["too_short"]
+                 + "; lengthen --duration or shorten --settle (at ~3 Hz a gait needs about 1 s "
+                 "of measured time)\n")
+  assert "too_short" in out.splitlines()[0]
   assert (tmp_path / "r" / "summary.json").is_file()
 
 

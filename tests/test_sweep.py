@@ -286,5 +286,6 @@ def test_controller_file_sets_the_base_parameters(tmp_path):
   with pytest.raises(X.ConfigError, match="controller.file = 'nope.toml': no such file"):
     S.load_config(_config(tmp_path, name="b", **{"[fixed]": '[controller]\nfile = "nope.toml"\n[fixed]'}))
   (tmp_path / "bad.toml").write_text("[cpg]\nomega = 1.0\n")
-  with pytest.raises(X.ConfigError, match="controller.file = 'bad.toml': not a valid controller"):
+  with pytest.raises(X.ConfigError, match=re.escape(
+      f"{tmp_path / 'bad.toml'}: [weights]: missing table (required: [cpg], [weights])")):
     S.load_config(_config(tmp_path, name="c", **{"[fixed]": '[controller]\nfile = "bad.toml"\n[fixed]'}))
