@@ -87,7 +87,8 @@ def resolve_controller(raw: dict, path: str | Path) -> None:
   f = Path(given)
   f = f if f.is_absolute() or f.is_file() else Path(path).parent / f
   check(f.is_file(), "controller.file", given, "no such file")
-  raw["controller"]["file"] = str(SP.ControllerSpec(file=str(f)).paths()[0])
+  SP.ControllerSpec(file=str(f))  # the parameter files' schema, before anything is compiled
+  raw["controller"]["file"] = str(f)
 
 
 def _value(v) -> str:
