@@ -2,10 +2,12 @@
 ``mjx-mouse`` and tune's default method, its test command against CI's. No simulation."""
 
 import tomllib
+from pathlib import Path
 
 import pytest
 
 from mjx_mouse import cli, experiment, tune
+from mjx_mouse.config import spec as SP
 from mjx_mouse.paths import MODELS_DIR, REPO
 
 README = REPO / "README.md"
@@ -39,6 +41,8 @@ def _action(command: str, option: str):
 
 
 def _same(stated: str, default) -> bool:
+  if isinstance(default, str) and Path(default).is_absolute():  # a file of the repository
+    return Path(default) == REPO / stated
   if isinstance(default, list):
     return [type(default[0])(v) for v in stated.split()] == default
   if isinstance(default, (int, float)) and not isinstance(default, bool):
@@ -64,6 +68,8 @@ def test_a_stated_default_is_the_codes(command, option, stated):
   said = action.help.split("default: ", 1)[1].rstrip(")")
   if command == "experiment" and option == "--seeds":
     assert "[runs] seeds" in stated and stated.endswith(str(experiment.DEFAULT_SEEDS))
+  elif option == "--controller":  # the file the run specification reads by default
+    assert SP.RunSpec().files()[1] == (REPO / stated).resolve()
   elif "controller.toml" in said:  # the default controller file's value
     table = tomllib.loads((MODELS_DIR / "controller.toml").read_text())["cerebellum"]
     assert float(stated) == table[action.dest], (option, stated, table[action.dest])
