@@ -300,9 +300,9 @@ def test_run_json(tmp_path):
   assert "warp" not in out.stderr  # mujoco.mjx's "Failed to import warp" lines are silenced
 
 
-def test_readme_bounds_section_is_the_table():
-  """README's "Bounds" section is `bounds.markdown()` verbatim (regenerate it when the table
-  changes)."""
+def test_configs_page_bounds_section_is_the_table():
+  """docs/configs.md's "Bounds" section is `bounds.markdown()` verbatim (regenerate it when the
+  table changes)."""
   from mjx_mouse.config import bounds as B
   from mjx_mouse.paths import REPO
-  assert B.markdown() in (REPO / "README.md").read_text()
+  assert B.markdown() in (REPO / "docs" / "configs.md").read_text()

@@ -191,7 +191,7 @@ def check(name: str, value, key: str | None = None, error: type = UsageError):
 
 
 def markdown() -> str:
-  """The table as Markdown (the README's "Bounds" section is this text)."""
+  """The table as Markdown (the "Bounds" section of docs/configs.md is this text)."""
   lines = ["| name | allowed | what, used by |", "|---|---|---|"]
   for name, b in BOUNDS.items():
     lines.append(f"| `{name}` | {b.allowed()} | {b.doc} |")
