@@ -16,7 +16,7 @@ from mjx_mouse import cli
 from mjx_mouse.config import bounds as B, parameter_files as PF, spec as SP
 from mjx_mouse.config.errors import ConfigError, unknown
 from mjx_mouse.core import cerebellum, cpg, muscles, params as P
-from mjx_mouse.paths import MODELS_DIR, SWEEPS_DIR
+from mjx_mouse.paths import CONFIGS_DIR, MODELS_DIR
 
 from conftest import sweep_config
 
@@ -95,8 +95,8 @@ def _edit(text: str, old: str | None, new: str) -> str:
 
 
 def _tune_config(d, controller) -> str:
-  """sweeps/tune_gait.toml with its [tune] controller = ``controller`` (absolute)."""
-  text = (SWEEPS_DIR / "tune_gait.toml").read_text()
+  """configs/tune_gait.toml with its [tune] controller = ``controller`` (absolute)."""
+  text = (CONFIGS_DIR / "tune_gait.toml").read_text()
   text = re.sub(r'(?m)^controller = "[^"]*"', f'controller = "{controller}"', text)
   p = d / "tune.toml"
   p.write_text(text.replace('output = "runs/tune_gait"', f'output = "{d / "tune_out"}"'))
