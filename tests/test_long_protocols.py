@@ -15,14 +15,15 @@ import pytest
 from mjx_mouse.config import spec as SP
 from mjx_mouse.core import recorder
 from mjx_mouse.core import rollout as R
+from mjx_mouse.paths import CONTROLLERS_DIR
 
 # Every test here compiles and runs closed-loop rollouts or sweeps (segments, long protocols).
 pytestmark = pytest.mark.slow
 
 DATA = Path(__file__).parent / "data"
 # The references were made on main with the default controller of their time, which is
-# models/controller_v1.toml since issue 14 (same values): these tests run with it.
-V1 = Path(__file__).resolve().parent.parent / "models" / "controller_v1.toml"
+# models/controllers/random_search_6_12.toml since issue 14 (same values): these tests run with it.
+V1 = CONTROLLERS_DIR / "random_search_6_12.toml"
 FIELDS = recorder.BUFFERS + ("n_td", "n_lo", "overflow")
 
 

@@ -197,7 +197,7 @@ def test_distributed_initialises_before_jax_is_used(tmp_path):
 @pytest.mark.slow
 def test_diverging_cell_is_flagged_and_neighbours_unchanged(tmp_path):
   # the good cell: muscles.toml's own f_max (the default controller has no gait with every
-  # muscle at one value, e.g. 1.338, which controller_v1 walked with); the other: 100 N each
+  # muscle at one value, e.g. 1.338, which random_search_6_12 walked with); the other: 100 N each
   good = "[1.338, 0.554, 1.916, 0.307, 4.162, 2.422, 0.591, 3.784]"
   text = CONFIG.replace('"cerebellum.alpha" = {{ log = [0.1, 1.0, 2] }}',
                         '"muscle.f_max" = {{ list = [%s, [%s]] }}' % (good, ", ".join(["100.0"] * 8)))
@@ -294,5 +294,6 @@ def test_controller_file_sets_the_base_parameters(tmp_path):
   with pytest.raises(X.ConfigError, match="controller.file = 'nope.toml': no such file"):
     S.load_config(_config(tmp_path, name="b", **{"[fixed]": '[controller]\nfile = "nope.toml"\n[fixed]'}))
   (tmp_path / "bad.toml").write_text("[cpg]\nomega = 1.0\n")
-  with pytest.raises(X.ConfigError, match="controller.file = 'bad.toml': not a valid controller"):
+  with pytest.raises(X.ConfigError, match=re.escape(
+      f"{tmp_path / 'bad.toml'}: [weights]: missing table (required: [cpg], [weights])")):
     S.load_config(_config(tmp_path, name="c", **{"[fixed]": '[controller]\nfile = "bad.toml"\n[fixed]'}))

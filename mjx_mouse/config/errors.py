@@ -4,6 +4,7 @@
 status 2, before anything is compiled. Imports nothing of the package (no import cycles).
 """
 
+import difflib
 import os
 
 
@@ -28,3 +29,12 @@ def check_file(key: str, path, error: type = UsageError, given=None) -> None:
     fail(key, shown, "a directory, not a file", error)
   if not os.path.isfile(path):
     fail(key, shown, "no such file", error)
+
+
+def unknown(what: str, name: str, allowed) -> str:
+  """What is allowed instead of an unknown ``name``, with the nearest allowed name if one is
+  close (``difflib``): ``"unknown key (did you mean 'omega'?); allowed: [...]"``."""
+  allowed = sorted(allowed)
+  near = difflib.get_close_matches(str(name), allowed, n=1)
+  hint = f" (did you mean {near[0]!r}?)" if near else ""
+  return f"unknown {what}{hint}; allowed: {allowed}"

@@ -3,7 +3,7 @@ phase and the toe's clearance and position at each edge, and the F-pulse onsets 
 or resets to 0): where the toe leaves the belt, comes back and leaves again (issue 14).
 
   python -m studies.controller_search.scuff_trace 6 > studies/controller_search/records/scuff_default_6.txt
-  python -m studies.controller_search.scuff_trace 6 --controller models/controller_issue14.toml
+  python -m studies.controller_search.scuff_trace 6 --controller models/controllers/stance_hold_3_15.toml
 """
 
 import argparse
