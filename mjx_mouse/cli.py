@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -20,6 +19,7 @@ from pathlib import Path
 from mjx_mouse.config import bounds as B
 from mjx_mouse.config.errors import ConfigError, UsageError  # noqa: F401 (cli.UsageError)
 from mjx_mouse.config.output import check_dir, check_stem
+from mjx_mouse.jaxsetup import enable_compilation_cache  # noqa: F401 (cli.enable_compilation_cache)
 from mjx_mouse.paths import MODELS_DIR, SWEEPS_DIR
 
 EXIT_USAGE = 2   # bad input, refused before any work
@@ -28,15 +28,6 @@ EXIT_FAILED = 3  # the result failed: non-finite (diverged) or no gait
 
 class ResultError(Exception):
   """A run that went through but failed (diverged, no gait): exit status 3, one line."""
-
-
-def enable_compilation_cache() -> None:
-  """JAX persistent compilation cache (``MJX_MOUSE_CACHE`` or ~/.cache/mjx_mouse/jax)."""
-  import jax
-  path = os.environ.get("MJX_MOUSE_CACHE", str(Path.home() / ".cache" / "mjx_mouse" / "jax"))
-  jax.config.update("jax_compilation_cache_dir", path)
-  jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-  jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
 
 
 def _backend(name: str, value: str) -> str:
@@ -84,8 +75,7 @@ def cmd_run(args) -> int:
   import jax
   import numpy as np
 
-  from mjx_mouse import sweep as S
-  from mjx_mouse.analysis import gait, plots
+  from mjx_mouse.analysis import cells as AC, gait, plots
   from mjx_mouse.config import spec as SP
   from mjx_mouse.core import muscles, rollout as R
 
@@ -99,7 +89,7 @@ def cmd_run(args) -> int:
   state, trace = jax.jit(functools.partial(R.rollout, hl, cfg))(params)
   jax.block_until_ready(state)
   wall = time.time() - t0
-  status = S.run_status(bool(state.finite), jax.tree.map(np.asarray, state.recorder), duration)
+  status = AC.run_status(bool(state.finite), jax.tree.map(np.asarray, state.recorder), duration)
   summary = gait.summary_from_trace(trace, bool(state.finite), t_start=settle)
   summary.update({"status": status, "belt_speed_m_per_min": speed, "duration_s": duration,
                   "timestep_s": hl.timestep, "backend": hl.backend, "wall_time_s": round(wall, 2)})
@@ -122,8 +112,8 @@ def cmd_run(args) -> int:
           f"right {f['stance_toe_speed_ratio_right']:.2f}")
     print(f"  phase resets      {f.get('resets_per_stride', float('nan')):.2f} per stride")
     print(f"wrote {out / 'trace.npz'}, {png}, {out / 'summary.json'} ({wall:.1f} s)")
-  if status in S.FAILED:
-    raise ResultError(f"status = {status!r}: {S.STATUS_MEANING[status]}; the outputs in "
+  if status in AC.FAILED:
+    raise ResultError(f"status = {status!r}: {AC.STATUS_MEANING[status]}; the outputs in "
                       f"{out} show what happened")
   return 0
 
@@ -176,13 +166,13 @@ def cmd_sweep(args) -> int:
     jax.distributed.initialize()  # cluster auto-detection (SLURM, Open MPI, ...) or JAX_* env
   from mjx_mouse import sweep as S
   cfg = S.load_config(args.config)  # ConfigError is a UsageError
-  out = check_dir("sweep.output", cfg["raw"]["sweep"]["output"], ConfigError)
+  out = check_dir("sweep.output", cfg.output, ConfigError)
   enable_compilation_cache()
   pl = S.plan(cfg)
   import jax
   msg = sys.stderr if args.json else sys.stdout
-  print(f"{cfg['raw']['sweep']['name']}: {pl['n_cells']} cells ("
-        + " x ".join(f"{len(v)} {k}" for k, v in cfg["axes"].items()) + f"), chunks of "
+  print(f"{cfg.name}: {pl['n_cells']} cells ("
+        + " x ".join(f"{len(v)} {k}" for k, v in cfg.axes.items()) + f"), chunks of "
         f"{pl['chunk']} on {pl['devices']} device(s): {pl['n_chunks']} chunks; about "
         f"{pl['bytes_per_cell'] / 2**20:.2f} MiB per cell, {pl['chunk'] * pl['bytes_per_cell'] / 2**30:.2f} "
         f"GiB per chunk (budget {pl['budget_bytes'] / 2**30:.2f} GiB: {pl['budget_source']}); "
@@ -191,8 +181,7 @@ def cmd_sweep(args) -> int:
     raise UsageError(f"--max-chunks = {args.max_chunks!r}: must be an integer >= 1")
   if args.dry_run:
     S.check_output(cfg, pl, resume=True)  # refuses an output holding another config's sweep
-    chunk, n_chunks = S._layout(out, pl)
-    done = sum(S._marker(out, k).exists() for k in range(n_chunks))
+    done, n_chunks = S.chunks_done(out, pl)
     print(f"output {out}: writable; " + (f"{done} of {n_chunks} chunks there (--resume "
           "computes the rest)" if done else "no chunks yet"), file=msg)
     if jax.default_backend() == "cpu":
@@ -204,8 +193,8 @@ def cmd_sweep(args) -> int:
     return 0
   path = S.run(cfg, resume=args.resume, progress=not args.no_progress, process=process, pl=pl,
                stop_after=args.max_chunks, log=print)
-  if path.name != S.ST.NAME:
-    print(f"this process's chunks are in {path / S.ST.NAME}; chunks of other processes (or a "
+  if path.name != S.STORE_NAME:
+    print(f"this process's chunks are in {path / S.STORE_NAME}; chunks of other processes (or a "
           "later --resume) are still missing")
     return 0
   print(f"wrote {path}")
@@ -269,7 +258,7 @@ def cmd_summarize(args) -> int:
   p = Path(args.results)
   found = S.result_path(p)
   if found is None:
-    raise UsageError(f"RESULTS = {args.results!r}: no sweep result ({S.ST.NAME} or dataset.nc) "
+    raise UsageError(f"RESULTS = {args.results!r}: no sweep result ({S.STORE_NAME} or dataset.nc) "
                      "there")
   if found.suffix == ".nc":
     newer = S.stale_chunks(found.parent)

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from mjx_mouse.analysis import gait
+from mjx_mouse.analysis.cells import METRICS, STATUS
 from mjx_mouse.config import bounds as B
 from mjx_mouse.config.errors import ConfigError  # noqa: F401 (experiment.ConfigError)
 from mjx_mouse.config.spec import FAST_SIDES, check_sim_backend
@@ -207,7 +208,6 @@ def from_dataset(ds, cfg: dict) -> dict:
   """The runs of an experiment sweep's dataset, as ``run_experiment`` returns them: ``labels``,
   ``strides`` and ``runs`` (metric rows) per run (ratio x cerebellum x seed), ``summary`` (one
   row per condition: :func:`summary_rows`), wall time, config, device."""
-  from mjx_mouse import sweep as S
   pr = cfg["protocol"]
   fast = FAST_SIDES.index(pr["fast_side"])
   seeds = ds["seed"].values if "seed" in ds.dims else [0]
@@ -223,9 +223,9 @@ def from_dataset(ds, cfg: dict) -> dict:
         s = {n: np.asarray(cell[n].values, float) for n in gait.STRIDE_FIELDS}
         s["period"] = np.stack([period_labels(s["t_touchdown"][j], s["t_liftoff"][j],
                                               pr["t_split_s"], pr["t_post_s"]) for j in range(2)])
-        status = S.STATUS[int(cell["status"])]
+        status = STATUS[int(cell["status"])]
         m = {n: (int(cell[n]) if n.startswith("n_") and status == "ok" else float(cell[n]))
-             for n in S.METRICS if n in cell}
+             for n in METRICS if n in cell}
         for n in ("tau_adapt_code", "tau_sat_code"):  # the reason, in words
           if n in m:
             m[n.replace("_code", "_reason")] = (gait.TAU_CODES[int(m[n])] if np.isfinite(m[n])
@@ -242,7 +242,7 @@ def from_dataset(ds, cfg: dict) -> dict:
 
 def summary_metrics(names) -> list[str]:
   """The metrics of summary.csv, in order: :data:`FIRST_METRICS`, then the others of
-  ``sweep.METRICS`` (``stats.seed_metrics``: no fit codes or per-run fit CIs)."""
+  ``analysis.cells.METRICS`` (``stats.seed_metrics``: no fit codes or per-run fit CIs)."""
   from mjx_mouse.analysis import stats
   names = stats.seed_metrics(names)
   return [m for m in FIRST_METRICS if m in names] + [m for m in names if m not in FIRST_METRICS]
@@ -252,11 +252,10 @@ def summary_rows(ds) -> list[dict]:
   """One row per condition (ratio x cerebellum): ``n_seeds``, ``n_ok`` and, for each metric,
   ``NAME_mean``, ``NAME_sd``, ``NAME_ci_low``, ``NAME_ci_high``, ``NAME_n`` over the ok seeds
   where it is defined (``stats.reduce_seeds``; a dataset without a seed axis counts as one)."""
-  from mjx_mouse import sweep as S
   from mjx_mouse.analysis import stats
   if "seed" not in ds.dims:
     ds = ds.expand_dims(seed=[0])
-  metrics = summary_metrics([m for m in S.METRICS if m in ds])
+  metrics = summary_metrics([m for m in METRICS if m in ds])
   red = stats.reduce_seeds(ds, metrics)
   rows = []
   for q in ds["protocol.ratio"].values:

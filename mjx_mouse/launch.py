@@ -20,14 +20,16 @@ from pathlib import Path
 
 import submitit
 
+from mjx_mouse import sweep as S
+from mjx_mouse.config.errors import ConfigError
+from mjx_mouse.jaxsetup import enable_compilation_cache
+
 
 class SweepTask(submitit.helpers.Checkpointable):
   """One array task; on preemption or timeout submitit requeues it with the same arguments
   (``Checkpointable``), and the rerun computes only the chunks without a marker."""
 
   def __call__(self, config: str, index: int, count: int) -> str:
-    from mjx_mouse import sweep as S
-    from mjx_mouse.cli import enable_compilation_cache
     cfg = S.load_config(config)
     enable_compilation_cache()
     return str(S.run(cfg, resume=True, progress=False, process=(index, count)))
@@ -42,14 +44,12 @@ def submit(config: str | Path, tasks: int, folder: str | Path, cluster: str | No
   ``parameters`` go to ``executor.update_parameters`` (e.g. ``timeout_min=60,
   slurm_partition="gpu", gpus_per_node=1, cpus_per_task=8, slurm_array_parallelism=16``).
   """
-  from mjx_mouse import sweep as S
-  from mjx_mouse.config.errors import ConfigError
   if not (isinstance(tasks, int) and tasks >= 1):
     raise ConfigError(f"tasks = {tasks!r}: must be an integer >= 1")
   config = str(Path(config).resolve())
   cfg = S.load_config(config)  # errors before anything is submitted
   S.check_output(cfg, S.plan(cfg), resume)
   executor = submitit.AutoExecutor(folder=str(folder), cluster=cluster)
-  parameters.setdefault("name", cfg["raw"]["sweep"]["name"])
+  parameters.setdefault("name", cfg.name)
   executor.update_parameters(**parameters)
   return executor.map_array(SweepTask(), [config] * tasks, list(range(tasks)), [tasks] * tasks)

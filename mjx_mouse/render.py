@@ -487,16 +487,19 @@ def sweep_cell(results: str | Path, cell: str) -> dict:
   ``dataset.nc``).
 
   Returns {"params", "duration" (s), "index" (axis -> index), "values" (axis -> value),
-  "status" (sweep.STATUS name)}. ValueError for a bad cell description.
+  "status" (analysis.cells.STATUS name)}. ValueError for a bad cell description.
   """
   from mjx_mouse import sweep as S
+  from mjx_mouse.analysis.cells import STATUS
+  from mjx_mouse.config.batch import BatchSpec
+  from mjx_mouse.config.sweep_file import axes_of
   ds = S.load(results, strides=False)
-  spec = S.stored_spec(ds)
   axes = list(ds["status"].dims)
+  batch = BatchSpec(S.stored_spec(ds), axes_of(ds.attrs["config"], axes))
   coords = {a: np.asarray(ds[a].values, float) for a in axes}
   idx = select_cell(coords, parse_cell(cell))
-  spec = S.cell_spec(spec, {a: ds[a].values[i].item() for a, i in idx.items()})
+  spec = batch.cell(int(np.ravel_multi_index([idx[a] for a in axes], batch.shape)))
   status = int(ds["status"].isel({a: i for a, i in idx.items()}).values)
   return {"spec": spec, "duration": spec.protocol.duration_s,
           "index": idx, "values": {a: float(coords[a][i]) for a, i in idx.items()},
-          "status": S.STATUS[status] if status >= 0 else "not computed"}
+          "status": STATUS[status] if status >= 0 else "not computed"}

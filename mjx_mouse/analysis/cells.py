@@ -53,6 +53,11 @@ def status(finite: bool, rec, duration: float) -> int:
   return STATUS.index("ok")
 
 
+def run_status(finite: bool, rec, duration: float) -> str:
+  """Status name (:data:`STATUS`) of one run (:func:`status`): ``mjx-mouse run`` and scripts."""
+  return STATUS[status(finite, rec, duration)]
+
+
 def analyse_batch(rec: dict, finite: np.ndarray, fast: np.ndarray, t_split: np.ndarray,
                   t_post: np.ndarray, e_max: np.ndarray, duration: float) -> dict:
   """Status, metrics and per-stride parameters of n runs.

@@ -175,6 +175,13 @@ PARAMS: dict[str, Bound] = {
     "muscle.f_max": Bound(0, 100, "N", "maximal isometric muscle force"),
 }
 
+# Cells of one grid (a sweep's axes, a BatchSpec): the product of the axis lengths is checked
+# against it before anything is allocated. Every cell costs host memory up front (its axis
+# indices and coordinates, one int64 / float64 per axis, and its rows of the store's per-cell
+# arrays), so 10^7 cells stay within about a GB; a 10^9-cell grid grew to 16.7 GB and was killed.
+GRID_CELLS = Bound(1, 10**7, "", "cells of one sweep grid: the product of the [axes] lengths",
+                   integer=True)
+
 
 def bound(name: str) -> Bound:
   """The bound of a :data:`BOUNDS` or :data:`PARAMS` name (KeyError for an unknown name)."""

@@ -150,12 +150,18 @@ def replace(params: Params, name: str, value) -> Params:
       raise ValueError(f"parameter {name!r}: value of shape {new.shape} does not fit shape "
                        f"{old.shape}") from None
 
+  return set_leaf(params, name, new)
+
+
+def set_leaf(tree, name: str, value):
+  """A copy of ``tree`` with the leaf ``name`` set to ``value`` as it is (no cast, no shape
+  check: e.g. a batch of values with a leading axis)."""
   def rec(node, parts):
     if not parts:
-      return new
+      return value
     return node._replace(**{parts[0]: rec(getattr(node, parts[0]), parts[1:])})
 
-  return rec(params, name.split("."))
+  return rec(tree, name.split("."))
 
 
 def with_tied_speed(params: Params, speed_m_per_min: float) -> Params:

@@ -1,7 +1,7 @@
 """The sweep result as a Zarr store, written region by region as chunks finish.
 
 Layout (``OUTPUT/results.zarr``, Zarr format 3, readable with ``xarray.open_zarr``): one flat
-dimension ``cell`` (the grid's cells in C order, last axis fastest, as ``sweep.cells``),
+dimension ``cell`` (the grid's cells in C order, last axis fastest, as ``BatchSpec.cells``),
 ``limb`` (slow, fast) and ``stride``:
 
 - ``status`` (cell) int8, fill -1 = not computed yet; the ``METRICS`` (cell) float64;
@@ -18,7 +18,7 @@ temporary directory and renamed into place, so exactly one creation wins and eve
 sees the same arrays; each sweep chunk is one shard-aligned region that exactly one process
 writes, and every file is written atomically (zarr's local store writes a temporary file and
 renames it). Which chunks are done is recorded outside the store, by the caller's markers, with
-the :func:`checksums` of the files written (``sweep`` checks them on resume).
+the :func:`checksums` of the files written (``engine.resume`` checks them).
 """
 
 from __future__ import annotations
