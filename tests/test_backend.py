@@ -242,7 +242,7 @@ def test_sweep_sim_backend_is_checked(tmp_path):
     SP.ModelSpec(backend="warp", x64=True)
   path = _config(tmp_path, **{"[fixed]": '[sim]\nbackend = "jax"\n[fixed]'})
   cfg = S.load_config(path)
-  assert cfg["spec"].model.backend == "jax" and S.simulation(cfg)[0].backend == "jax"
+  assert cfg.spec.model.backend == "jax" and S.plan(cfg)["hindlimb"].backend == "jax"
 
 
 @needs_warp
@@ -251,7 +251,7 @@ def test_sweep_sim_backend_warp_reaches_the_model(tmp_path):
   contact buffer for one chunk (nothing is compiled)."""
   path = _config(tmp_path, **{"[fixed]": '[sim]\nbackend = "warp"\n[fixed]'})
   cfg = S.load_config(path)
-  assert cfg["spec"].model.backend == "warp"
+  assert cfg.spec.model.backend == "warp"
   pl = S.plan(cfg)
   assert pl["hindlimb"].backend == "warp" and pl["hindlimb"].worlds == pl["chunk"]
 

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from mjx_mouse import cli, render as RD, sweep as S
+from mjx_mouse.engine import store as ST
 from mjx_mouse.paths import MODELS_DIR, REPO
 
 from conftest import sweep_config  # the small sweep (conftest.SWEEP_CONFIG)
@@ -49,8 +50,8 @@ def _copy(finished, tmp_path, name):
 def _region_file(dst, var, k):
   """The file of variable ``var`` holding chunk k's region (one zarr chunk / shard)."""
   import zarr
-  a = zarr.open_array(str(dst / S.ST.NAME / var), mode="r")
-  return dst / S.ST.NAME / var / a.metadata.encode_chunk_key((k,) + (0,) * (a.ndim - 1))
+  a = zarr.open_array(str(dst / ST.NAME / var), mode="r")
+  return dst / ST.NAME / var / a.metadata.encode_chunk_key((k,) + (0,) * (a.ndim - 1))
 
 
 @pytest.mark.parametrize("how", ["truncated", "rewritten", "deleted"])
@@ -70,15 +71,15 @@ def test_corrupt_chunk_is_named_and_recomputed_on_resume(finished, tmp_path, cap
     with open(f, "r+b") as fh:
       fh.truncate(size // 2)
   elif how == "rewritten":  # valid zarr, other numbers: only the checksum can tell
-    a = zarr.open_array(str(dst / S.ST.NAME / "late_split_asym_s"), mode="r+")
-    lo = 1 * S.ST.chunk_cells(dst / S.ST.NAME)
+    a = zarr.open_array(str(dst / ST.NAME / "late_split_asym_s"), mode="r+")
+    lo = 1 * ST.chunk_cells(dst / ST.NAME)
     a[lo] = a[lo] + 1e-3
     bad_var = "late_split_asym_s"
   else:
     f.unlink()
   good_mtime = good.stat().st_mtime_ns
   with pytest.raises(S.ChunkError, match="differs from what was written"):
-    lo = S.ST.chunk_cells(dst / S.ST.NAME)
+    lo = ST.chunk_cells(dst / ST.NAME)
     S.check_chunk(dst, 1, lo, 2 * lo)
   rc, _, err, _ = _cli(["sweep", path, "--resume", "--no-progress"], capsys)
   assert rc == 0, err

@@ -9,12 +9,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from mjx_mouse.config import batch as BA
 from mjx_mouse.config import learning as L
 from mjx_mouse.config import spec as SP
 from mjx_mouse.config.errors import ConfigError
 from mjx_mouse.core import cerebellum as cb
 from mjx_mouse.core import params as P
 from mjx_mouse.core import recorder
+from mjx_mouse.paths import SWEEPS_DIR
 
 SLOW, FAST = jnp.int32(0), jnp.int32(1)
 
@@ -219,8 +221,8 @@ def test_bad_learning_values_are_one_line(make, message):
 
 def test_sweep_and_experiment_configs_check_rules(tmp_path):
   from mjx_mouse import experiment as X, sweep as S
-  text = (S.REPO / "sweeps" / "learning_rules_short.toml").read_text()
-  paper = (S.REPO / "sweeps" / "paper.toml").read_text()
+  text = (SWEEPS_DIR / "learning_rules_short.toml").read_text()
+  paper = (SWEEPS_DIR / "paper.toml").read_text()
   q = tmp_path / "x.toml"
   for load, base, old, new, message in [
       (S.load_config, text, '"linear"', '"lineal"', "cerebellum.rule = 'lineal': must be one of"),
@@ -237,7 +239,7 @@ def test_sweep_and_experiment_configs_check_rules(tmp_path):
   # a valid rule reaches the experiment's sweep as [fixed], before the explicit keys
   q.write_text(paper.replace("[cerebellum]\n", '[cerebellum]\nrule = "retention"\nretention = 0.9\n', 1))
   scfg = X.sweep_config(X.load_config(q), tmp_path / "exp")
-  fixed = list(scfg["raw"]["fixed"].items())
+  fixed = list(scfg.spec.fixed)
   assert fixed[0] == ("cerebellum.rule", "retention") and ("cerebellum.retention", 0.9) in fixed
   assert "cerebellum.e_max" in dict(fixed)  # paper.toml sets e_max explicitly
 
@@ -264,15 +266,14 @@ def test_a_rule_axis_runs_in_one_batch_and_labels_the_dataset(tmp_path):
                    '"protocol.ratio" = { list = [1.5] }')
   cfg = S.load_config(p)
   assert S.plan(cfg)["n_chunks"] == 1
-  base = S.base_params(cfg)
-  for idx in S.cells(cfg):
-    got = S.cell_params(cfg, base, idx)
-    values = {n: v[i] for (n, v), i in zip(cfg["axes"].items(), idx)}
-    want = SP.resolve(S.cell_spec(cfg["spec"], values)).params
+  batch = BA.resolve_batch(cfg.batch).params
+  for i in range(cfg.batch.n_cells):
+    got = jax.tree.map(lambda x: x[i], batch)
+    want = SP.resolve(cfg.batch.cell(i)).params
     for name in P.leaf_names(got):
       np.testing.assert_array_equal(np.asarray(P.get(got, name)), np.asarray(P.get(want, name)))
   # the rule's alpha overrides [fixed] (the axis comes after it)
-  assert float(S.cell_params(cfg, base, (0, 0)).cerebellum.alpha) == pytest.approx(1.2)
+  assert float(batch.cerebellum.alpha[0]) == pytest.approx(1.2)
   path = S.run(cfg, progress=False)
   ds = S.load(path)
   assert list(ds["cerebellum.rule"].values) == ["per_stride", "two_rate"]
@@ -282,8 +283,8 @@ def test_a_rule_axis_runs_in_one_batch_and_labels_the_dataset(tmp_path):
 
 
 def test_chunk_params_with_rule_and_list_axes_equal_the_stacked_cell_params(tmp_path):
-  """The engine's array-built params (sweep.chunk_params) with a rule axis between two other
-  axes and a list-valued axis equal the per-cell ones leaf by leaf; the coordinates label the
+  """The engine's array-built params (``batch.resolve_batch``) with a rule axis between two
+  other axes and a list-valued axis equal the resolved cells' leaf by leaf; the coordinates label the
   rule by name and the list-valued axis by index (its values in the attributes)."""
   import json
   from mjx_mouse import sweep as S
@@ -292,22 +293,22 @@ def test_chunk_params_with_rule_and_list_axes_equal_the_stacked_cell_params(tmp_
                    '"cerebellum.y0" = { list = [[-0.05, 0.05], 0.0] }\n'
                    '"cerebellum.retention" = { list = [1.0, 0.95] }')
   cfg = S.load_config(p)
-  base = S.base_params(cfg)
-  grid = S.cells(cfg)
-  want = P.stack([S.cell_params(cfg, base, i) for i in grid[3:29]] + [S.cell_params(cfg, base, grid[28])] * 2)
-  got = S.chunk_params(cfg, base, 3, 29, size=28)
+  grid = cfg.batch.cells()
+  cells = [SP.resolve(cfg.batch.cell(i)).params for i in range(3, 29)]
+  want = P.stack(cells + [cells[-1]] * 2)
+  got = BA.resolve_batch(cfg.batch, 3, 29, size=28).params
   for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(want), jax.tree.leaves(got)):
     a, b = np.asarray(a), np.asarray(b)
     assert a.dtype == b.dtype and a.shape == b.shape, path
     np.testing.assert_array_equal(a, b, err_msg=str(path))
   # a rule that sets alpha (per_stride, two_rate) overrides the alpha axis before it
-  ax = cfg["axes"]
+  ax = cfg.axes
   want_alpha = [L.rules()[ax["cerebellum.rule"][i[1]]].get("alpha", ax["cerebellum.alpha"][i[0]])
                 for i in grid[3:29]]
   np.testing.assert_array_equal(np.asarray(got.cerebellum.alpha)[:26], np.float32(want_alpha))
   assert len(set(want_alpha)) == 4
-  coords = S._cell_coords(cfg)
+  coords = cfg.batch.coords()
   assert coords["cerebellum.rule"][:8].tolist() == ["off"] * 4 + ["per_stride"] * 4
   assert coords["cerebellum.y0"][:4].tolist() == [0.0, 0.0, 1.0, 1.0]
-  c, attrs = S.axis_coord("cerebellum.y0", cfg["axes"]["cerebellum.y0"])
+  c, attrs = BA.axis_coord("cerebellum.y0", cfg.axes["cerebellum.y0"])
   assert c.tolist() == [0.0, 1.0] and json.loads(attrs["values"]) == [[-0.05, 0.05], 0.0]

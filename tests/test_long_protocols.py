@@ -1,5 +1,5 @@
 """Long protocols: the recorder's ring with strides streamed out between segments of the scan
-(``rollout.runner`` with ``segment_s`` > 0). Memory on the device does not depend on the
+(``engine.driver.runner`` with ``segment_s`` > 0). Memory on the device does not depend on the
 protocol's length or on how many strides the host keeps; streamed results equal one scan value
 by value; short-protocol results equal main's (f4bfaf4) value by value."""
 
@@ -15,6 +15,7 @@ import pytest
 from mjx_mouse.config import spec as SP
 from mjx_mouse.core import recorder
 from mjx_mouse.core import rollout as R
+from mjx_mouse.engine import driver as D
 
 DATA = Path(__file__).parent / "data"
 # The references were made on main with the default controller of their time, which is
@@ -88,8 +89,8 @@ def test_streamed_run_equals_one_scan_value_by_value():
   one = SP.resolve(_spec(sim=SP.SimSpec(max_strides=64, record_every_s=0.01)))
   seg = SP.resolve(_spec(sim=SP.SimSpec(max_strides=64, record_every_s=0.01, segment_s=0.5,
                                         stream_strides=8)))
-  a, ta = R.runner(one.hindlimb, one.sim)(one.params)
-  b, tb = R.runner(seg.hindlimb, seg.sim)(seg.params)
+  a, ta = D.runner(one.hindlimb, one.sim)(one.params)
+  b, tb = D.runner(seg.hindlimb, seg.sim)(seg.params)
   assert int(np.max(a.recorder.n_td)) > 8 and not bool(b.recorder.overflow)
   assert b.recorder.td_t.shape == (2, 64)
   for f in FIELDS:
@@ -129,7 +130,7 @@ def test_device_memory_is_flat_in_protocol_length_and_host_capacity():
 
 def test_ring_holds_4500_strides_per_leg_through_a_small_device_buffer():
   """4500 synthetic strides per leg (1 ms steps, 8-step cycle) through the recorder with a ring
-  of 64 slots, drained every 400 steps as ``rollout.runner`` does: every stride reaches the
+  of 64 slots, drained every 400 steps as ``engine.driver`` does: every stride reaches the
   host buffer of 5000 with its own touchdown and liftoff time, no overflow."""
   cycle = np.array([[1, 1], [1, 0], [1, 0], [1, 1], [1, 1], [0, 1], [0, 1], [1, 1]], bool)
   n_strides, seg = 4500, 400  # 50 strides per segment, within the ring of 64
@@ -150,9 +151,9 @@ def test_ring_holds_4500_strides_per_leg_through_a_small_device_buffer():
   release = jax.jit(recorder.release)
   for start in range(0, steps, seg):
     rec = segment(rec, jnp.int32(start))
-    n_new = R._drain(jax.device_get(rec), host)
+    n_new = D.drain(jax.device_get(rec), host)
     rec = release(rec, jnp.asarray(n_new))
-  R._drain(jax.device_get(rec), host)
+  D.drain(jax.device_get(rec), host)
   assert not bool(rec.overflow) and rec.td_t.shape == (2, 64)
   n = np.asarray(rec.n_td)
   assert np.all(n >= n_strides)
@@ -174,7 +175,7 @@ def test_bad_stream_settings_are_refused():
     SP.SimSpec(stream_strides=1)
   r = SP.resolve(_spec(sim=SP.SimSpec(segment_s=0.0105, record_every_s=0.01)))
   with pytest.raises(ValueError, match="segment_s = 0.0105: must be a multiple of the record"):
-    R.runner(r.hindlimb, r.sim)
+    D.runner(r.hindlimb, r.sim)
 
 
 def test_streamed_sweep_equals_the_sweep_in_one_piece(tmp_path):

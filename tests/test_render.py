@@ -7,6 +7,7 @@ where a missing backend fails them."""
 
 import os
 
+import jax
 import numpy as np
 import pytest
 
@@ -170,10 +171,10 @@ def test_sweep_cell_rebuilds_the_cell_params(tmp_path):
   status[1, 2, 1] = 1
   import json
 
-  from mjx_mouse.config import spec as SP
+  from mjx_mouse.config import batch as BA, spec as SP
   cfg = S.load_config(_write(tmp_path, SWEEP_TOML))
   xr.Dataset({"status": (list(coords), status)}, coords=coords,
-             attrs={"config": SWEEP_TOML, "run_spec": json.dumps(cfg["spec"].to_dict())}
+             attrs={"config": SWEEP_TOML, "run_spec": json.dumps(cfg.spec.to_dict())}
              ).to_netcdf(tmp_path / "dataset.nc", engine="scipy")
   cell = RD.sweep_cell(tmp_path, "ratio=2,alpha=1,seed=1")
   assert cell["index"] == {"protocol.ratio": 1, "cerebellum.alpha": 2, "seed": 1}
@@ -183,7 +184,8 @@ def test_sweep_cell_rebuilds_the_cell_params(tmp_path):
   assert float(P.get(p, "cerebellum.alpha")) == pytest.approx(1.0)
   assert bool(P.get(p, "cerebellum.enabled"))
   assert float(P.get(p, "protocol.t_split")) == 2.0
-  want = S.cell_params(cfg, S.base_params(cfg), (1, 2, 1))
+  i = int(np.ravel_multi_index((1, 2, 1), cfg.batch.shape))
+  want = jax.tree.map(lambda x: x[i], BA.resolve_batch(cfg.batch).params)
   for name in P.leaf_names(want):  # the spec resolves to the sweep's own cell params
     np.testing.assert_array_equal(np.asarray(P.get(p, name)), np.asarray(P.get(want, name)))
   assert RD.sweep_cell(tmp_path, "ratio=1.5,alpha=0.316,seed=0")["status"] == "ok"

@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 
 from mjx_mouse import cli, experiment as X, sweep as S
+from mjx_mouse.analysis.cells import METRICS, STATUS
+from mjx_mouse.config import batch as BA, spec as SP
 
 from mjx_mouse.core import rollout as R
 
@@ -61,7 +63,7 @@ def test_dataset_is_labelled(full_run):
   cfg, ds = full_run
   assert ds.sizes["protocol.ratio"] == 2 and ds.sizes["cerebellum.alpha"] == 2
   assert ds.sizes["limb"] == 2 and ds.sizes["stride"] > 0
-  assert set(S.METRICS) <= set(ds.data_vars) and "double_support" in ds
+  assert set(METRICS) <= set(ds.data_vars) and "double_support" in ds
   for key in ("config", "git_commit", "jax_version", "mujoco_version", "device"):
     assert key in ds.attrs
   assert (ds.status.values == 0).all()
@@ -74,8 +76,8 @@ def _single_vs_batched(full_run):
   plan = S.plan(cfg)
   f = jax.jit(functools.partial(R.rollout, plan["hindlimb"], plan["sim"]))
   dt_max, dm_max, n = 0.0, 0.0, 0
-  for idx in S.cells(cfg):
-    p = S.cell_params(cfg, plan["base"], idx)
+  for i, idx in enumerate(cfg.batch.cells()):
+    p = SP.resolve(cfg.batch.cell(i)).params
     state, _ = f(p)
     s = gait.recorder_strides(jax.tree.map(np.asarray, state.recorder))
     cell = ds.isel({"protocol.ratio": idx[0], "cerebellum.alpha": idx[1]})
@@ -110,7 +112,8 @@ def test_in_float64_each_cell_equals_its_single_run_exactly(full_run):
   pl = S.plan(cfg)
   with jax.enable_x64(True):
     hl = model.load(x64=True)
-    ps = [P.cast(S.cell_params(cfg, pl["base"], i), jax.numpy.float64) for i in S.cells(cfg)]
+    ps = [P.cast(SP.resolve(cfg.batch.cell(i)).params, jax.numpy.float64)
+          for i in range(cfg.batch.n_cells)]
     batched, _ = jax.jit(jax.vmap(functools.partial(R.rollout, hl, pl["sim"])))(P.stack(ps))
     single = jax.jit(functools.partial(R.rollout, hl, pl["sim"]))
     n = 0
@@ -162,7 +165,7 @@ def test_processes_share_the_chunks_and_the_last_assembles(tmp_path, full_run):
   out = S.run(cfg, progress=False, process=(1, 2))
   chunks = sorted(p.name for p in (out / "chunks").glob("chunk_*.done"))
   assert chunks == [f"chunk_{k:05d}.done" for k in range(1, n_chunks, 2)]
-  assert out.name != S.ST.NAME  # not complete: the output directory is returned
+  assert out.name != S.STORE_NAME  # not complete: the output directory is returned
   ds = S.load(S.run(cfg, progress=False, process=(0, 2)))
   for v in ds.data_vars:
     np.testing.assert_array_equal(ds[v].values, ds_full[v].values, err_msg=v)
@@ -198,7 +201,7 @@ def test_diverging_cell_is_flagged_and_neighbours_unchanged(tmp_path):
   text = text.replace("[1.5, 2.0]", "[1.5]")
   ds = S.load(S.run(S.load_config(_config(tmp_path, name="div", text=text)), progress=False))
   status = ds.status.values.ravel()
-  assert status.tolist() == [0, S.STATUS.index("diverged")]
+  assert status.tolist() == [0, STATUS.index("diverged")]
   assert np.isnan(ds.early_split_asym_s.values.ravel()[1])
   assert np.isfinite(ds.early_split_asym_s.values.ravel()[0])
   # the good cell equals the same cell run in a sweep without the diverging one
@@ -227,27 +230,29 @@ def test_four_cpu_devices_equal_one(tmp_path, full_run):
 
 
 def test_individuals_and_x64_reach_every_cell(tmp_path):
-  """[individuals] sd jitters each seed's parameters as spec.resolve does (cell_params ==
-  resolve(cell_spec)); [sim] x64 = true gives float64 params and model in the plan."""
-  from mjx_mouse.config import spec as SP
+  """[individuals] sd jitters each seed's parameters as spec.resolve does (resolve_batch ==
+  resolve(cell), leaf by leaf and dtype by dtype); [sim] x64 = true gives float64 params and
+  model in the plan."""
   from mjx_mouse.core import params as P
   path = _config(tmp_path, **{"[fixed]": "[individuals]\nsd = 0.05\n[sim]\nx64 = true\n[fixed]",
                               '"cerebellum.alpha" = { log = [0.1, 1.0, 2] }':
                               'seed = { list = [0, 2] }'})
   cfg = S.load_config(path)
-  assert cfg["spec"].individual_sd == 0.05 and cfg["spec"].model.x64
+  assert cfg.spec.individual_sd == 0.05 and cfg.spec.model.x64
   pl = S.plan(cfg)
   assert pl["base"].cpg.omega.dtype == np.float64
   assert pl["hindlimb"].mjx_model.opt.timestep.dtype == np.float64
   assert not jax.config.jax_enable_x64  # only inside the sweep's own context
-  with S.precision(cfg):
-    for idx in S.cells(cfg):
-      values = {k: v[i] for (k, v), i in zip(cfg["axes"].items(), idx)}
-      a = S.cell_params(cfg, pl["base"], idx)
-      b = SP.resolve(S.cell_spec(cfg["spec"], values)).params
+  batch = BA.resolve_batch(cfg.batch).params
+  with BA.precision(cfg.spec):
+    for i in range(cfg.batch.n_cells):
+      values = cfg.batch.values(i)
+      a = jax.tree.map(lambda x: x[i], batch)
+      b = SP.resolve(cfg.batch.cell(i)).params
       for n in P.leaf_names(a):
-        np.testing.assert_allclose(np.asarray(P.get(a, n)), np.asarray(P.get(b, n)), rtol=1e-12,
-                                   err_msg=n)
+        x, y = np.asarray(P.get(a, n)), np.asarray(P.get(b, n))
+        assert x.dtype == y.dtype, n
+        np.testing.assert_array_equal(x, y, err_msg=n)
       f_max = np.asarray(a.muscle.f_max)
       base_f = np.asarray(pl["base"].muscle.f_max)
       assert np.array_equal(f_max, base_f) == (values["seed"] == 0)
@@ -282,7 +287,7 @@ def test_controller_file_sets_the_base_parameters(tmp_path):
   assert re.search(r"^omega = ", src, flags=re.M)
   (tmp_path / "ctl.toml").write_text(re.sub(r"^omega = .*$", "omega = 17.5", src, flags=re.M))
   cfg = S.load_config(_config(tmp_path, **{"[fixed]": '[controller]\nfile = "ctl.toml"\n[fixed]'}))
-  assert float(P.get(S.base_params(cfg), "cpg.omega")) == 17.5
+  assert float(P.get(S.plan(cfg)["base"], "cpg.omega")) == 17.5
   with pytest.raises(X.ConfigError, match="controller.file = 'nope.toml': no such file"):
     S.load_config(_config(tmp_path, name="b", **{"[fixed]": '[controller]\nfile = "nope.toml"\n[fixed]'}))
   (tmp_path / "bad.toml").write_text("[cpg]\nomega = 1.0\n")

@@ -18,9 +18,12 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from mjx_mouse import cli, store as ST, sweep as S
-from mjx_mouse.analysis import gait
+from mjx_mouse import cli, sweep as S
+from mjx_mouse.analysis import cells as AC, gait
+from mjx_mouse.config import batch as BA, spec as SP
+from mjx_mouse.config.errors import ConfigError
 from mjx_mouse.core import params as P, rollout as R
+from mjx_mouse.engine import driver, plan as PL, store as ST
 
 from conftest import SWEEP_CONFIG as CONFIG, sweep_config as _config  # the small sweep
 
@@ -58,14 +61,14 @@ def test_the_engine_equals_one_rollout_call_per_chunk_and_the_per_cell_loop(one_
   cfg, path, ds = one_process
   pl = S.plan(cfg)
   chunk = ST.chunk_cells(path)
-  grid = S.cells(cfg)
+  grid = cfg.batch.cells()
   f = jax.jit(jax.vmap(functools.partial(R.rollout, pl["hindlimb"], pl["sim"])))
   flat = S.open_store(path).load()
-  duration = cfg["raw"]["protocol"]["duration_s"]
+  duration = cfg.spec.protocol.duration_s
   n_ok = 0
   for k in range(pl["n_chunks"]):
     idx = grid[k * chunk:(k + 1) * chunk]
-    plist = [S.cell_params(cfg, pl["base"], i) for i in idx]
+    plist = [SP.resolve(cfg.batch.cell(k * chunk + c)).params for c in range(len(idx))]
     plist += [plist[-1]] * (chunk - len(plist))
     state, _ = f(P.stack(plist))
     rec = jax.tree.map(np.asarray, state.recorder)
@@ -73,17 +76,17 @@ def test_the_engine_equals_one_rollout_call_per_chunk_and_the_per_cell_loop(one_
     for c in range(len(idx)):  # the pre-issue-16 loop (sweep.finish)
       one = jax.tree.map(lambda x: x[c], rec)
       s = gait.recorder_strides(one, fast=int(np.asarray(plist[c].protocol.fast_side)))
-      st = S._status(bool(finite[c]), one, duration)
+      st = AC.status(bool(finite[c]), one, duration)
       m = gait.split_metrics(s, 1, float(plist[c].protocol.t_split),
                              float(plist[c].protocol.t_post),
                              e_max=float(plist[c].cerebellum.e_max))
       cell = k * chunk + c
       assert int(flat["status"].values[cell]) == st
       n_ok += st == 0
-      for name in S.METRICS:
+      for name in AC.METRICS:
         want = float(m[name]) if st == 0 else np.nan
         np.testing.assert_array_equal(flat[name].values[cell], want, err_msg=name)
-      for name in S.STRIDE_VARS:
+      for name in AC.STRIDE_VARS:
         want = s[name] if st == 0 else np.full_like(s[name], np.nan)
         np.testing.assert_array_equal(flat[name].values[cell], want, err_msg=name)
   assert n_ok == len(grid)
@@ -115,10 +118,10 @@ def test_x64_sweep_runs_its_chunks_in_float64(tmp_path):
   flat = S.open_store(path).load()
   pl = S.plan(cfg)
   assert pl["n_chunks"] == 2
-  with S.precision(cfg):
+  with BA.precision(cfg.spec):
     f = jax.jit(jax.vmap(functools.partial(R.rollout, pl["hindlimb"], pl["sim"])))
-    for c, idx in enumerate(S.cells(cfg)):
-      state, _ = f(P.stack([S.cell_params(cfg, pl["base"], idx)]))
+    for c in range(cfg.batch.n_cells):
+      state, _ = f(P.stack([SP.resolve(cfg.batch.cell(c)).params]))
       td = np.asarray(state.recorder.td_t[0])
       assert td.dtype == np.float64 and np.isfinite(td).sum() >= 4
       s = gait.recorder_strides(jax.tree.map(lambda x: np.asarray(x[0]), state.recorder), fast=1)
@@ -128,7 +131,9 @@ def test_x64_sweep_runs_its_chunks_in_float64(tmp_path):
 # --- chunk params as arrays -------------------------------------------------------------
 
 @pytest.mark.parametrize("extra", ["", "[individuals]\nsd = 0.05\n", "[sim]\nx64 = true\n"])
-def test_chunk_params_equal_the_stacked_cell_params(tmp_path, extra):
+def test_resolve_batch_equals_the_stacked_resolved_cells(tmp_path, extra):
+  """``resolve_batch`` of a slice (padded with its last cell) equals ``spec.resolve`` of each
+  ``BatchSpec.cell``, stacked, leaf by leaf and dtype by dtype."""
   text = CONFIG.replace('"cerebellum.alpha" = {{ log = [0.1, 1.0, 2] }}',
                         '"cerebellum.alpha" = {{ log = [0.1, 1.0, 3] }}\n'
                         'seed = {{ list = [0, 3, 7] }}\n'
@@ -137,22 +142,22 @@ def test_chunk_params_equal_the_stacked_cell_params(tmp_path, extra):
                         '"protocol.fast_side" = {{ list = [0, 1] }}')
   text = text.replace("[fixed]", extra + "[fixed]")
   cfg = S.load_config(_config(tmp_path, "params", text))
-  with S.precision(cfg):
-    base = S.base_params(cfg)
-    grid = S.cells(cfg)
-    assert len(grid) == 144
+  batch = cfg.batch
+  with BA.precision(cfg.spec):
+    base = SP.resolve(cfg.spec).params
+    assert batch.n_cells == 144
     for lo, hi, size in [(0, 144, None), (5, 40, None), (130, 144, 16)]:
-      want = [S.cell_params(cfg, base, i) for i in grid[lo:hi]]
+      want = [SP.resolve(batch.cell(i)).params for i in range(lo, hi)]
       want += [want[-1]] * ((size or hi - lo) - len(want))
       want = P.stack(want)
-      got = S.chunk_params(cfg, base, lo, hi, size=size)
+      got = BA.resolve_batch(batch, lo, hi, size=size).params
       for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(want), jax.tree.leaves(got)):
         a, b = np.asarray(a), np.asarray(b)
         assert a.dtype == b.dtype and a.shape == b.shape, path
         np.testing.assert_array_equal(a, b, err_msg=str(path))
     if "sd" in extra:  # the jitter reached the seeds' cells, not seed 0's
-      omega = np.asarray(S.chunk_params(cfg, base, 0, 144).cpg.omega)
-      seeds = np.array([cfg["axes"]["seed"][i[2]] for i in grid])
+      omega = np.asarray(BA.resolve_batch(batch, 0, 144).params.cpg.omega)
+      seeds = np.array([batch.axes["seed"][i[2]] for i in batch.cells()])
       assert np.all(omega[seeds == 0] == np.asarray(base.cpg.omega))
       assert np.all(omega[seeds != 0] != np.asarray(base.cpg.omega))
 
@@ -218,14 +223,14 @@ def test_overlap_holds_when_enqueuing_blocks_as_on_the_gpu(tmp_path, monkeypatch
   after chunk k+1 had finished. Here enqueuing is made to block the same way: the dispatcher
   thread still lets the host write chunk k while chunk k+1 computes, with the same results."""
   _, _, ref = one_process
-  real = S._Engine.dispatch
+  real = driver.Driver.dispatch
 
   def blocking(self, params, on_segment=lambda t: None):
     out = real(self, params, on_segment)
     jax.block_until_ready(out)
     return out
 
-  monkeypatch.setattr(S._Engine, "dispatch", blocking)
+  monkeypatch.setattr(driver.Driver, "dispatch", blocking)
   cfg = S.load_config(_config(tmp_path, "blocking"))
   path = S.run(cfg, progress=False)
   ev = _markers(path.parent)
@@ -233,12 +238,6 @@ def test_overlap_holds_when_enqueuing_blocks_as_on_the_gpu(tmp_path, monkeypatch
   for e in ev:
     assert e["ready"] <= e["enqueued"] + 0.5  # enqueuing did block until the chunk was done
   _assert_same(S.load(path), ref)
-  # the previous order (next chunk enqueued on the host's own thread) shows the GPU symptom
-  monkeypatch.setenv("MJX_MOUSE_SWEEP_MAIN_THREAD_DISPATCH", "1")
-  path = S.run(S.load_config(_config(tmp_path, "serial")), progress=False)
-  ev = _markers(path.parent)
-  for a, b in zip(ev, ev[1:]):
-    assert a["written"] > b["ready"]  # chunk k written only after chunk k+1 was done
 
 
 def test_half_written_chunk_is_recomputed_alone(tmp_path, one_process):
@@ -291,7 +290,7 @@ def test_submitit_local_executor_runs_the_sweep_as_two_tasks(tmp_path, one_proce
   results = [j.result() for j in jobs]
   assert any(r.endswith(ST.NAME) for r in results), results
   _assert_same(S.load(tmp_path / "array"), ref)
-  with pytest.raises(S.ConfigError, match="has results; pass --resume"):
+  with pytest.raises(ConfigError, match="has results; pass --resume"):
     L.submit(path, 2, tmp_path / "submitit", cluster="local")
 
 
@@ -302,9 +301,9 @@ def test_chunk_budget_from_device_memory(monkeypatch):
   assert S.chunk_budget(8.0)[0] == 8 * 2**20
   gpu = types.SimpleNamespace(platform="gpu", device_kind="Fake GPU",
                               memory_stats=lambda: {"bytes_limit": 60 * 2**30, "bytes_in_use": 10 * 2**30})
-  monkeypatch.setattr(S.jax, "local_devices", lambda: [gpu])
+  monkeypatch.setattr(PL.jax, "local_devices", lambda: [gpu])
   budget, source = S.chunk_budget(None)
-  assert budget == pytest.approx(S.DEVICE_MEMORY_FRACTION * 50 * 2**30) and "free memory" in source
+  assert budget == pytest.approx(PL.DEVICE_MEMORY_FRACTION * 50 * 2**30) and "free memory" in source
   assert S.chunk_budget(1024.0) == (1024 * 2**20, "sweep.chunk_memory_mb")  # a cap
   assert S.chunk_budget(1e9)[0] == budget  # a cap above the free memory does not raise it
 
@@ -320,5 +319,5 @@ def test_plan_caps_and_rounds_chunks(tmp_path):
   pl = S.plan(S.load_config(_config(tmp_path, "mb", text.replace("0.3", "3.0"))))
   assert pl["budget_source"] == "sweep.chunk_memory_mb (CPU)" and pl["chunk"] % 64 != 0
   assert ST.inner_cells(pl["chunk"]) <= 64 and pl["chunk"] % ST.inner_cells(pl["chunk"]) == 0
-  with pytest.raises(S.ConfigError, match="sweep.max_chunk_cells = 0: must be an integer >= 1"):
+  with pytest.raises(ConfigError, match="sweep.max_chunk_cells = 0: must be an integer >= 1"):
     S.load_config(_config(tmp_path, "bad", text.replace("chunk_memory_mb = 0.3", "max_chunk_cells = 0")))

@@ -174,6 +174,8 @@ class BatchSpec:
   def coords(self) -> dict[str, np.ndarray]:
     """Axis name -> its value in every cell (C order); seeds as int64, the rest as
     :func:`axis_coord` labels them."""
+    if not self.shape:
+      return {}
     idx = np.unravel_index(np.arange(self.n_cells), self.shape)
     return {n: (np.asarray(v, np.int64) if n == SEED else axis_coord(n, v)[0])[idx[a]]
             for a, (n, v) in enumerate(self.axes.items())}
@@ -233,7 +235,7 @@ def resolve_batch(batch: BatchSpec, start: int = 0, stop: int | None = None,
   flat = np.arange(start, stop)
   if size is not None and size > len(flat):
     flat = np.concatenate([flat, np.full(size - len(flat), stop - 1)])
-  idx = np.unravel_index(flat, batch.shape)
+  idx = np.unravel_index(flat, batch.shape) if batch.shape else ()
   n = len(flat)
   p = _broadcast(base, n)
   seeds = np.zeros(n, np.int64)

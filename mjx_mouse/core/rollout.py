@@ -30,7 +30,6 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from mjx_mouse.core import cerebellum, cpg, muscles, protocol, recorder
 from mjx_mouse.core.model import (Hindlimb, cast, clearance_offset, drive_belts, initial_data,
@@ -55,7 +54,7 @@ class SimConfig:
   contact_threshold: float = 1e-5  # m
   debounce_s: float = 0.01         # s a contact change must persist to count as an event
   max_strides: int = 512           # per-leg stride buffer length (with segments: on the host)
-  segment_s: float = 0.0           # s, stream the strides out every segment (0 = one scan)
+  segment_s: float = 0.0           # s, strides streamed out every segment (engine.driver; 0: one scan)
   stream_strides: int = 256        # per-leg device ring of strides while streaming
   scan_unroll: int = 1             # lax.scan unroll factor (a speed knob; results unchanged)
   reset: str = "hard"              # "hard" | "interpolated" phase reset (cpg.step)
@@ -279,100 +278,3 @@ def rollout(hl: Hindlimb, cfg: SimConfig, params: Params,
   if rest:
     state, _ = scan(one, state, None, length=rest)
   return state, trace
-
-
-# --- Long protocols: the scan in segments, the strides streamed out between them -----------
-
-def runner(hl: Hindlimb, cfg: SimConfig, batched: bool = False):
-  """``params -> (State, Trace | None)`` over ``cfg.duration``, jitted (vmapped over a leading
-  batch axis of ``params`` with ``batched``).
-
-  With ``cfg.segment_s`` = 0 it is ``jax.jit(partial(rollout, hl, cfg))`` (asynchronous). With
-  ``segment_s`` > 0 the scan runs in segments of that length (one compiled segment, plus one for
-  a shorter last segment): after each, the host copies the strides recorded since the last copy
-  out of the device's ring of ``cfg.stream_strides`` slots per leg and releases their slots
-  (``recorder.release``), so the device memory per simulation does not depend on the protocol's
-  length and up to ``cfg.max_strides`` strides per leg are kept on the host. The returned
-  state's recorder is then a NumPy ``RecorderState`` with buffers of ``max_strides`` (the
-  layout of an unsegmented run; ``overflow`` also when a leg made more strides than that), its
-  trace the segments' traces concatenated. The physics steps are the same as in one scan.
-  """
-  if cfg.segment_s <= 0:
-    fn = functools.partial(rollout, hl, cfg)
-    return jax.jit(jax.vmap(fn) if batched else fn)
-  dt = hl.timestep
-  n = cfg.n_steps(dt)
-  seg = max(1, int(round(cfg.segment_s / dt)))
-  if cfg.record_every > 0 and seg % cfg.record_every:
-    raise ValueError(f"segment_s = {cfg.segment_s!r}: must be a multiple of the record interval "
-                     f"({cfg.record_every} steps of {dt} s)")
-  sizes = [seg] * (n // seg) + ([n % seg] if n % seg else [])
-  vm = jax.vmap if batched else (lambda f: f)
-  init_fn = jax.jit(vm(lambda p: init(hl, p, cfg)))
-  seg_fns = {m: jax.jit(vm(functools.partial(rollout, hl, dataclasses.replace(
-      cfg, duration=m * dt)))) for m in set(sizes)}  # (params, state) -> m steps on
-  release = jax.jit(vm(recorder.release))
-
-  def run(params):
-    state = init_fn(params)
-    sink = StrideSink(cfg.max_strides)
-    traces = []
-    for m in sizes:
-      state, trace = seg_fns[m](params, state)
-      n_new = sink.drain(jax.device_get(state.recorder))
-      state = state._replace(recorder=release(state.recorder, n_new))
-      if trace is not None:
-        traces.append(jax.device_get(trace))
-    trace = None
-    if traces:
-      axis = 1 if batched else 0
-      trace = jax.tree.map(lambda *xs: np.concatenate(xs, axis=axis), *traces)
-    return state._replace(recorder=sink.recorder(jax.device_get(state.recorder))), trace
-
-  return run
-
-
-class StrideSink:
-  """The host side of streaming (``runner``, and the sweep engine's segments): buffers of
-  ``max_strides`` per leg, filled from the device ring after each segment (:meth:`drain`,
-  whose result the caller passes to ``recorder.release``)."""
-
-  def __init__(self, max_strides: int):
-    self.max_strides = max_strides
-    self.host = None
-
-  def drain(self, rec) -> np.ndarray:
-    """Copies the new strides of ``rec`` (a NumPy ``RecorderState``, leading batch axes) out;
-    returns the new ``n_drained``."""
-    if self.host is None:
-      self.host = {b: np.full(rec.td_t.shape[:-1] + (self.max_strides,), np.nan, rec.td_t.dtype)
-                   for b in recorder.BUFFERS}
-    return _drain(rec, self.host)
-
-  def recorder(self, rec):
-    """``rec`` (NumPy, after the last drain) with the host buffers: the layout of an
-    unsegmented run; ``overflow`` also where a leg made more strides than ``max_strides``."""
-    full = np.asarray(rec.n_td) > self.max_strides
-    return rec._replace(**self.host, overflow=np.asarray(rec.overflow) | np.any(full, axis=-1))
-
-
-def _drain(rec, host: dict) -> np.ndarray:
-  """Copies the strides ``n_drained`` .. ``n_td - 1`` of the device ring ``rec`` (NumPy, leading
-  batch axes) into the host buffers (index = stride number, those past their length dropped);
-  returns the new ``n_drained``: every stride but the latest of each leg, which may still get
-  its liftoff and learning values (it is copied again next time)."""
-  k = rec.td_t.shape[-1]
-  cap = next(iter(host.values())).shape[-1]
-  lo = np.asarray(rec.n_drained).reshape(-1)
-  hi = np.asarray(rec.n_td).reshape(-1)
-  width = int(np.max(hi - lo, initial=0))
-  if width > 0:
-    j = lo[:, None] + np.arange(width)[None, :]
-    ok = (j < hi[:, None]) & (j < cap)
-    rows = np.broadcast_to(np.arange(lo.size)[:, None], j.shape)[ok]
-    j = j[ok]
-    for b in recorder.BUFFERS:
-      dst = host[b].reshape(-1, cap)
-      dst[rows, j] = np.asarray(getattr(rec, b)).reshape(-1, k)[rows, j % k]
-  n_new = np.maximum(np.asarray(rec.n_td) - 1, np.asarray(rec.n_drained))
-  return np.maximum(n_new, 0).astype(np.int32)
