@@ -13,7 +13,8 @@ import sys as _sys  # this checkout's mjx_mouse first, not a copy installed from
 from pathlib import Path as _Path
 _sys.path.insert(0, str(_Path(__file__).resolve().parents[1]))
 
-from mjx_mouse import sweep as S, store as ST
+from mjx_mouse import sweep as S
+from mjx_mouse.engine import store as ST
 from mjx_mouse.analysis import cells as AC
 def main():
   src = sys.argv[1]; out = sys.argv[2]

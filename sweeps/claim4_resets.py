@@ -31,7 +31,8 @@ import jax  # noqa: E402
 
 from mjx_mouse.analysis import gait  # noqa: E402
 from mjx_mouse.config import spec as SP  # noqa: E402
-from mjx_mouse.core import params as P, rollout as R  # noqa: E402
+from mjx_mouse.core import params as P  # noqa: E402
+from mjx_mouse.engine import driver, provenance  # noqa: E402
 
 
 def measure(trace, fast: int, t0: float, window_lo: float, thr: float) -> dict:
@@ -104,7 +105,7 @@ def main(argv=None) -> int:
       seeds.append(seed)
   pairs = pairs * len(a.seeds)
   t0 = time.time()
-  state, trace = R.runner(r.hindlimb, r.sim, batched=True)(P.stack(plist))
+  state, trace = driver.runner(r.hindlimb, r.sim, batched=True)(P.stack(plist))
   jax.block_until_ready(state.data.qpos)
   wall = time.time() - t0
   lo = float(np.asarray(r.params.cpg.reset_window)[0])
@@ -114,10 +115,10 @@ def main(argv=None) -> int:
     one = jax.tree.map(lambda x: np.asarray(x)[c], trace)
     rows.append({"ratio": q, "d_rad": d, "seed": seeds[c],
                  **measure(one, 1, a.duration - a.window, lo, thr)})
-  from mjx_mouse import experiment as X, sweep as S
+  from mjx_mouse import experiment as X
   res = {"rows": rows, "reset_window_rad": np.asarray(r.params.cpg.reset_window).tolist(),
          "hip_threshold_rad": thr, "seeds": a.seeds,
-         "duration_s": a.duration, "window_s": a.window, "commit": S._git_commit(),
+         "duration_s": a.duration, "window_s": a.window, "commit": provenance.git_commit(),
          "machine": X.machine_info(wall_s=round(wall, 1)),
          "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
   a.out.parent.mkdir(parents=True, exist_ok=True)

@@ -33,6 +33,7 @@ sys.path.insert(0, str(REPO))
 
 from mjx_mouse import sweep as S  # noqa: E402
 from mjx_mouse.analysis import claims as C, gait, stats  # noqa: E402
+from mjx_mouse.analysis.cells import METRICS as CELL_METRICS  # noqa: E402
 
 RULE = "cerebellum.rule"
 RATIO = "protocol.ratio"
@@ -112,7 +113,7 @@ def rule_tables(path: Path, commit: str | None) -> dict:
             c = ds.sel({RULE: name, RATIO: q, "seed": seed})
             r = {"ratio": q, "cerebellum": on, "seed": seed,
                  "status": "ok" if int(c["status"]) == 0 else "failed"}
-            r.update({m: float(c[m]) for m in S.METRICS})
+            r.update({m: float(c[m]) for m in CELL_METRICS})
             runs.append(r)
       for t in C.evaluate(runs):
         if t["claim"] in ("falls_with_cerebellum", "aftereffect_opposite",
@@ -510,8 +511,8 @@ def _long_section(docs: Path) -> list[str]:
     return []
   out = ["## Long protocols", "",
          "The recorder's stride buffers are a ring; with `[sim] segment_s` > 0 the scan runs in "
-         "segments and the host copies the strides out between them (`rollout.runner` for one "
-         "run; in a sweep the engine's segments, `sweep._Engine`), so the "
+         "segments and the host copies the strides out between them (`engine.driver.Driver`: "
+         "`runner` for one run, the sweep's chunks), so the "
          "device holds `stream_strides` slots per leg whatever the protocol's length, and up to "
          "`max_strides` per leg are kept on the host. Tests (`tests/test_long_protocols.py`): "
          "a streamed run, and a streamed sweep, equal one scan value by value (ring reused "

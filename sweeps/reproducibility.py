@@ -41,7 +41,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from mjx_mouse.cli import enable_compilation_cache  # noqa: E402
+from mjx_mouse.jaxsetup import enable_compilation_cache  # noqa: E402
 
 METRICS = ("early_split_asym_s", "late_split_asym_s", "strides_to_adapt", "aftereffect_s",
            "strides_to_deadapt", "tau_sat_strides", "late_split_stance_slow_s",
@@ -59,19 +59,32 @@ def _commit() -> str:
     return "unknown"
 
 
+def cell_params(batch) -> dict:
+  """Each cell's params (the rows of ``resolve_batch``) by (ratio, cerebellum, seed)."""
+  import jax
+
+  from mjx_mouse.config import batch as BA
+  rows = BA.resolve_batch(batch).params
+  out = {}
+  for i in range(batch.n_cells):
+    v = batch.values(i)
+    k = (float(v["protocol.ratio"]), bool(v["cerebellum.enabled"]), int(v["seed"]))
+    out[k] = jax.tree.map(lambda x, i=i: x[i], rows)
+  return out
+
+
 def analyse(state, plist, duration: float) -> list[dict]:
   """Metrics of a batch of rollouts, as the sweep computes them (sweep.run's analysis)."""
   import jax
 
-  from mjx_mouse import sweep as S
-  from mjx_mouse.analysis import gait
+  from mjx_mouse.analysis import cells as AC, gait
   rec = jax.tree.map(np.asarray, state.recorder)
   finite = np.asarray(state.finite)
   out = []
   for c, p in enumerate(plist):
     one = jax.tree.map(lambda x: x[c], rec)
     s = gait.recorder_strides(one, fast=int(np.asarray(p.protocol.fast_side)))
-    status = S.run_status(bool(finite[c]), one, duration)
+    status = AC.run_status(bool(finite[c]), one, duration)
     m = gait.split_metrics(s, 1, float(p.protocol.t_split), float(p.protocol.t_post),
                            e_max=float(p.cerebellum.e_max))
     out.append({"status": status, **{k: (m[k] if status == "ok" else math.nan) for k in METRICS},
@@ -124,6 +137,7 @@ def main(argv=None) -> int:
 
   from mjx_mouse import sweep as S
   from mjx_mouse.analysis import stats
+  from mjx_mouse.config import batch as BA
   from mjx_mouse.core import rollout as R
   out = Path(a.out)
   out.mkdir(parents=True, exist_ok=True)
@@ -132,13 +146,9 @@ def main(argv=None) -> int:
   cfg["runs"]["seeds"] = a.seeds + math.ceil(n_extra / n_cond)  # filler seeds for batch 64
   scfg = X.sweep_config(cfg, out / "cells")
   pl = S.plan(scfg)
-  hl, base, sim = pl["hindlimb"], pl["base"], pl["sim"]
+  hl, sim = pl["hindlimb"], pl["sim"]
   duration = cfg["protocol"]["duration_s"]
-  axes = scfg["axes"]
-  grid = S.cells(scfg)
-  key = lambda idx: (float(axes["protocol.ratio"][idx[0]]), bool(axes["cerebellum.enabled"][idx[1]]),
-                     int(axes["seed"][idx[2]]))
-  params = {key(i): S.cell_params(scfg, base, i) for i in grid}
+  params = cell_params(scfg.batch)
   conds = [(q, on) for q in cfg["runs"]["ratio"] for on in cfg["runs"]["cerebellum"]]
   seed1 = [(float(q), on, 1) for q, on in conds]
   cells = [(float(q), on, s) for q, on in conds for s in range(1, a.seeds + 1)]
@@ -222,9 +232,9 @@ def main(argv=None) -> int:
     cfg64 = dict(cfg, sim={"x64": True}, runs=dict(cfg["runs"], seeds=1))
     s64 = X.sweep_config(cfg64, out / "x64")
     pl64 = S.plan(s64)
-    with S.precision(s64):
+    with BA.precision(s64.spec):
       fn64 = jax.jit(jax.vmap(functools.partial(R.rollout, pl64["hindlimb"], pl64["sim"])))
-      p64 = {key(i): S.cell_params(s64, pl64["base"], i) for i in S.cells(s64)}
+      p64 = cell_params(s64.batch)
       if not cached("x64_batch1", seed1):
         res, t0 = [], time.time()
         for k in seed1:
@@ -330,14 +340,14 @@ def _cells_of(text: str) -> dict:
 
 def _from_dataset(ds):
   """(cell keys, per-cell results) of a sweep dataset over ratio x cerebellum x seed."""
-  from mjx_mouse import sweep as S
+  from mjx_mouse.analysis.cells import STATUS
   keys, res = [], []
   for q in ds["protocol.ratio"].values:
     for on in ds["cerebellum.enabled"].values:
       for s in ds["seed"].values:
         c = ds.sel({"protocol.ratio": q, "cerebellum.enabled": on, "seed": s})
         keys.append((float(q), bool(on), int(s)))
-        res.append({"status": S.STATUS[int(c["status"])],
+        res.append({"status": STATUS[int(c["status"])],
                     **{m: float(c[m]) for m in METRICS},
                     "td": np.asarray(c["t_touchdown"].values, float)})
   return keys, res

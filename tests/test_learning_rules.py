@@ -282,7 +282,7 @@ def test_a_rule_axis_runs_in_one_batch_and_labels_the_dataset(tmp_path):
   assert list(S.open_store(path)["cerebellum.rule"].values) == ["per_stride", "two_rate"]
 
 
-def test_chunk_params_with_rule_and_list_axes_equal_the_stacked_cell_params(tmp_path):
+def test_resolve_batch_with_rule_and_list_axes_equals_the_stacked_resolved_cells(tmp_path):
   """The engine's array-built params (``batch.resolve_batch``) with a rule axis between two
   other axes and a list-valued axis equal the resolved cells' leaf by leaf; the coordinates label the
   rule by name and the list-valued axis by index (its values in the attributes)."""

@@ -159,7 +159,7 @@ seed = { list = [0, 1] }
 """
 
 
-def test_sweep_cell_rebuilds_the_cell_params(tmp_path):
+def test_sweep_cell_rebuilds_the_cell_spec(tmp_path):
   import xarray as xr
 
   from mjx_mouse import sweep as S

@@ -4,7 +4,7 @@ A rule is a set of ``CerebellumParams`` leaf values (``core/cerebellum.py``): th
 keys (:data:`SHAPE_KEYS`) it omits take their neutral values, so that every rule is complete
 and the order of rules never matters; ``alpha``, ``y_max``, ``signed_ds`` and ``enabled`` are
 the controller file's unless the rule sets them. The rule is applied after the controller
-file and before any explicit key (``resolve``, ``sweep.cell_params``).
+file and before any explicit key (``spec.resolve``, ``batch.resolve_batch``).
 """
 
 from __future__ import annotations

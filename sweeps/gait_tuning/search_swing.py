@@ -236,6 +236,8 @@ def screen(base: P.Params, cands: list[dict], names: list[str], a, log=print) ->
   """The experiment's conditions for each candidate in one batch; claims per candidate."""
   from mjx_mouse import experiment as X, sweep as SW
   from mjx_mouse.analysis import claims as CL
+  from mjx_mouse.analysis.cells import run_status
+  from mjx_mouse.config.batch import BatchSpec, resolve_batch
   cfg = X.load_config(a.config)
   pr = cfg["protocol"]
   for k, v in (("t_split_s", a.t_split_exp), ("t_post_s", a.t_post_exp),
@@ -246,15 +248,17 @@ def screen(base: P.Params, cands: list[dict], names: list[str], a, log=print) ->
   with tempfile.TemporaryDirectory() as tmp:
     scfg = X.sweep_config(cfg, tmp)
   pl = SW.plan(scfg)
-  sbase = pl["base"]
-  cells = SW.cells(scfg)
-  axes = list(scfg["axes"])
+  cells = scfg.batch.cells()
   plist, labels = [], []
-  for name, cand in zip(names, cands):
-    cb = apply(sbase, cand)
-    for idx in cells:
-      plist.append(SW.cell_params(scfg, cb, idx))
-      vals = {ax: scfg["axes"][ax][i] for ax, i in zip(axes, idx)}
+  for name, cand in zip(names, cands):  # the candidate's leaves as [fixed] values (as apply)
+    fixed = {f"cpg.{k}": np.asarray(cand[k], float).tolist()
+             for k in ("weights", "onset", "duration", "hip_threshold", "reset_window")}
+    batch = BatchSpec(scfg.spec.with_fixed(**fixed, **{"cpg.stance_hold":
+                                                       bool(cand["stance_hold"])}), scfg.axes)
+    rows = resolve_batch(batch).params
+    for i in range(batch.n_cells):
+      plist.append(jax.tree.map(lambda x, i=i: x[i], rows))
+      vals = batch.values(i)
       labels.append((name, float(vals["protocol.ratio"]), bool(vals["cerebellum.enabled"]),
                      int(vals["seed"])))
   hl, sim = pl["hindlimb"], pl["sim"]
@@ -270,7 +274,7 @@ def screen(base: P.Params, cands: list[dict], names: list[str], a, log=print) ->
   for i, (name, q, on, seed) in enumerate(labels):
     one = jax.tree.map(lambda x: x[i], rec)
     s = gait.recorder_strides(one, fast=int(np.asarray(plist[i].protocol.fast_side)))
-    st = SW.run_status(bool(finite[i]), one, pr["duration_s"])
+    st = run_status(bool(finite[i]), one, pr["duration_s"])
     m = gait.split_metrics(s, 1, pr["t_split_s"], pr["t_post_s"],
                            e_max=float(plist[i].cerebellum.e_max))
     if st != "ok":

@@ -1,7 +1,7 @@
 """Pre-screen of controller files on the split-belt experiment (issue 17, problem 3).
 
 Each controller TOML gets the experiment's runs (ratios x cerebellum x seeds of the experiment
-TOML, its learning rule, cells built by the sweep's own ``chunk_params``); controllers whose
+TOML, its learning rule, cells built by the sweep's own ``resolve_batch``); controllers whose
 ``[sim]`` tables agree run as one batch (the CPU cost is set by the number of physics steps more
 than by the batch). Prints the checks of shared/checks/experiment_summary.py on each controller's
 seed means. A screen only: the result to report comes from ``mjx-mouse experiment`` and the
@@ -28,9 +28,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from mjx_mouse import experiment as X, sweep as S  # noqa: E402
+from mjx_mouse import experiment as X  # noqa: E402
 from mjx_mouse.analysis import gait  # noqa: E402
 from mjx_mouse.analysis.claims import mean_checks  # noqa: E402
+from mjx_mouse.config.batch import resolve_batch  # noqa: E402
 from mjx_mouse.core import rollout as R  # noqa: E402
 
 KEYS = ("early_split_asym_s", "late_split_asym_s", "aftereffect_s", "strides_to_adapt")
@@ -59,11 +60,9 @@ def main(argv=None) -> int:
     for i, f in enumerate(a.controllers):
       c = {**cfg, "controller": {"file": str(Path(f).resolve())}}
       scfg = X.sweep_config(c, Path(tmp) / str(i))
-      hl, sim = S.simulation(scfg)
+      hl, sim, batch, _ = resolve_batch(scfg.batch)
       sim = dataclasses.replace(sim, record_every=0)
-      n = int(np.prod([len(v) for v in scfg["axes"].values()]))
-      with S.precision(scfg):
-        batch = S.chunk_params(scfg, S.base_params(scfg), 0, n)
+      n = scfg.batch.n_cells
       groups.setdefault(repr(sim), (hl, sim, []))[2].append((f, scfg, batch, n))
   out = {}
   for hl, sim, members in groups.values():
@@ -80,8 +79,8 @@ def main(argv=None) -> int:
     i = 0
     for f, scfg, _, n in members:
       runs = []
-      for idx in S.cells(scfg):
-        lab = {name: vals[j] for (name, vals), j in zip(scfg["axes"].items(), idx)}
+      for c in range(n):
+        lab = scfg.batch.values(c)
         one = jax.tree.map(lambda x: x[i], rec)
         s = gait.recorder_strides(one, fast=fast)
         m = gait.split_metrics(s, 1, pr["t_split_s"], pr["t_post_s"], e_max=e_max)
