@@ -165,6 +165,11 @@ def _cases():
   add("sweep", "read-only", lambda f: ["sweep", f.sweep(f'output = "{f.d / "sweep_out"}"',
       f'output = "{f.readonly}"')], "not writable")
   add("sweep", "process", lambda f: ["sweep", f.sweep(), "--process", "3/2"], "--process = '3/2'")
+  add("sweep", "grid-too-large", lambda f: ["sweep", "--dry-run", f.sweep(
+      '"protocol.ratio" = { list = [1.5, 2.0] }',
+      '"protocol.ratio" = { linear = [1.5, 2.0, 1000] }\n'
+      '"cerebellum.alpha" = { linear = [0.1, 1.0, 1000] }\nseed = { linear = [0, 9, 1000] }')],
+      "axes = 1000 protocol.ratio x 1000 cerebellum.alpha x 1000 seed: 1000000000 cells")
   # tune
   add("tune", "missing", lambda f: ["tune", f.missing], "config = '")
   add("tune", "invalid-toml", lambda f: ["tune", str(f.invalid)], "not valid TOML")
