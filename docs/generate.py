@@ -3,7 +3,7 @@
   python docs/generate.py EXPERIMENT_DIR [--reproducibility REPRO_DIR] [--out docs/results.md]
 
 EXPERIMENT_DIR is an `mjx-mouse experiment --out DIR` output (summary.csv, claims.json,
-run.json, sweep/results.zarr); REPRO_DIR a `sweeps/reproducibility.py --out DIR` output
+run.json, sweep/results.zarr); REPRO_DIR a `studies/reproducibility --out DIR` output
 (reproducibility.json). Every number in the page is read from those files; the page is stamped
 with the commit and machine of each run and of this generation. Rerun it after a new run.
 """
@@ -151,14 +151,25 @@ ARCHIVED = ("summary.csv", "runs.csv", "claims.csv", "claims.json", "run.json", 
             "reproducibility.csv", "reproducibility.json")
 
 
+# run.json's copies of the rows of summary.csv, runs.csv and claims.json: left out of the
+# archived run.json, which keeps what the page reads (config, machine, commit, times, seeds)
+RUN_ROWS = ("summary", "runs", "claims")
+
+
 def archive(src: Path, dest: Path, attrs: dict | None = None) -> Path:
-  """Copies the small source files of a section (:data:`ARCHIVED`, and the dataset's
-  attributes as dataset_attrs.json) to ``dest``, so that the page's sources stay with it."""
+  """Copies the small source files of a section (:data:`ARCHIVED`, run.json without
+  :data:`RUN_ROWS`, and the dataset's attributes as dataset_attrs.json) to ``dest``, so that
+  the page's sources stay with it."""
   import shutil
   dest.mkdir(parents=True, exist_ok=True)
   for name in ARCHIVED:
     if (src / name).is_file() and (src / name).resolve() != (dest / name).resolve():
-      shutil.copy2(src / name, dest / name)
+      if name == "run.json":
+        run = json.loads((src / name).read_text())
+        (dest / name).write_text(json.dumps({k: v for k, v in run.items() if k not in RUN_ROWS},
+                                            indent=1) + "\n")
+      else:
+        shutil.copy2(src / name, dest / name)
   if attrs:
     (dest / "dataset_attrs.json").write_text(json.dumps(attrs, indent=1, default=str) + "\n")
   return dest
@@ -188,15 +199,14 @@ def _inside_other_spread(table: list, summary: Path) -> tuple[int, int, list]:
 
 
 def reproducibility_section(d: Path, others: dict | None = None) -> list[str]:
-  sys.path.insert(0, str(ROOT / "sweeps"))
-  import reproducibility as RP
+  from studies.reproducibility import __main__ as RP
   s = json.loads((d / "reproducibility.json").read_text())
   ev = s.get("events_vs_batch6", {})
   x64 = s.get("x64_events_batch1_vs_batch6")
   comp = ", ".join(f"`{k}` ({v} cells, {g(s['wall_s'].get(k), digits=4)} s)"
                    for k, v in s["compositions"].items())
   out = ["## Batch composition against seed spread", "",
-         f"Source: `{d}` (`sweeps/reproducibility.py`), commit `{s['commit']}`, device "
+         f"Source: `{d}` (`studies/reproducibility`), commit `{s['commit']}`, device "
          f"{s['device']} ({s['backend']}), host {s['host']} ({s['cpus']} CPUs), jax "
          f"{s['jax_version']}, created {s['created']}, {g(s['total_wall_s'], digits=4)} s in all.",
          "", f"Compositions: {comp}. The same cell (ratio, cerebellum, seed) in different batches "
