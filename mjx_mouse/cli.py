@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -20,6 +19,7 @@ from pathlib import Path
 from mjx_mouse.config import bounds as B
 from mjx_mouse.config.errors import ConfigError, UsageError, check_file  # noqa: F401 (cli.UsageError)
 from mjx_mouse.config.output import check_dir, check_stem
+from mjx_mouse.jaxsetup import enable_compilation_cache  # noqa: F401 (cli.enable_compilation_cache)
 from mjx_mouse.paths import MODELS_DIR, CONFIGS_DIR
 
 EXIT_USAGE = 2   # bad input, refused before any work
@@ -31,15 +31,6 @@ RUN_ADVICE = {"too_short": "lengthen --duration or shorten --settle (at ~3 Hz a 
 
 class ResultError(Exception):
   """A run that went through but failed (diverged, no gait): exit status 3, one line."""
-
-
-def enable_compilation_cache() -> None:
-  """JAX persistent compilation cache (``MJX_MOUSE_CACHE`` or ~/.cache/mjx_mouse/jax)."""
-  import jax
-  path = os.environ.get("MJX_MOUSE_CACHE", str(Path.home() / ".cache" / "mjx_mouse" / "jax"))
-  jax.config.update("jax_compilation_cache_dir", path)
-  jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-  jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
 
 
 def _backend(name: str, value: str) -> str:
@@ -81,6 +72,7 @@ def cmd_run(args) -> int:
   import numpy as np
 
   from mjx_mouse.analysis import cells as AC, gait, plots
+  from mjx_mouse.config import spec as SP
   from mjx_mouse.core import muscles, rollout as R
 
   hl, cfg, params, _ = SP.resolve(spec)
@@ -88,8 +80,8 @@ def cmd_run(args) -> int:
   state, trace = jax.jit(functools.partial(R.rollout, hl, cfg))(params)
   jax.block_until_ready(state)
   wall = time.time() - t0
-  status = AC.STATUS[AC.status(bool(state.finite), jax.tree.map(np.asarray, state.recorder),
-                               duration, t_start=settle)]
+  status = AC.run_status(bool(state.finite), jax.tree.map(np.asarray, state.recorder), duration,
+                         t_start=settle)
   summary = gait.summary_from_trace(trace, bool(state.finite), t_start=settle)
   summary.update({"status": status, "belt_speed_m_per_min": speed, "duration_s": duration,
                   "timestep_s": hl.timestep, "backend": hl.backend, "wall_time_s": round(wall, 2)})
@@ -171,13 +163,13 @@ def cmd_sweep(args) -> int:
     jax.distributed.initialize()  # cluster auto-detection (SLURM, Open MPI, ...) or JAX_* env
   from mjx_mouse import sweep as S
   cfg = S.load_config(args.config)  # ConfigError is a UsageError
-  out = check_dir("sweep.output", cfg["raw"]["sweep"]["output"], ConfigError)
+  out = check_dir("sweep.output", cfg.output, ConfigError)
   enable_compilation_cache()
   pl = S.plan(cfg)
   import jax
   msg = sys.stderr if args.json else sys.stdout
-  print(f"{cfg['raw']['sweep']['name']}: {pl['n_cells']} cells ("
-        + " x ".join(f"{len(v)} {k}" for k, v in cfg["axes"].items()) + f"), chunks of "
+  print(f"{cfg.name}: {pl['n_cells']} cells ("
+        + " x ".join(f"{len(v)} {k}" for k, v in cfg.axes.items()) + f"), chunks of "
         f"{pl['chunk']} on {pl['devices']} device(s): {pl['n_chunks']} chunks; about "
         f"{pl['bytes_per_cell'] / 2**20:.2f} MiB per cell, {pl['chunk'] * pl['bytes_per_cell'] / 2**30:.2f} "
         f"GiB per chunk (budget {pl['budget_bytes'] / 2**30:.2f} GiB: {pl['budget_source']}); "
@@ -186,8 +178,7 @@ def cmd_sweep(args) -> int:
     raise UsageError(f"--max-chunks = {args.max_chunks!r}: must be an integer >= 1")
   if args.dry_run:
     S.check_output(cfg, pl, resume=True)  # refuses an output holding another config's sweep
-    chunk, n_chunks = S._layout(out, pl)
-    done = sum(S._marker(out, k).exists() for k in range(n_chunks))
+    done, n_chunks = S.chunks_done(out, pl)
     print(f"output {out}: writable; " + (f"{done} of {n_chunks} chunks there (--resume "
           "computes the rest)" if done else "no chunks yet"), file=msg)
     if jax.default_backend() == "cpu":
@@ -202,8 +193,8 @@ def cmd_sweep(args) -> int:
     return 0
   path = S.run(cfg, resume=args.resume, progress=not args.no_progress, process=process, pl=pl,
                stop_after=args.max_chunks, log=print)
-  if path.name != S.ST.NAME:
-    print(f"this process's chunks are in {path / S.ST.NAME}; chunks of other processes (or a "
+  if path.name != S.STORE_NAME:
+    print(f"this process's chunks are in {path / S.STORE_NAME}; chunks of other processes (or a "
           "later --resume) are still missing")
     return 0
   print(f"wrote {path}")
@@ -267,7 +258,7 @@ def cmd_summarize(args) -> int:
   p = Path(args.results)
   found = S.result_path(p)
   if found is None:
-    raise UsageError(f"RESULTS = {args.results!r}: no sweep result ({S.ST.NAME} or dataset.nc) "
+    raise UsageError(f"RESULTS = {args.results!r}: no sweep result ({S.STORE_NAME} or dataset.nc) "
                      "there")
   if found.suffix == ".nc":
     newer = S.stale_chunks(found.parent)

@@ -1,4 +1,4 @@
-"""The sweep's Zarr store (mjx_mouse.store) without a simulation: xarray opens it without a
+"""The sweep's Zarr store (mjx_mouse.engine.store) without a simulation: xarray opens it without a
 warning (consolidated metadata, kept through attribute updates), regions read back as written."""
 
 import warnings
@@ -6,7 +6,7 @@ import warnings
 import numpy as np
 import xarray as xr
 
-from mjx_mouse import store as ST
+from mjx_mouse.engine import store as ST
 
 
 def _store(tmp_path):

@@ -29,7 +29,8 @@ import jax
 from mjx_mouse import experiment as X
 from mjx_mouse.analysis import gait
 from mjx_mouse.config import spec as SP
-from mjx_mouse.core import params as P, rollout as R
+from mjx_mouse.core import params as P
+from mjx_mouse.engine import driver
 from mjx_mouse.paths import REPO
 from studies.provenance import git_commit
 
@@ -105,7 +106,7 @@ def main(argv=None) -> int:
       seeds.append(seed)
   pairs = pairs * len(a.seeds)
   t0 = time.time()
-  state, trace = R.runner(r.hindlimb, r.sim, batched=True)(P.stack(plist))
+  state, trace = driver.runner(r.hindlimb, r.sim, batched=True)(P.stack(plist))
   jax.block_until_ready(state.data.qpos)
   wall = time.time() - t0
   lo = float(np.asarray(r.params.cpg.reset_window)[0])
