@@ -257,16 +257,16 @@ def cmd_launch(args) -> int:
 
 
 def cmd_tune(args) -> int:
-  from mjx_mouse import tune as TU
-  cfg = TU.load_config(args.config)  # ConfigError is a UsageError
+  from mjx_mouse import tuning
+  spec = tuning.TuneSpec.from_toml(args.config)  # ConfigError is a UsageError
   if args.steps is not None:
     B.check("steps", args.steps, "--steps")
   if args.out is not None:
     check_dir("--out", args.out)
   else:
-    check_dir("tune.output", cfg["raw"]["tune"]["output"], ConfigError)
+    check_dir("tune.output", spec.output, ConfigError)
   enable_compilation_cache()
-  summary = TU.run(cfg, out_dir=args.out, steps=args.steps, validate=not args.no_check)
+  summary = tuning.tune(spec, out_dir=args.out, steps=args.steps, validate=not args.no_check)
   if not math.isfinite(summary["best"]["loss"]):
     raise ResultError(f"best loss = {summary['best']['loss']!r}: every start turned non-finite")
   return 0

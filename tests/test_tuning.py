@@ -17,7 +17,8 @@ from mjx_mouse import cli
 from mjx_mouse.core import model, muscles, params as P, protocol
 
 from mjx_mouse.analysis import objectives as O
-from mjx_mouse import tune as TU
+from mjx_mouse import tuning
+from mjx_mouse.tuning import gradients as G, methods as M
 from mjx_mouse.core import rollout as R
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -43,7 +44,7 @@ def _gradcheck_loss(hl, sim, base):
   def loss(x):
     p = base
     for n, v in x.items():
-      p = P.replace(p, TU.KNOBS.get(n, n), v)
+      p = P.replace(p, tuning.KNOBS.get(n, n), v)
     _, out = R.rollout(hl, sim, p)
     a, _ = O.gait_loss(out, 0.05, targets, weights)
     b, _ = O.symmetry_loss(out, 0.05, 1)
@@ -94,9 +95,9 @@ def test_bounds_transform_round_trip():
   hi = np.array([1.0, 1e-3, 7.0])
   for u in (1e-6, 0.01, 0.5, 0.99, 1 - 1e-6):
     x = lo + (hi - lo) * u
-    z = TU.to_unbounded(x, lo, hi)
-    np.testing.assert_allclose(np.asarray(TU.to_bounded(z, lo, hi)), x, rtol=1e-5, atol=1e-9)
-  xb = np.asarray(TU.to_bounded(jnp.array([-50.0, 0.0, 50.0]), lo, hi))
+    z = tuning.to_unbounded(x, lo, hi)
+    np.testing.assert_allclose(np.asarray(tuning.to_bounded(z, lo, hi)), x, rtol=1e-5, atol=1e-9)
+  xb = np.asarray(tuning.to_bounded(jnp.array([-50.0, 0.0, 50.0]), lo, hi))
   assert np.all(xb >= lo) and np.all(xb <= hi)
   np.testing.assert_allclose(xb[1], 0.5 * (lo[1] + hi[1]))
 
@@ -190,10 +191,10 @@ def test_config_errors_name_key_value_and_allowed(tmp_path, old, new, expect):
   assert old in GOOD
   path = _write(tmp_path, GOOD.replace(old, new, 1))
   if expect is None:
-    TU.load_config(path)
+    tuning.TuneSpec.from_toml(path)
     return
   with pytest.raises(cli.UsageError) as e:
-    TU.load_config(path)
+    tuning.TuneSpec.from_toml(path)
   assert expect in str(e.value)
 
 
@@ -204,29 +205,30 @@ def test_cli_tune_refuses_bad_config_before_compiling(tmp_path, capsys):
 
 
 def test_shipped_configs_validate():
-  g = TU.load_config(ROOT / "configs" / "tune_gait.toml")
-  s = TU.load_config(ROOT / "configs" / "tune_symmetry.toml")
-  assert g["raw"]["tune"]["objective"] == "gait" and s["raw"]["tune"]["objective"] == "symmetry"
+  g = tuning.TuneSpec.from_toml(ROOT / "configs" / "tune_gait.toml")
+  s = tuning.TuneSpec.from_toml(ROOT / "configs" / "tune_symmetry.toml")
+  assert g.objective.name == "gait" and s.objective.name == "symmetry"
   # the gait start is perturbed away from the values of its controller file (random_search_6_12)
-  assert g["raw"]["tune"]["controller"].endswith("controllers/random_search_6_12.toml")
-  base, _ = P.default_params(controller_file=g["raw"]["tune"]["controller"])
-  assert not np.allclose(g["free"]["cpg.weights"]["x0"], np.asarray(base.cpg.weights))
-  assert list(s["free"]) == ["knob.y"]
+  assert g.controller.endswith("controllers/random_search_6_12.toml")
+  base, _ = P.default_params(controller_file=g.controller)
+  assert not np.allclose(g.free["cpg.weights"].x0, np.asarray(base.cpg.weights))
+  assert list(s.free) == ["knob.y"]
 
 
 def test_first_nonfinite_flags_each_start():
   loss = np.array([1.0, 2.0, np.nan])
   g = {"a": np.array([[0.0, 1.0], [np.inf, 0.0], [0.0, 0.0]]), "b": np.zeros((3, 2, 2))}
-  assert TU.first_nonfinite(loss, g).tolist() == [False, True, True]
+  assert M.first_nonfinite(loss, g).tolist() == [False, True, True]
 
 
 def _nan_gradient_at_call(monkeypatch, n: int):
-  """tune.value_and_grad whose n-th call (from 0) returns a NaN in start 1's onset gradient."""
+  """The plain gradient estimator, whose n-th call (from 0) returns a NaN in start 1's onset
+  gradient."""
   calls = []
-  real_vg = TU.value_and_grad
+  real_vg = G.plain_value_and_grad
 
-  def vg(setup, mode, *args):
-    f = real_vg(setup, mode, *args)
+  def vg(loss, mode):
+    f = real_vg(loss, mode)
 
     def g(z, key):
       (v, terms), grad, point = f(z, key)
@@ -236,30 +238,31 @@ def _nan_gradient_at_call(monkeypatch, n: int):
       return (v, terms), grad, point
     return g
 
-  monkeypatch.setattr(TU, "value_and_grad", vg)
+  monkeypatch.setattr(G, "plain_value_and_grad", vg)
+
+
+def _problem(spec, loss_of_z):
+  """The spec's problem (built in the tuning precision) with ``loss_of_z(problem, z)`` in place
+  of the rollout."""
+  with tuning.precision(spec):
+    problem = tuning.build(spec)
+  return problem._replace(loss=functools.partial(loss_of_z, problem))
 
 
 def test_driver_reports_nonfinite_gradient_and_keeps_best_on_disk(tmp_path, monkeypatch):
   """A cheap quadratic loss stands in for the rollout; the driver, optax, the safeguards and
   the files are the real ones. Start 1's gradient is made NaN at step 2."""
-  cfg = TU.load_config(_write(tmp_path, GOOD.replace("OUT", str(tmp_path / "out"))))
-  real_build = TU.build
+  spec = tuning.TuneSpec.from_toml(_write(tmp_path, GOOD.replace("OUT", str(tmp_path / "out"))))
 
-  def build(cfg):
-    setup = real_build(cfg)
+  def loss(problem, z):
+    x = problem.bounded(z)
+    v = (x["cpg.hip_threshold"] - 0.3) ** 2 + jnp.sum((x["cpg.onset"] - 1.0) ** 2)
+    return v, {"threshold": x["cpg.hip_threshold"]}
 
-    def loss(z):
-      x = setup["bounded"](z)
-      v = (x["cpg.hip_threshold"] - 0.3) ** 2 + jnp.sum((x["cpg.onset"] - 1.0) ** 2)
-      return v, {"threshold": x["cpg.hip_threshold"]}
-
-    setup["loss"] = loss
-    return setup
-
-  monkeypatch.setattr(TU, "build", build)
   _nan_gradient_at_call(monkeypatch, 2)
   lines = []
-  summary = TU.run(cfg, steps=3, progress=lines.append, validate=False)
+  summary = tuning.tune(spec, steps=3, progress=lines.append, validate=False,
+                        problem=_problem(spec, loss))
   assert summary["nonfinite_events"] == [
       {"start": 1, "step": 2, "loss": summary["nonfinite_events"][0]["loss"], "frozen": True}]
   assert any("start 1: non-finite gradient at step 2" in ln for ln in lines)
@@ -294,11 +297,11 @@ def test_backtracking_undoes_a_nonfinite_step_instead_of_freezing(tmp_path, monk
   text = GOOD.replace("OUT", str(tmp_path / "out")).replace(
       "clip_norm = 1.0", 'clip_norm = 1.0\noptimizer = "sgd"\nbacktrack = true').replace(
       "learning_rate = 0.1", "learning_rate = 0.3")
-  cfg = TU.load_config(_write(tmp_path, text))
-  _stand_in(monkeypatch, _bowl)
+  spec = tuning.TuneSpec.from_toml(_write(tmp_path, text))
   _nan_gradient_at_call(monkeypatch, 2)
   lines = []
-  summary = TU.run(cfg, steps=8, progress=lines.append, validate=False)
+  summary = tuning.tune(spec, steps=8, progress=lines.append, validate=False,
+                        problem=_stand_in(spec, _bowl))
   assert [(e["start"], e["step"], e["frozen"]) for e in summary["nonfinite_events"]] == [
       (1, 2, False)]
   assert any("start 1: non-finite gradient at step 2; the step is undone" in ln for ln in lines)
@@ -306,23 +309,20 @@ def test_backtracking_undoes_a_nonfinite_step_instead_of_freezing(tmp_path, monk
   assert hist.shape == (9, 2) and np.nanmin(hist[3:, 1]) < hist[2, 1]   # start 1 goes on
 
 
-def test_backtracking_undoes_bad_steps_and_halves_them(tmp_path, monkeypatch):
+def test_backtracking_undoes_bad_steps_and_halves_them(tmp_path):
   """Normalised gradient descent with a step far too long for a quadratic bowl: each step
   that raises the loss is undone and halved, so the loss still falls by > 95 %."""
   text = GOOD.replace("OUT", str(tmp_path / "out")).replace(
       "clip_norm = 1.0", 'clip_norm = 1.0\noptimizer = "sgd"\nbacktrack = true').replace(
       "learning_rate = 0.1", "learning_rate = 4.0").replace("starts = 2", "starts = 1")
-  cfg = TU.load_config(_write(tmp_path, text))
-  real_build = TU.build
+  spec = tuning.TuneSpec.from_toml(_write(tmp_path, text))
 
-  def build(cfg):
-    setup = real_build(cfg)
-    setup["loss"] = lambda z: (jnp.sum((z["cpg.onset"] - 0.2) ** 2) + (z["cpg.hip_threshold"]
-                                                                     - 0.1) ** 2, {})
-    return setup
+  def loss(problem, z):
+    del problem  # Unused: a bowl in z.
+    return jnp.sum((z["cpg.onset"] - 0.2) ** 2) + (z["cpg.hip_threshold"] - 0.1) ** 2, {}
 
-  monkeypatch.setattr(TU, "build", build)
-  summary = TU.run(cfg, steps=12, progress=lambda *a: None, validate=False)
+  summary = tuning.tune(spec, steps=12, progress=lambda *a: None, validate=False,
+                        problem=_problem(spec, loss))
   assert summary["backtracks"] >= 2
   assert summary["best"]["loss"] < 0.05 * summary["loss_start0_initial"]
 
@@ -420,14 +420,13 @@ def test_smoothed_gradient_is_exact_on_a_quadratic_and_smooths_a_rough_loss():
   """Antithetic pairs make the smoothed gradient of a quadratic its exact gradient; on a
   quadratic plus a fast ripple (period 0.06 in z, sigma 0.2) it is the quadratic's gradient,
   while the raw gradient at the same point is dominated by the ripple."""
-  from mjx_mouse import optimizers as OP
   a = jnp.array([1.0, 3.0, -2.0])
 
   def quad(z):
     return jnp.sum((z["x"] - a) ** 2) + 0.5 * z["y"] ** 2, {"x0": z["x"][0]}
 
   z = {"x": jnp.array([[0.3, 0.1, 0.0], [2.0, -1.0, 1.0]]), "y": jnp.array([1.5, -0.5])}
-  (v, terms), g, point = OP.smoothed_value_and_grad(quad, 8, 0.3)(z, jax.random.key(0))
+  (v, terms), g, point = G.smoothed_value_and_grad(quad, 8, 0.3)(z, jax.random.key(0))
   np.testing.assert_allclose(np.asarray(g["x"]), 2 * (np.asarray(z["x"]) - np.asarray(a)),
                              rtol=1e-5, atol=1e-5)
   np.testing.assert_allclose(np.asarray(g["y"]), np.asarray(z["y"]), rtol=1e-5, atol=1e-5)
@@ -440,36 +439,31 @@ def test_smoothed_gradient_is_exact_on_a_quadratic_and_smooths_a_rough_loss():
     return jnp.sum(x ** 2) + 0.01 * jnp.sum(jnp.sin(x / 0.01)), {}
 
   z = {"x": jnp.array([[0.5, -0.25]])}
-  _, g_raw, _ = OP.plain_value_and_grad(rough, "reverse")(z, None)
-  _, g_s, _ = OP.smoothed_value_and_grad(rough, 256, 0.2)(z, jax.random.key(1))
+  _, g_raw, _ = G.plain_value_and_grad(rough, "reverse")(z, None)
+  _, g_s, _ = G.smoothed_value_and_grad(rough, 256, 0.2)(z, jax.random.key(1))
   smooth = 2 * np.asarray(z["x"])
   assert np.max(np.abs(np.asarray(g_raw["x"]) - smooth)) > 0.5   # the ripple's slope is +-1
   np.testing.assert_allclose(np.asarray(g_s["x"]), smooth, atol=0.1)
 
 
 def test_smoothed_gradient_ignores_nonfinite_samples_and_is_nan_only_when_all_are():
-  from mjx_mouse import optimizers as OP
 
   def loss(z):
     x = z["x"]
     return jnp.where(x[0] > 1.0, jnp.nan, jnp.sum(x ** 2)), {}
 
   z = {"x": jnp.array([[1.0, 0.0], [5.0, 0.0]])}
-  (v, _), g, _ = OP.smoothed_value_and_grad(loss, 16, 0.5)(z, jax.random.key(2))
+  (v, _), g, _ = G.smoothed_value_and_grad(loss, 16, 0.5)(z, jax.random.key(2))
   assert np.isfinite(float(v[0])) and np.all(np.isfinite(np.asarray(g["x"][0])))
   assert np.isnan(float(v[1])) and np.all(np.isnan(np.asarray(g["x"][1])))
 
 
-def _stand_in(monkeypatch, loss_of_x):
-  """tune.build with a cheap loss of the bounded values instead of the rollout."""
-  real_build = TU.build
-
-  def build(cfg):
-    setup = real_build(cfg)
-    setup["loss"] = lambda z: (loss_of_x(setup["bounded"](z)), {"v": loss_of_x(setup["bounded"](z))})
-    return setup
-
-  monkeypatch.setattr(TU, "build", build)
+def _stand_in(spec, loss_of_x):
+  """The spec's problem with a cheap loss of the bounded values instead of the rollout."""
+  def loss(problem, z):
+    v = loss_of_x(problem.bounded(z))
+    return v, {"v": v}
+  return _problem(spec, loss)
 
 
 def _with(text, method, extra):
@@ -490,8 +484,7 @@ def _rough_bowl(x):
   return _bowl(x) + 0.02 * jnp.sum(jnp.sin(x["cpg.onset"] / 0.003) ** 2)
 
 
-def test_plain_gradient_stalls_on_the_ripple_where_smoothing_and_cma_es_do_not(tmp_path,
-                                                                              monkeypatch):
+def test_plain_gradient_stalls_on_the_ripple_where_smoothing_and_cma_es_do_not(tmp_path):
   """The reason for the other methods, on a stand-in loss: the same 12 iterations from the same
   start on the rough bowl."""
   best = {}
@@ -499,9 +492,9 @@ def test_plain_gradient_stalls_on_the_ripple_where_smoothing_and_cma_es_do_not(t
                         ("smoothed", 'optimizer = "sgd"\nlearning_rate = 0.4\nsmooth_samples = 8\nsmooth_sigma = 0.2'),
                         ("cma_es", "population = 8\nsigma = 0.5")):
     text = _with(GOOD.replace("OUT", str(tmp_path / method)), method, extra)
-    cfg = TU.load_config(_write(tmp_path, text))
-    _stand_in(monkeypatch, _rough_bowl)
-    s = TU.run(cfg, steps=12, progress=lambda *a: None, validate=False)
+    spec = tuning.TuneSpec.from_toml(_write(tmp_path, text))
+    s = tuning.tune(spec, steps=12, progress=lambda *a: None, validate=False,
+                    problem=_stand_in(spec, _rough_bowl))
     best[method] = s["best"]["loss"] / s["loss_start0_initial"]
   # measured: gradient 0.46 of the start's loss (stuck in a ripple), smoothed 0.13, CMA-ES 0.055
   assert best["gradient"] > 0.3
@@ -514,13 +507,12 @@ def test_plain_gradient_stalls_on_the_ripple_where_smoothing_and_cma_es_do_not(t
     ("cma_es", "population = 8\nsigma = 0.5", 12),
     ("hybrid", 'population = 8\nsigma = 0.5\nes_generations = 6\noptimizer = "sgd"\nbacktrack = true\nlearning_rate = 0.4', 6),
 ])
-def test_each_method_lowers_the_loss_and_counts_its_rollouts(tmp_path, monkeypatch, method, extra,
-                                                             steps):
+def test_each_method_lowers_the_loss_and_counts_its_rollouts(tmp_path, method, extra, steps):
   """The real driver, optax / evosax and files, a cheap rough loss in place of the rollout."""
   text = _with(GOOD.replace("OUT", str(tmp_path / "out")), method, extra)
-  cfg = TU.load_config(_write(tmp_path, text))
-  _stand_in(monkeypatch, _bowl)
-  summary = TU.run(cfg, steps=steps, progress=lambda *a: None, validate=False)
+  spec = tuning.TuneSpec.from_toml(_write(tmp_path, text))
+  summary = tuning.tune(spec, steps=steps, progress=lambda *a: None, validate=False,
+                        problem=_stand_in(spec, _bowl))
   assert summary["best"]["loss"] < 0.5 * summary["loss_start0_initial"]
   hist = json.loads((tmp_path / "out" / "history.json").read_text())
   per_iter = {"gradient": 1, "smoothed": 8, "cma_es": 8}
@@ -554,8 +546,8 @@ def test_cma_es_on_the_real_rollout_lowers_the_gait_loss(tmp_path):
       '"cpg.omega" = {lo = 10.0, hi = 30.0}\n[perturb]\n"cpg.omega" = {scale = 1.3}').replace(
       "seed", 'precision = "float32"\nseed')
   text = text.replace("[weights]", "[success]\nstride_frequency_hz = {rel = 0.03}\n[weights]")
-  cfg = TU.load_config(_write(tmp_path, text))
-  summary = TU.run(cfg, steps=3, progress=lambda *a: None, validate=True)
+  spec = tuning.TuneSpec.from_toml(_write(tmp_path, text))
+  summary = tuning.tune(spec, steps=3, progress=lambda *a: None, validate=True)
   assert summary["solver_iterations"] is None        # the file's solver: no gradient needed
   assert summary["rollouts_per_start"] == 1 + 3 * 6
   assert summary["best"]["loss"] < 0.8 * summary["loss_start0_initial"]
@@ -572,20 +564,20 @@ def test_cma_es_on_the_real_rollout_lowers_the_gait_loss(tmp_path):
 def test_success_judges_the_ordinary_rollout_against_the_criteria(tmp_path):
   text = GOOD.replace("[weights]", "[success]\nstride_frequency_hz = {rel = 0.03}\n"
                       "duty_factor = {range = [0.6, 0.7]}\n[weights]")
-  cfg = TU.load_config(_write(tmp_path, text))
+  spec = tuning.TuneSpec.from_toml(_write(tmp_path, text))
   check = {"finite": True, "stride_frequency_hz": 3.05, "duty_factor_left": 0.62,
            "duty_factor_right": 0.69}
-  assert TU.success(cfg, check)["reached"] is True
-  assert TU.success(cfg, {**check, "stride_frequency_hz": 3.1})["reached"] is False  # 3.3 %
-  assert TU.success(cfg, {**check, "duty_factor_right": 0.71})["reached"] is False
-  assert TU.success(cfg, {**check, "duty_factor_left": float("nan")})["reached"] is False
-  assert TU.success(cfg, {**check, "finite": False})["reached"] is False
-  two = TU.load_config(_write(tmp_path, text.replace(
+  assert tuning.success(spec, check)["reached"] is True
+  assert tuning.success(spec, {**check, "stride_frequency_hz": 3.1})["reached"] is False  # 3.3 %
+  assert tuning.success(spec, {**check, "duty_factor_right": 0.71})["reached"] is False
+  assert tuning.success(spec, {**check, "duty_factor_left": float("nan")})["reached"] is False
+  assert tuning.success(spec, {**check, "finite": False})["reached"] is False
+  two = tuning.TuneSpec.from_toml(_write(tmp_path, text.replace(
       "belt_speed_m_per_min = 6.0", "belt_speeds_m_per_min = [4.0, 9.0]").replace(
       "stride_frequency_hz = 3.0\n[success]", "stride_frequency_hz = [2.5, 3.5]\n[success]")))
   per = {"finite": True, "per_speed": [{**check, "stride_frequency_hz": 2.55},
                                        {**check, "stride_frequency_hz": 3.45}]}
-  judged = TU.success(two, per)
+  judged = tuning.success(two, per)
   assert judged["reached"] is True and len(judged["terms"]["stride_frequency_hz"]) == 2
   per["per_speed"][1]["stride_frequency_hz"] = 3.3
-  assert TU.success(two, per)["reached"] is False
+  assert tuning.success(two, per)["reached"] is False

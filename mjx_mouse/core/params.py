@@ -158,6 +158,14 @@ def replace(params: Params, name: str, value) -> Params:
   return rec(params, name.split("."))
 
 
+def replace_many(params: Params, values: dict) -> Params:
+  """A copy with each leaf ``name`` of ``values`` ({dotted name: value}) replaced, in order
+  (:func:`replace` of each)."""
+  for name, value in values.items():
+    params = replace(params, name, value)
+  return params
+
+
 def with_tied_speed(params: Params, speed_m_per_min: float) -> Params:
   """A tied trial at ``speed_m_per_min``."""
   return params._replace(protocol=protocol.tied(speed_m_per_min * M_PER_MIN))
@@ -170,7 +178,8 @@ def stack(params_list: list[Params]) -> Params:
                       *params_list)
 
 
-def _fmt(x) -> str:
+def format_numbers(x) -> str:
+  """A number or an array as TOML text (6 significant digits; arrays flattened to a list)."""
   a = np.asarray(x, float)
   if a.ndim == 0:
     return f"{float(a):.6g}"
@@ -189,28 +198,28 @@ def controller_text(params, muscle_names, header: list[str], tuned: dict, sim) -
   lines = [f"# {h}" for h in header] + ["", "[cpg]"]
   for k in ("omega", "k_phi", "onset", "duration", "hip_threshold", "reset_phase",
             "reset_window", "edge_width"):
-    lines.append(f"{k} = {_fmt(getattr(c, k))}")
+    lines.append(f"{k} = {format_numbers(getattr(c, k))}")
   lines.append(f"stance_hold = {str(bool(c.stance_hold)).lower()}")
   lines += ["", "[weights]", "# muscle = [F, E1, E2, E3]"]
   for n, row in zip(muscle_names, np.asarray(c.weights)):
-    lines.append(f"{n} = {_fmt(row)}")
+    lines.append(f"{n} = {format_numbers(row)}")
   lines += ["", "[cerebellum]", f"enabled = {str(bool(cb.enabled)).lower()}",
-            f"alpha = {_fmt(cb.alpha)}", f"y_max = {_fmt(cb.y_max)}",
+            f"alpha = {format_numbers(cb.alpha)}", f"y_max = {format_numbers(cb.y_max)}",
             f"signed_ds = {str(bool(cb.signed)).lower()}"]
   if math.isfinite(float(getattr(cb, "e_max", math.inf))):
-    lines.append(f"e_max = {_fmt(cb.e_max)}")
+    lines.append(f"e_max = {format_numbers(cb.e_max)}")
   for k, neutral in RULE_NEUTRAL.items():  # the rule keys that differ from the paper's rule
     v = getattr(cb, k, neutral)
     if isinstance(neutral, bool) and bool(v) != neutral:
       lines.append(f"{k} = {str(bool(v)).lower()}")
     elif not isinstance(neutral, bool) and float(v) != neutral:
-      lines.append(f"{k} = {_fmt(v)}")
-  lines.append(f"y0 = {_fmt(cb.y0)}  # rad (left, right): the tuned knob.y as initial output")
+      lines.append(f"{k} = {format_numbers(v)}")
+  lines.append(f"y0 = {format_numbers(cb.y0)}  # rad (left, right): the tuned knob.y as initial output")
   lines += ["", "[knobs]", "# per-leg pattern offsets, rad (left, right)"]
-  lines += [f"{k} = {_fmt(getattr(params.knobs, k))}" for k in params.knobs._fields]
+  lines += [f"{k} = {format_numbers(getattr(params.knobs, k))}" for k in params.knobs._fields]
   lines += ["", "[sim]", f"muscle_substeps = {sim.muscle_substeps}",
             f"contact_threshold = {sim.contact_threshold!r}",
             "smooth_pulses = true  # tuned with smooth pulses", "", "[tuned]"]
   for k, v in tuned.items():
-    lines.append(f"{k} = {json.dumps(v) if isinstance(v, str) else _fmt(v)}")
+    lines.append(f"{k} = {json.dumps(v) if isinstance(v, str) else format_numbers(v)}")
   return "\n".join(lines) + "\n"

@@ -1,0 +1,137 @@
+"""A tuning run of a spec: its problem, its method's phases, the driver, the check of the result
+in the ordinary rollout, and the files."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Callable
+
+import jax
+import numpy as np
+
+from mjx_mouse.analysis import plots
+from mjx_mouse.core import model, muscles
+from mjx_mouse.tuning import checks, methods, output
+from mjx_mouse.tuning.driver import Record, drive, starts
+from mjx_mouse.tuning.loss import Problem, build, precision
+from mjx_mouse.tuning.spec import TuneSpec
+
+
+def plan_text(spec: TuneSpec, steps: int) -> str:
+  """What the method will do, in words."""
+  m = spec.method
+  return {"gradient": f"{steps} steps of {m.optimizer} on the gradient ({m.mode} mode)",
+          "smoothed": f"{steps} steps of {m.optimizer} on the smoothed gradient "
+                      f"({m.smooth_samples} samples, sigma {m.smooth_sigma})",
+          "cma_es": f"{steps} CMA-ES generations of {m.population}",
+          "hybrid": f"{m.es_generations} CMA-ES generations of {m.population}, then "
+                    f"{steps} steps of {m.optimizer} on the gradient"}[m.name]
+
+
+def tune(spec: TuneSpec, out_dir: str | Path | None = None, steps: int | None = None,
+         progress: Callable = print, validate: bool = True,
+         problem: Problem | None = None) -> dict:
+  """Tunes the spec's free parameters; writes into ``out_dir`` (default ``spec.output``).
+
+  Files: ``tuned.toml`` and ``best.json`` (rewritten atomically at every improvement),
+  ``fixed.toml`` (the tuned values as a sweep ``[fixed]`` table), ``history.json`` (loss and
+  terms per iteration and start, the rollouts spent per start, non-finite events),
+  ``loss.png`` / ``loss.pdf``, ``summary.json`` (before/after: soft terms, the ordinary-rollout
+  check of the start and of every start's best, and ``success`` against ``[success]``),
+  ``starts/start_I.toml`` (every start's best as a controller file, written at the end).
+
+  Args:
+    spec: the validated spec.
+    out_dir: output directory (default ``spec.output``).
+    steps: overrides ``tune.steps`` (gradient steps, or CMA-ES generations for ``cma_es``).
+    progress: a line printer.
+    validate: check the start and every start's best in the ordinary rollout.
+    problem: the problem to optimise (default ``loss.build(spec)``, in the tuning precision):
+      e.g. the spec's problem with a cheap loss in place of the rollout.
+
+  Returns:
+    The summary (``summary.json``'s content) plus ``history``, the (iterations, starts) losses.
+  """
+  n_steps = int(steps or spec.method.steps)
+  out = Path(out_dir or spec.output)
+  out.mkdir(parents=True, exist_ok=True)
+  _, names = muscles.load_params(model.MODELS_DIR / "muscles.toml")
+  with precision(spec):
+    problem = problem or build(spec)
+    rec = Record(spec.starts, problem.bounded,
+                 lambda best: output.write_best(spec, problem, best, names, out), progress)
+    z = starts(problem.z0, spec.starts, spec.start_spread, spec.seed)
+    phases = methods.from_spec(spec, problem.loss, n_steps)
+    progress(f"tune {spec.path}: objective {spec.objective.name}, {len(spec.free)} free leaves "
+             f"({spec.n_free} numbers), {spec.starts} start(s), {plan_text(spec, n_steps)}, "
+             f"{spec.precision}, solver iterations {problem.iterations or 'file'}, belt speeds "
+             f"{list(spec.sim.speeds)} m/min")
+    t0 = time.time()
+    drive(phases, z, rec)
+    wall = time.time() - t0
+  summary = _summary(spec, problem, rec, wall)
+  output.write_history(out, rec)
+  history = np.array(rec.hist)
+  figs = plots.plot_losses(history, out / "loss", f"{spec.objective.name} ({spec.method.name}): "
+                           f"{Path(spec.path).name}")
+  if validate and "x" in rec.best:
+    progress("checking the start and every start's best in the ordinary rollout (hard contacts, "
+             "file's solver)")
+    summary |= _checked(spec, rec, progress)
+  output.write_starts(spec, problem, rec, names, out)
+  output.write_summary(out, summary)
+  best = rec.best
+  progress(f"best loss {best['loss']:.4g} (start {best['start']}, iteration {best['step']}); "
+           f"initial {summary['loss_start0_initial']:.4g}; {len(rec.hist) - 1} iterations, "
+           f"{rec.spent} rollouts per start, in {wall:.0f} s")
+  progress(f"wrote {out / 'tuned.toml'}, {out / 'fixed.toml'}, {out / 'summary.json'}, "
+           + ", ".join(str(f) for f in figs))
+  summary["history"] = history
+  return summary
+
+
+def _summary(spec: TuneSpec, problem: Problem, rec: Record, wall: float) -> dict:
+  """summary.json before the ordinary-rollout checks."""
+  best = rec.best
+  loss0 = float(rec.hist[0][0])
+  s = spec.sim
+  rollout_steps = int(round(s.duration_s / problem.hl.timestep)) * len(s.speeds)
+  return {"config": spec.path, "objective": spec.objective.name, "method": spec.method.name,
+          "belt_speeds_m_per_min": list(s.speeds),
+          "steps_run": len(rec.hist) - 1,
+          "wall_s": wall, "loss_start0_initial": loss0, "best": {
+              "loss": best["loss"], "step": best["step"], "start": best["start"],
+              "x": {n: v.tolist() for n, v in best.get("x", {}).items()},
+              "terms": best.get("terms")},
+          "initial_terms_start0": {n: v[0] for n, v in rec.terms[0].items()},
+          "reduction": 1.0 - best["loss"] / loss0 if loss0 > 0 else float("nan"),
+          "nonfinite_events": rec.events, "backtracks": rec.backtracks,
+          "rollouts_per_start": rec.spent, "physics_steps_per_rollout": rollout_steps,
+          "start_best_loss": [float(v) if np.isfinite(v) else None for v in rec.own_best],
+          "mode": spec.method.mode, "precision": spec.precision,
+          "solver_iterations": problem.iterations, "device": str(jax.devices()[0]),
+          # the ordinary-rollout spec of the tuned values (hard_check), to re-simulate them
+          "run_spec": spec.run_spec().to_dict()}
+
+
+def _checked(spec: TuneSpec, rec: Record, progress: Callable) -> dict:
+  """The start and every start's best in the ordinary rollout (one batch), and their
+  ``[success]`` judgement: summary.json's check_start, check_best, check_starts, success."""
+  start_x = {n: np.asarray(f.x0, float) for n, f in spec.free.items()}
+  done = [i for i, x in enumerate(rec.own_x) if x is not None]
+  xs = {n: np.stack([start_x[n]] + [rec.own_x[i][n] for i in done]) for n in start_x}
+  judged = checks.hard_checks(spec, xs)
+  per = {i: c for i, c in zip(done, judged[1:])}
+  best = rec.best["start"]
+  out = {"check_start": judged[0], "check_best": per[best],
+         "check_starts": [per.get(i) for i in range(spec.starts)]}
+  if spec.success:
+    reached = [checks.success(spec, per[i]) if i in per else {"reached": False, "terms": {}}
+               for i in range(spec.starts)]
+    out["success"] = {"best": checks.success(spec, per[best]),
+                      "starts_reached": [j["reached"] for j in reached],
+                      "rate": float(np.mean([bool(j["reached"]) for j in reached]))}
+    progress(f"success: {sum(bool(j['reached']) for j in reached)} of {spec.starts} starts "
+             f"reach the [success] criteria in the ordinary rollout")
+  return out

@@ -1,0 +1,461 @@
+"""The tuning specification: a tune TOML as a frozen, typed :class:`TuneSpec`, validated once,
+when it is built, before anything is compiled.
+
+A config (``sweeps/tune_gait.toml``, ``sweeps/tune_symmetry.toml``, ``sweeps/tuning/problems/``)
+names the free parameters by dotted name (``params.leaf_names``; the per-leg knobs ``knob.y``,
+``knob.flexion_duration``, ``knob.e1_onset`` are names of ``cerebellum.y0``,
+``knobs.flexion_duration``, ``knobs.e1_onset``) with bounds, the objective's targets and
+weights, optional ``[success]`` criteria, the protocol of the tuning runs (``[sim]``) and the
+search method (``[tune]``). Every error is one :class:`ConfigError` line naming the key, the
+value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+from pathlib import Path
+
+import numpy as np
+
+from mjx_mouse.analysis.objectives import GAIT_TERMS
+from mjx_mouse.config import bounds as B
+from mjx_mouse.config import spec as SP
+from mjx_mouse.config.errors import ConfigError
+from mjx_mouse.config.tables import check, check_tables, read_toml
+from mjx_mouse.core import params as P
+
+# Per-leg knobs (2,) rad by their tuning names: the cerebellum's output y held at y0 (F duration
+# and E1 onset together, as the cerebellum moves them) and the two pattern offsets alone.
+KNOBS = {"knob.y": "cerebellum.y0", "knob.flexion_duration": "knobs.flexion_duration",
+         "knob.e1_onset": "knobs.e1_onset"}
+OBJECTIVES = ("gait", "symmetry")
+METHODS = ("gradient", "smoothed", "cma_es", "hybrid")
+GRADIENT_METHODS = ("gradient", "smoothed", "hybrid")
+# "sgd" after global-norm clipping is normalised gradient descent whenever the raw gradient
+# norm exceeds clip_norm (through the full gait rollout it is 1e5-1e6: docs/tuning.md).
+OPTIMIZERS = ("adam", "sgd")
+SYMMETRY_TERMS = ("e_t_s",)
+# [success] criteria: per gait term one of {abs = d} (|v - target| <= d), {rel = r}
+# (|v - target| <= r |target|) or {range = [lo, hi]}; stance toe speed as the ratio to the belt.
+SUCCESS_KINDS = ("abs", "rel", "range")
+MAX_SPEEDS = 16  # belt speeds one controller is tuned at, at most
+
+SCHEMA = {
+    "tune": {"objective": str, "output": str, "steps": int, "learning_rate": float,
+             "clip_norm": float, "starts": int, "start_spread": float, "seed": int,
+             "mode": str, "precision": str, "optimizer": str, "backtrack": bool,
+             "method": str, "population": int, "sigma": float, "smooth_samples": int,
+             "controller": str,
+             "smooth_sigma": float, "es_generations": int},
+    "sim": {"duration_s": float, "settle_s": float, "belt_speed_m_per_min": float,
+            "belt_speeds_m_per_min": list,
+            "speed_ratio": float, "fast_side": str, "truncate_s": float, "checkpoint": bool,
+            "solver_iterations": int, "contact_temperature_m": float,
+            "order_temperature_m": float, "backend": str},
+    "free": None, "perturb": None, "targets": None, "weights": None, "scales": None,
+    "success": None,
+}
+OPTIONAL = {"tune.start_spread", "tune.seed", "tune.mode", "tune.precision", "tune.optimizer",
+            "tune.backtrack", "tune.method", "tune.population", "tune.sigma",
+            "tune.smooth_samples", "tune.smooth_sigma", "tune.es_generations",
+            "tune.controller",
+            "sim.fast_side", "sim.belt_speed_m_per_min", "sim.belt_speeds_m_per_min",
+            "sim.speed_ratio", "sim.truncate_s", "sim.checkpoint", "sim.solver_iterations",
+            "sim.contact_temperature_m", "sim.order_temperature_m", "sim.backend"}
+DEFAULTS = {"tune": {"start_spread": 0.0, "seed": 0, "mode": "reverse", "precision": "float64",
+                     "optimizer": "adam", "backtrack": False, "method": "cma_es",
+                     "population": 16, "sigma": 0.3, "smooth_samples": 8, "smooth_sigma": 0.1,
+                     "es_generations": 10},
+            "sim": {"fast_side": "right", "speed_ratio": 1.0, "truncate_s": 0.0,
+                    "checkpoint": True, "contact_temperature_m": 2e-5,
+                    "order_temperature_m": 1e-3, "backend": "jax"}}
+
+
+def has_evosax() -> bool:
+  """Whether evosax (CMA-ES) can be imported."""
+  try:
+    import evosax  # noqa: F401 (optional dependency)
+    return True
+  except ImportError:
+    return False
+
+
+def _is_number(x) -> bool:
+  return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _num_list(key: str, v) -> np.ndarray:
+  """A finite number or a (nested) list of finite numbers, as float array."""
+  check(_is_number(v) or isinstance(v, list), key, v, "must be a number or a list of numbers")
+  try:
+    a = np.asarray(v, float)
+  except (TypeError, ValueError):
+    raise ConfigError(f"{key} = {v!r}: must be a number or a (rectangular) list of numbers") from None
+  check(np.all(np.isfinite(a)), key, v, "must be finite")
+  return a
+
+
+def _fit(key: str, a: np.ndarray, shape: tuple) -> np.ndarray:
+  try:
+    return np.broadcast_to(a, shape).astype(float)
+  except ValueError:
+    raise ConfigError(f"{key} = {a.tolist()!r}: shape {a.shape} does not fit the parameter's "
+                      f"shape {shape}") from None
+
+
+def _frozen_array(a) -> np.ndarray:
+  a = np.array(a, float)
+  a.setflags(write=False)
+  return a
+
+
+def param_shapes(controller: str | None = None) -> dict:
+  """Dotted name -> (shape, start value) of every tunable (floating) leaf and knob; start
+  values from the ``controller`` file (default models/controller.toml)."""
+  base = SP.resolve(SP.RunSpec(controller=SP.ControllerSpec(file=controller))).params
+  out = {}
+  for n in P.leaf_names(base):
+    v = np.asarray(P.get(base, n))
+    if np.issubdtype(v.dtype, np.floating):
+      out[n] = (tuple(v.shape), np.asarray(v, float))
+  for n, leaf in KNOBS.items():
+    out[n] = out[leaf]
+  return out
+
+
+@dataclasses.dataclass(frozen=True)
+class FreeParam:
+  """One free parameter in the bounded space: ``lo < x0 < hi`` entry by entry, arrays of the
+  parameter's shape (read-only)."""
+  name: str
+  lo: np.ndarray
+  hi: np.ndarray
+  x0: np.ndarray  # the start: the controller file's value, perturbed by [perturb]
+
+  def __post_init__(self):
+    for f in ("lo", "hi", "x0"):
+      object.__setattr__(self, f, _frozen_array(getattr(self, f)))
+    key = f"free.{self.name}"
+    check(bool(np.all(self.lo < self.hi)), key, {"lo": self.lo.tolist(), "hi": self.hi.tolist()},
+          "need lo < hi for every entry")
+    inside = bool(np.all((self.x0 > self.lo) & (self.x0 < self.hi)))
+    check(inside, key, {"start": np.round(self.x0, 4).tolist()},
+          f"the start value must lie strictly inside (lo, hi) = ({self.lo.tolist()}, "
+          f"{self.hi.tolist()})")
+
+  @property
+  def leaf(self) -> str:
+    """The dotted name of the Params leaf it sets (a knob's leaf for ``knob.*``)."""
+    return KNOBS.get(self.name, self.name)
+
+
+@dataclasses.dataclass(frozen=True)
+class MethodSpec:
+  """The search method and its settings (``[tune]``; :data:`METHODS`)."""
+  name: str = "cma_es"
+  steps: int = 1                # gradient steps, or CMA-ES generations for cma_es
+  learning_rate: float = 0.1
+  clip_norm: float = 1.0        # global-norm clipping of the gradient before the optimiser
+  optimizer: str = "adam"       # OPTIMIZERS
+  backtrack: bool = False       # undo a step that raised the loss, halve the next
+  mode: str = "reverse"         # "reverse" (jax.grad) or "forward" (jax.jacfwd)
+  population: int = 16          # CMA-ES points per generation and start
+  sigma: float = 0.3            # CMA-ES initial step, in z
+  smooth_samples: int = 8       # smoothed: perturbed gradients per step
+  smooth_sigma: float = 0.1     # smoothed: SD of the perturbation, in z
+  es_generations: int = 10      # hybrid: CMA-ES generations before the gradient steps
+
+  def __post_init__(self):
+    for k in ("steps", "learning_rate", "clip_norm"):
+      B.check(k, getattr(self, k), f"tune.{k}", ConfigError)
+    check(self.mode in ("reverse", "forward"), "tune.mode", self.mode, "'reverse' or 'forward'")
+    check(self.optimizer in OPTIMIZERS, "tune.optimizer", self.optimizer,
+          f"one of {list(OPTIMIZERS)}")
+    check(self.name in METHODS, "tune.method", self.name, f"one of {list(METHODS)}")
+    for k, bound in (("population", "population"), ("sigma", "es_sigma"),
+                     ("smooth_samples", "smooth_samples"), ("smooth_sigma", "smooth_sigma"),
+                     ("es_generations", "es_generations")):
+      B.check(bound, getattr(self, k), f"tune.{k}", ConfigError)
+    if self.name in ("cma_es", "hybrid"):
+      check(has_evosax(), "tune.method", self.name,
+            "needs the evosax package, a dependency of mjx_mouse (pip install -e .), or use "
+            "'gradient' / 'smoothed'")
+    check(self.name not in ("smoothed", "hybrid") or self.mode == "reverse", "tune.mode",
+          self.mode, f"tune.method = {self.name!r} uses reverse mode; forward mode is for "
+          "tune.method = 'gradient'")
+
+  @property
+  def reverse_gradient(self) -> bool:
+    """Whether the method takes reverse-mode gradients (they need 1 solver iteration)."""
+    return self.mode == "reverse" and self.name in GRADIENT_METHODS
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneSim:
+  """The protocol of the tuning runs (``[sim]``): tied belts at each of ``speeds`` (m/min), or
+  one split belt at ``speed_ratio`` from t = 0, the measured window after ``settle_s``."""
+  duration_s: float
+  settle_s: float
+  speeds: tuple[float, ...]
+  speed_ratio: float = 1.0
+  fast_side: str = "right"
+  truncate_s: float = 0.0             # gradient windows (0: the whole rollout)
+  checkpoint: bool = True
+  solver_iterations: int | None = None  # None: 1 for reverse-mode gradients, else the file's
+  contact_temperature_m: float = 2e-5
+  order_temperature_m: float = 1e-3
+  backend: str = "jax"
+  speeds_key: str = "belt_speed_m_per_min"  # which key gave the speeds (error messages)
+
+  def __post_init__(self):
+    object.__setattr__(self, "speeds", tuple(float(v) for v in self.speeds))
+    for k, bound in (("duration_s", "duration_s"), ("settle_s", "time_s"),
+                     ("speed_ratio", "speed_ratio"), ("truncate_s", "time_s"),
+                     ("contact_temperature_m", "temperature_m"),
+                     ("order_temperature_m", "temperature_m")):
+      B.check(bound, getattr(self, k), f"sim.{k}", ConfigError)
+    check(self.settle_s < self.duration_s - 0.2, "sim.settle_s", self.settle_s,
+          f"must be >= 0 and leave >= 0.2 s of the {self.duration_s} s rollout to measure")
+    check(self.fast_side in ("left", "right"), "sim.fast_side", self.fast_side,
+          "'left' or 'right'")
+    if self.solver_iterations is not None:
+      B.check("solver_iterations", self.solver_iterations, "sim.solver_iterations", ConfigError)
+    check(self.backend == "jax", "sim.backend", self.backend, "gradient tuning runs on the JAX "
+          "backend only ('jax'): gradients are taken through MJX's JAX step, not Warp's")
+
+  @property
+  def fast(self) -> int:
+    """Index of the fast belt's leg (0 left, 1 right)."""
+    return SP.FAST_SIDES.index(self.fast_side)
+
+
+def _check_speeds(s: dict) -> tuple[list[float], str]:
+  """The belt speeds of a [sim] table (one of its two speed keys) and the key that gave them."""
+  one, many = "belt_speed_m_per_min" in s, "belt_speeds_m_per_min" in s
+  check(one != many, "sim.belt_speed_m_per_min", s.get("belt_speed_m_per_min"),
+        "give exactly one of sim.belt_speed_m_per_min (one speed) and sim.belt_speeds_m_per_min "
+        "(a list: one controller tuned at several tied speeds at once)")
+  if many:
+    v = s["belt_speeds_m_per_min"]
+    check(1 <= len(v) <= MAX_SPEEDS and all(_is_number(x) for x in v),
+          "sim.belt_speeds_m_per_min", v, f"must be a list of 1 to {MAX_SPEEDS} numbers")
+    B.check("belt_speed_m_per_min", v, "sim.belt_speeds_m_per_min", ConfigError)
+    return [float(x) for x in v], "belt_speeds_m_per_min"
+  B.check("belt_speed_m_per_min", s["belt_speed_m_per_min"], "sim.belt_speed_m_per_min",
+          ConfigError)
+  return [float(s["belt_speed_m_per_min"])], "belt_speed_m_per_min"
+
+
+@dataclasses.dataclass(frozen=True)
+class Objective:
+  """What is minimised: ``gait`` (weighted squared errors of the soft gait terms against
+  ``targets``, a number or one per belt speed; ``scales`` divide the errors) or ``symmetry``
+  (the soft double-support asymmetry e_t, weight ``weights.e_t_s``, default 1)."""
+  name: str
+  targets: types.MappingProxyType = dataclasses.field(default_factory=dict)
+  weights: types.MappingProxyType = dataclasses.field(default_factory=dict)
+  scales: types.MappingProxyType = dataclasses.field(default_factory=dict)
+
+  def __post_init__(self):
+    for f in ("targets", "weights", "scales"):
+      object.__setattr__(self, f, types.MappingProxyType(dict(getattr(self, f))))
+    check(self.name in OBJECTIVES, "tune.objective", self.name, f"one of {list(OBJECTIVES)}")
+
+  def validate(self, n_speeds: int) -> None:
+    """Terms, numbers and weights against the objective, with ``n_speeds`` belt speeds."""
+    if self.name == "gait":
+      for tab, d in (("targets", self.targets), ("weights", self.weights),
+                     ("scales", self.scales)):
+        for k, v in d.items():
+          check(k in GAIT_TERMS, f"{tab}.{k}", v, f"unknown gait term; allowed: {list(GAIT_TERMS)}")
+          num = lambda x: _is_number(x) and math.isfinite(x)
+          per_speed = (tab == "targets" and isinstance(v, list) and len(v) == n_speeds
+                       and all(num(x) for x in v))
+          check(num(v) or per_speed, f"{tab}.{k}", v, "must be a finite number" + (
+              f" or a list of {n_speeds} (one per belt speed)" if tab == "targets" else ""))
+      check(any(self.weights.get(k, 0) > 0 for k in GAIT_TERMS), "weights", dict(self.weights),
+            "at least one positive weight")
+      for k, v in self.weights.items():
+        check(v >= 0, f"weights.{k}", v, "must be >= 0")
+        check(v == 0 or k in self.targets, f"targets.{k}", None, "required (the term has a weight)")
+      for k, v in self.scales.items():
+        check(v > 0, f"scales.{k}", v, "must be > 0")
+      return
+    for k, v in self.weights.items():
+      check(k in SYMMETRY_TERMS, f"weights.{k}", v, f"allowed: {list(SYMMETRY_TERMS)}")
+      check(_is_number(v) and v > 0, f"weights.{k}", v, "must be a number > 0")
+
+  def target(self, term: str, speed_index: int):
+    """The target of ``term`` at the belt speed ``speed_index`` (None when it has none)."""
+    t = self.targets.get(term)
+    return t[speed_index] if isinstance(t, list) else t
+
+
+def _check_success(crit: dict, targets) -> dict:
+  """[success] criteria {term: {kind: value}} checked against the gait terms and targets."""
+  for k, v in crit.items():
+    key = f"success.{k}"
+    check(k in GAIT_TERMS, key, v, f"unknown gait term; allowed: {list(GAIT_TERMS)}")
+    check(k in targets or (isinstance(v, dict) and set(v) == {"range"}), key, v,
+          f"needs targets.{k} (or a {{range = [lo, hi]}} criterion)")
+    check(isinstance(v, dict) and len(v) == 1 and next(iter(v)) in SUCCESS_KINDS, key, v,
+          "must be one of {abs = d}, {rel = r}, {range = [lo, hi]}")
+    kind, val = next(iter(v.items()))
+    if kind == "range":
+      check(isinstance(val, list) and len(val) == 2 and all(_is_number(x) for x in val)
+            and val[0] < val[1], key, v, "range must be [lo, hi] with lo < hi")
+    else:
+      check(_is_number(val) and val > 0, key, v, f"{kind} must be a number > 0")
+  return crit
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneSpec:
+  """A tune config, validated: free parameters, objective, success criteria, protocol of the
+  tuning runs, method, starts, precision, output. Build it with :meth:`from_toml`."""
+  path: str                       # the config file
+  output: str                     # output directory (tune.output)
+  objective: Objective
+  method: MethodSpec
+  sim: TuneSim
+  free: types.MappingProxyType    # name -> FreeParam, in the file's order
+  success: types.MappingProxyType = dataclasses.field(default_factory=dict)  # term -> {kind: value}
+  starts: int = 1                 # independent starts (vmapped)
+  start_spread: float = 0.0       # SD of the starts around the first, in z
+  seed: int = 0
+  precision: str = "float64"      # of the tuning rollouts ("float64" or "float32")
+  controller: str | None = None   # the start's controller file (absolute); None: the default
+
+  def __post_init__(self):
+    object.__setattr__(self, "free", types.MappingProxyType(dict(self.free)))
+    object.__setattr__(self, "success", types.MappingProxyType(dict(self.success)))
+    for k in ("starts", "start_spread", "seed"):
+      B.check(k, getattr(self, k), f"tune.{k}", ConfigError)
+    check(self.precision in ("float64", "float32"), "tune.precision", self.precision,
+          "'float64' or 'float32'")
+    s = self.sim
+    if s.solver_iterations is not None:
+      check(self.method.mode == "forward" or s.solver_iterations == 1, "sim.solver_iterations",
+            s.solver_iterations, "reverse mode needs 1 (lax.while_loop is not reverse-"
+            "differentiable, mujoco issue #2259); use tune.mode = 'forward' for more")
+    if self.objective.name == "symmetry":
+      check(s.speed_ratio > 1, "sim.speed_ratio", s.speed_ratio,
+            "the symmetry objective needs a split belt (> 1)")
+      check(s.speeds_key != "belt_speeds_m_per_min", "sim.belt_speeds_m_per_min",
+            list(s.speeds), "the symmetry objective takes one belt speed "
+            "(sim.belt_speed_m_per_min)")
+    check(len(self.free) > 0, "free", {}, "at least one free parameter")
+    self.objective.validate(len(s.speeds))
+    if self.objective.name == "gait":
+      _check_success(dict(self.success), self.objective.targets)
+    else:
+      check(not self.success, "success", dict(self.success), "not used by the symmetry objective")
+
+  @classmethod
+  def from_toml(cls, path: str | Path, overrides: dict | None = None) -> "TuneSpec":
+    """Reads and validates a tune TOML before anything is compiled.
+
+    ``overrides`` ({"table.key": value}, e.g. ``{"tune.method": "cma_es"}``) replace or add keys
+    before the checks, which judge them as if they were in the file.
+    Raises ConfigError (a cli.UsageError) naming the key, the value and what is allowed.
+    """
+    raw, _ = read_toml(path)
+    for dotted, v in (overrides or {}).items():
+      table, _, key = dotted.partition(".")
+      check(bool(key), dotted, v, "an override names TABLE.KEY")
+      if table == "sim" and key.startswith("belt_speed"):  # one of the two speed keys at a time
+        for k in ("belt_speed_m_per_min", "belt_speeds_m_per_min"):
+          raw.get("sim", {}).pop(k, None)
+      raw.setdefault(table, {})[key] = v
+    for t in ("tune", "sim", "free"):
+      check(t in raw, t, None, "required table")
+    check_tables(raw, SCHEMA, optional=OPTIONAL)
+    t = {**DEFAULTS["tune"], **raw["tune"]}
+    s = {**DEFAULTS["sim"], **raw["sim"]}
+    objective = Objective(t["objective"], raw.get("targets", {}), raw.get("weights", {}),
+                          raw.get("scales", {}))
+    method = MethodSpec(**{f.name: t[{"name": "method"}.get(f.name, f.name)]
+                           for f in dataclasses.fields(MethodSpec)})
+    speeds, speeds_key = _check_speeds(s)
+    sim = TuneSim(**{k: s[k] for k in ("duration_s", "settle_s", "speed_ratio", "fast_side",
+                                       "truncate_s", "checkpoint", "contact_temperature_m",
+                                       "order_temperature_m", "backend")},
+                  speeds=tuple(speeds), speeds_key=speeds_key,
+                  solver_iterations=s.get("solver_iterations"))
+    if objective.name == "symmetry":
+      for tab in ("targets", "scales", "success"):
+        check(tab not in raw, tab, raw.get(tab), "not used by the symmetry objective")
+    controller = None
+    if "controller" in t:  # the start's controller file, relative to the config
+      f = (Path(path).parent / t["controller"]).resolve()
+      check(f.is_file(), "tune.controller", t["controller"],
+            f"a controller TOML relative to the config ({f} is not a file)")
+      controller = str(f)
+    return cls(path=str(path), output=t["output"], objective=objective, method=method,
+               sim=sim, free=_free(raw, param_shapes(controller)),
+               success=raw.get("success", {}), starts=t["starts"],
+               start_spread=t["start_spread"], seed=t["seed"], precision=t["precision"],
+               controller=controller)
+
+  @property
+  def solver_iterations(self) -> int | None:
+    """Of the tuning rollouts: reverse-mode gradients need 1 (mujoco #2259); None: the file's."""
+    if self.sim.solver_iterations is not None:
+      return self.sim.solver_iterations
+    return 1 if self.method.reverse_gradient else None
+
+  @property
+  def n_free(self) -> int:
+    """Free numbers (entries of all free parameters)."""
+    return sum(f.x0.size for f in self.free.values())
+
+  def replace(self, **fields) -> "TuneSpec":
+    """A copy with ``fields`` replaced (parts too: ``sim=dataclasses.replace(spec.sim, ...)``),
+    validated again."""
+    return dataclasses.replace(self, **fields)
+
+  def run_spec(self, duration: float | None = None, speed: float | None = None) -> SP.RunSpec:
+    """The run specification of the tuning runs: belts at ``speed`` (default the first belt
+    speed; split at ``speed_ratio`` from t = 0 to the end), learning off (y held at
+    ``knob.y``)."""
+    s = self.sim
+    duration = duration or s.duration_s
+    split = s.speed_ratio > 1
+    return SP.RunSpec(
+        protocol=SP.ProtocolSpec(base_speed_m_per_min=speed or s.speeds[0],
+                                 duration_s=duration, ratio=s.speed_ratio, t_split_s=0.0,
+                                 t_post_s=duration if split else 0.0, fast_side=s.fast_side),
+        learning=SP.LearningSpec(enabled=False),
+        controller=SP.ControllerSpec(file=self.controller))
+
+
+def _free(raw: dict, shapes: dict) -> dict:
+  """The [free] table (bounds fitted to each parameter's shape) with [perturb] applied to the
+  starts: name -> FreeParam."""
+  perturb = raw.get("perturb", {})
+  free = {}
+  for name, spec in raw["free"].items():
+    key = f"free.{name}"
+    check(name in shapes, key, spec, f"unknown parameter; allowed: {sorted(shapes)}")
+    check(isinstance(spec, dict) and set(spec) == {"lo", "hi"}, key, spec,
+          "must be a table {lo = ..., hi = ...} (numbers or lists matching the parameter)")
+    shape, x0 = shapes[name]
+    lo = _fit(f"{key}.lo", _num_list(f"{key}.lo", spec["lo"]), shape)
+    hi = _fit(f"{key}.hi", _num_list(f"{key}.hi", spec["hi"]), shape)
+    check(bool(np.all(lo < hi)), key, spec, "need lo < hi for every entry")
+    free[name] = {"lo": lo, "hi": hi, "x0": x0.copy()}
+  for name, spec in perturb.items():
+    key = f"perturb.{name}"
+    check(name in free, key, spec, f"only free parameters can be perturbed: {sorted(free)}")
+    check(isinstance(spec, dict) and len(spec) >= 1 and set(spec) <= {"shift", "scale"}, key,
+          spec, "must be a table with 'shift' (added) and/or 'scale' (multiplied)")
+    f = free[name]
+    if "scale" in spec:
+      f["x0"] = f["x0"] * _fit(f"{key}.scale", _num_list(f"{key}.scale", spec["scale"]),
+                               f["x0"].shape)
+    if "shift" in spec:
+      f["x0"] = f["x0"] + _fit(f"{key}.shift", _num_list(f"{key}.shift", spec["shift"]),
+                               f["x0"].shape)
+  return {name: FreeParam(name, **f) for name, f in free.items()}
