@@ -47,7 +47,8 @@ learning_rate = 0.4' ;;
 learning_rate = 0.4
 smooth_samples = 4
 smooth_sigma = 0.2' ;;
-    cma_es) extra='population = 4
+    cma_es) extra='learning_rate = 0.1
+population = 4
 sigma = 0.5' ;;
     hybrid) extra='population = 4
 sigma = 0.5
@@ -63,6 +64,7 @@ output = "$out/tune_$m"
 steps = 2
 starts = 1
 precision = "float64"
+clip_norm = 1.0
 $extra
 [sim]
 duration_s = 0.4

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_mouse import cli, experiment as X, sweep as S, tune as TU
+from mjx_mouse import cli, experiment as X, sweep as S, tuning
 from mjx_mouse.analysis import gait
 from mjx_mouse.config import spec as SP
 from mjx_mouse.config.errors import ConfigError
@@ -279,6 +279,6 @@ def test_gradient_tuning_refuses_warp(tmp_path):
   path = tmp_path / "tune.toml"
   path.write_text(text)
   with pytest.raises(X.ConfigError) as e:
-    TU.load_config(path)
+    tuning.TuneSpec.from_toml(path)
   assert str(e.value) == ("sim.backend = 'warp': gradient tuning runs on the JAX backend only "
                           "('jax'): gradients are taken through MJX's JAX step, not Warp's")

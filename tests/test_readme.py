@@ -5,7 +5,7 @@ import tomllib
 
 import pytest
 
-from mjx_mouse import cli, experiment, tune
+from mjx_mouse import cli, experiment, tuning
 from mjx_mouse.paths import MODELS_DIR, REPO
 
 README = REPO / "README.md"
@@ -54,7 +54,7 @@ def test_the_readme_has_a_table_of_defaults():
 @pytest.mark.parametrize("command,option,stated", ROWS, ids=[f"{c} {o}" for c, o, _ in ROWS])
 def test_a_stated_default_is_the_codes(command, option, stated):
   if option == "[tune] method":
-    assert stated == tune.DEFAULTS["tune"]["method"]
+    assert stated == tuning.DEFAULTS["tune"]["method"]
     return
   action = _action(command, option)
   if action.default is not None:

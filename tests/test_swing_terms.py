@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from mjx_mouse import cli, tune as TU
+from mjx_mouse import cli, tuning
 from mjx_mouse.analysis import objectives as O
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -60,18 +60,18 @@ def test_gait_loss_weights_the_new_terms_with_their_scales():
 
 def test_problem_4_starts_from_its_controller_file(tmp_path):
   path = ROOT / "configs" / "tuning" / "p4_clean_entrained.toml"
-  cfg = TU.load_config(path)
-  assert Path(cfg["raw"]["tune"]["controller"]) == ROOT / "models" / "controllers" / "mouse_duty.toml"
-  assert cfg["free"]["cpg.hip_threshold"]["x0"] == pytest.approx(0.185626)  # p3's, not default's
+  spec = tuning.TuneSpec.from_toml(path)
+  assert Path(spec.controller) == ROOT / "models" / "controllers" / "mouse_duty.toml"
+  assert spec.free["cpg.hip_threshold"].x0 == pytest.approx(0.185626)  # p3's, not default's
   check = {"finite": True, "relative_phase_rad": 3.13, "stance_toe_speed_ratio_left": 1.05,
            "stance_toe_speed_ratio_right": 1.04, "flickers_per_stride": 0.0,
            "resets_per_stride": 1.08}
   per = {"finite": True, "per_speed": [check, dict(check)]}
-  assert TU.success(cfg, per)["reached"] is True
+  assert tuning.success(spec, per)["reached"] is True
   per["per_speed"][1]["flickers_per_stride"] = 0.1
-  assert TU.success(cfg, per)["reached"] is False
+  assert tuning.success(spec, per)["reached"] is False
   bad = tmp_path / "p.toml"
   bad.write_text(path.read_text().replace("../../../models/controllers/mouse_duty.toml", "nope.toml"))
   with pytest.raises(cli.UsageError) as e:
-    TU.load_config(bad)
+    tuning.TuneSpec.from_toml(bad)
   assert "tune.controller = 'nope.toml': a controller TOML relative to the config" in str(e.value)

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mjx_mouse import tune as TU
+from mjx_mouse import tuning
 from mjx_mouse.paths import CONFIGS_DIR, REPO as ROOT
 
 PROBLEMS = {"p1": "p1_recover_6.toml", "p2": "p2_recover_speeds.toml", "p3": "p3_mouse_duty.toml"}
@@ -53,7 +53,7 @@ def method_overrides(method: str, budget: int, samples: int, population: int) ->
 
 
 def soft_check(terms: dict, i: int, n_speeds: int) -> dict:
-  """A hard-check-like dict of start i's soft terms at one iteration (for ``tune.success``)."""
+  """A hard-check-like dict of start i's soft terms at one iteration (for ``tuning.success``)."""
   def one(t):
     d, r = np.asarray(t["duty_factor"]), np.asarray(t["stance_toe_speed_ratio"])
     return {"finite": True, "stride_frequency_hz": float(t["stride_frequency_hz"]),
@@ -68,17 +68,17 @@ def soft_check(terms: dict, i: int, n_speeds: int) -> dict:
                                         for j in range(n_speeds)]}
 
 
-def budget_to_success(cfg: dict, out: Path) -> list:
+def budget_to_success(spec: tuning.TuneSpec, out: Path) -> list:
   """Per start: rollouts spent until its evaluated point first met the criteria on the soft
   terms, or None."""
   hist = json.loads((out / "history.json").read_text())
-  n = cfg["raw"]["tune"]["starts"]
-  k = len(cfg["raw"]["sim"]["speeds"])
+  n = spec.starts
+  k = len(spec.sim.speeds)
   first = [None] * n
   for row, (terms, spent) in enumerate(zip(hist["terms"], hist["rollouts"])):
     for i in range(n):
       if first[i] is None and hist["loss"][row][i] is not None:
-        if TU.success(cfg, soft_check(terms, i, k))["reached"]:
+        if tuning.success(spec, soft_check(terms, i, k))["reached"]:
           first[i] = spent
   return first
 
@@ -90,13 +90,13 @@ def run_one(problem: str, method: str, args) -> dict:
   if args.duration:  # a shorter rollout keeps the problem's measured fraction
     over["sim.duration_s"] = args.duration
     over["sim.settle_s"] = round(args.duration / 3, 6)
-  cfg = TU.load_config(path, over)
+  spec = tuning.TuneSpec.from_toml(path, over)
   out = Path(args.out) / problem / method
   t0 = time.time()
-  summary = TU.run(cfg, out_dir=out, progress=lambda m: print(f"[{problem} {method}] {m}",
+  summary = tuning.tune(spec, out_dir=out, progress=lambda m: print(f"[{problem} {method}] {m}",
                                                               flush=True))
   wall = time.time() - t0
-  first = budget_to_success(cfg, out)
+  first = budget_to_success(spec, out)
   reached = summary["success"]["starts_reached"]
   hits = [b for b, r in zip(first, reached) if r and b is not None]
   row = {"problem": problem, "method": method, "starts": args.starts,
@@ -174,7 +174,7 @@ def main(argv=None) -> int:
         continue
       try:
         rows.append(run_one(p, m, args))
-      except TU.ConfigError as e:
+      except tuning.ConfigError as e:
         print(f"benchmark.py: error: {e}", file=sys.stderr)
         return 2
       print(table(rows), flush=True)

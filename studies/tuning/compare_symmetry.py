@@ -15,9 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mjx_mouse import experiment as X, tune as TU
+from mjx_mouse import experiment as X, tuning
 from mjx_mouse.cli import enable_compilation_cache
-from mjx_mouse.config import spec as SP
 from mjx_mouse.paths import CONFIGS_DIR
 
 
@@ -29,8 +28,8 @@ def main():
   ap.add_argument("--exp-out", default=None, help="also write the experiment's CSVs here")
   a = ap.parse_args()
   summ = json.loads((Path(a.tune_out) / "summary.json").read_text())
-  tcfg = TU.load_config(a.config)
-  fast = SP.FAST_SIDES.index(tcfg["raw"]["sim"]["fast_side"])
+  tspec = tuning.TuneSpec.from_toml(a.config)
+  fast = tspec.sim.fast
   slow = 1 - fast
 
   cfg = X.load_config(CONFIGS_DIR / "paper.toml")
@@ -49,7 +48,7 @@ def main():
   y_cb = np.zeros(2)
   y_cb[slow], y_cb[fast] = cb["y_slow"], cb["y_fast"]
   y_gd = np.asarray(summ["best"]["x"]["knob.y"])
-  check = {name: TU.hard_check(tcfg, {"knob.y": y}) for name, y in
+  check = {name: tuning.hard_check(tspec, {"knob.y": y}) for name, y in
            (("none", np.zeros(2)), ("cerebellum", y_cb), ("gradient", y_gd))}
   ms = lambda v: f"{1000 * v:+.1f}"
   print("| solution | y_slow (rad) | y_fast (rad) | e_t, experiment late split (ms) | "

@@ -6,6 +6,7 @@
 Prints one JSON line per measurement (CPU, single world).
 """
 
+import dataclasses
 import functools
 import json
 import resource
@@ -17,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from mjx_mouse import tune as TU
+from mjx_mouse import tuning
 from mjx_mouse.analysis import gait, objectives as O
 from mjx_mouse.cli import enable_compilation_cache
 from mjx_mouse.core import model, params as P, rollout as R
@@ -81,20 +82,20 @@ def gradients(horizon=1.0, settle=0.25):
 def descent(config="configs/tune_gait.toml", *truncs):
   """Loss along the normalised negative gradient (unbounded space) from the config's start,
   for the full-horizon gradient and truncated-window gradients: is -g a descent direction?"""
-  cfg = TU.load_config(config)
+  base = tuning.TuneSpec.from_toml(config)
   for tr in (0.0,) + tuple(float(t) for t in truncs):
-    cfg["raw"]["sim"]["truncate_s"] = tr
+    spec = base.replace(sim=dataclasses.replace(base.sim, truncate_s=tr))
     with jax.enable_x64(True):
-      setup = TU.build(cfg)
-      z0 = setup["z0"]
+      problem = tuning.build(spec)
+      z0 = problem.z0
       t0 = time.time()
-      (v, _), g = jax.jit(jax.value_and_grad(setup["loss"], has_aux=True))(z0)
+      (v, _), g = jax.jit(jax.value_and_grad(problem.loss, has_aux=True))(z0)
       gt = time.time() - t0
       flat, unravel = ravel_pytree(z0)
       gf = ravel_pytree(g)[0]
       d = -gf / jnp.linalg.norm(gf)
       alphas = jnp.array([0.01, 0.03, 0.1, 0.3, 1.0])
-      vals = jax.jit(jax.vmap(lambda a: setup["loss"](unravel(flat + a * d))[0]))(alphas)
+      vals = jax.jit(jax.vmap(lambda a: problem.loss(unravel(flat + a * d))[0]))(alphas)
       emit(what="descent", truncate_s=tr, loss0=v, grad_norm=jnp.linalg.norm(gf),
            grad_s=gt, alphas=np.asarray(alphas).tolist(), losses=np.asarray(vals).tolist())
 
