@@ -274,7 +274,7 @@ def test_gradient_tuning_refuses_warp(tmp_path):
   text = (CONFIGS_DIR / "tune_gait.toml").read_text()
   # its [tune] controller is relative to configs/: the copy in tmp_path names the same file
   text = text.replace('controller = "../models/controllers/random_search_6_12.toml"',
-                      f'controller = "{(CONFIGS_DIR / ".." / "models" / "controller_v1.toml").resolve()}"')
+                      f'controller = "{(CONFIGS_DIR / ".." / "models" / "controllers" / "random_search_6_12.toml").resolve()}"')
   text = text.replace("[sim]\n", '[sim]\nbackend = "warp"\n', 1)
   path = tmp_path / "tune.toml"
   path.write_text(text)

@@ -79,7 +79,7 @@ def f(tmp_path_factory):
   tune = (CONFIGS_DIR / "tune_gait.toml").read_text()
   rel = 'controller = "../models/controllers/random_search_6_12.toml"'
   assert rel in tune
-  tune = tune.replace(rel, f'controller = "{(CONFIGS_DIR / ".." / "models" / "controller_v1.toml").resolve()}"')
+  tune = tune.replace(rel, f'controller = "{(CONFIGS_DIR / ".." / "models" / "controllers" / "random_search_6_12.toml").resolve()}"')
   ns.tune = lambda old="", new="": edited(tune, old, new)
   return ns
 

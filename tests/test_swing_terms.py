@@ -71,7 +71,7 @@ def test_problem_4_starts_from_its_controller_file(tmp_path):
   per["per_speed"][1]["flickers_per_stride"] = 0.1
   assert tuning.success(spec, per)["reached"] is False
   bad = tmp_path / "p.toml"
-  bad.write_text(path.read_text().replace("../../../models/controllers/mouse_duty.toml", "nope.toml"))
+  bad.write_text(path.read_text().replace("../../models/controllers/mouse_duty.toml", "nope.toml"))
   with pytest.raises(cli.UsageError) as e:
     tuning.TuneSpec.from_toml(bad)
   assert "tune.controller = 'nope.toml': a controller TOML relative to the config" in str(e.value)

@@ -581,3 +581,18 @@ def test_success_judges_the_ordinary_rollout_against_the_criteria(tmp_path):
   assert judged["reached"] is True and len(judged["terms"]["stride_frequency_hz"]) == 2
   per["per_speed"][1]["stride_frequency_hz"] = 3.3
   assert tuning.success(two, per)["reached"] is False
+
+
+def test_check_batch_is_every_point_at_every_speed_speed_major(tmp_path):
+  """The check runs' one batch: point i at speed j is row j * N + i, the free values set (knob
+  names to their leaves), the protocol that speed's."""
+  spec = tuning.TuneSpec.from_toml(_write(tmp_path, GOOD.replace(
+      "belt_speed_m_per_min = 6.0", "belt_speeds_m_per_min = [4.0, 9.0]")))
+  xs = {"cpg.hip_threshold": np.array([0.1, 0.2, 0.3]), "knob.y": np.array([[0.1, -0.1]] * 3)}
+  runs = [spec.run_spec(2.0, v) for v in spec.sim.speeds]
+  _, sim, params = tuning.checks.check_batch(runs, xs)
+  assert sim.duration == 2.0
+  np.testing.assert_allclose(np.asarray(params.cpg.hip_threshold), [0.1, 0.2, 0.3] * 2, rtol=1e-6)
+  np.testing.assert_allclose(np.asarray(params.cerebellum.y0), [[0.1, -0.1]] * 6, rtol=1e-6)
+  np.testing.assert_allclose(np.asarray(params.protocol.base_speed),
+                             np.repeat([4.0, 9.0], 3) * P.M_PER_MIN, rtol=1e-6)

@@ -23,7 +23,7 @@ reached; the tuned values are then judged in the ordinary rollout (:mod:`.checks
 Example::
 
   from mjx_mouse import tuning
-  spec = tuning.TuneSpec.from_toml("sweeps/tune_gait.toml")
+  spec = tuning.TuneSpec.from_toml("configs/tune_gait.toml")
   summary = tuning.tune(spec, out_dir="runs/tune_gait")
 """
 

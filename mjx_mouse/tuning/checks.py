@@ -24,22 +24,26 @@ CHECK_MIN_DURATION_S = 4.0  # a check run lasts at least this long
 CHECK_SETTLE_S = 1.0  # strides counted from max(this, settle_s)
 
 
-def check_batch(bases: list, xs: dict) -> P.Params:
-  """The params of the check runs, speed-major: row ``j * N + i`` is point ``i`` at speed ``j``.
+def check_batch(runs: list[SP.RunSpec], xs: dict) -> tuple:
+  """The batch of the check runs: every point at every belt speed, speed-major (row
+  ``j * N + i`` is point ``i`` at speed ``j``).
 
   Args:
-    bases: one resolved base ``Params`` per belt speed (of :meth:`TuneSpec.run_spec` at that
-      speed with the check's sim settings).
+    runs: the base run specification per belt speed (:meth:`TuneSpec.run_spec` at that speed
+      with the check's sim settings); they differ in the protocol only.
     xs: the points' values, {tuning name (``knob.*`` or a dotted leaf): (N, ...) bounded}.
 
   Returns:
-    The stacked Params, leading axis ``len(bases) * N``, the free values as float32.
+    ``(hindlimb, sim, params)``: the model and static settings the runs share, and the stacked
+    Params (leading axis ``len(runs) * N``; the free values as float32).
   """
   n = len(next(iter(xs.values())))
   leaves = {name: KNOBS.get(name, name) for name in xs}
-  return P.stack([P.replace_many(base, {leaves[name]: np.asarray(v[i], np.float32)
-                                        for name, v in xs.items()})
-                  for base in bases for i in range(n)])
+  resolved = [SP.resolve(run) for run in runs]
+  params = P.stack([P.replace_many(r.params, {leaves[name]: np.asarray(v[i], np.float32)
+                                              for name, v in xs.items()})
+                    for r in resolved for i in range(n)])
+  return resolved[-1].hindlimb, resolved[-1].sim, params
 
 
 def hard_check(spec: TuneSpec, x: dict, duration: float | None = None) -> dict:
@@ -60,14 +64,11 @@ def hard_checks(spec: TuneSpec, xs: dict, duration: float | None = None) -> list
   fast = s.fast
   n = len(next(iter(xs.values())))
   t_start = max(CHECK_SETTLE_S, s.settle_s)
-  bases = []
-  for speed in s.speeds:
-    run = spec.run_spec(duration or max(CHECK_MIN_DURATION_S, s.duration_s), speed).replace(
-        sim=SP.SimSpec(record_every=CHECK_RECORD_EVERY, smooth_pulses=True))
-    hl, cfg_sim, base, _ = SP.resolve(run)
-    bases.append(base)
-  roll = jax.jit(jax.vmap(functools.partial(R.rollout, hl, cfg_sim)))
-  state, trace = jax.tree.map(np.asarray, roll(check_batch(bases, xs)))
+  runs = [spec.run_spec(duration or max(CHECK_MIN_DURATION_S, s.duration_s), speed).replace(
+      sim=SP.SimSpec(record_every=CHECK_RECORD_EVERY, smooth_pulses=True)) for speed in s.speeds]
+  hl, sim, params = check_batch(runs, xs)
+  roll = jax.jit(jax.vmap(functools.partial(R.rollout, hl, sim)))
+  state, trace = jax.tree.map(np.asarray, roll(params))
   out = []
   for i in range(n):
     per = []

@@ -1,7 +1,7 @@
 """The tuning specification: a tune TOML as a frozen, typed :class:`TuneSpec`, validated once,
 when it is built, before anything is compiled.
 
-A config (``sweeps/tune_gait.toml``, ``sweeps/tune_symmetry.toml``, ``sweeps/tuning/problems/``)
+A config (``configs/tune_gait.toml``, ``configs/tune_symmetry.toml``, ``configs/tuning/``)
 names the free parameters by dotted name (``params.leaf_names``; the per-leg knobs ``knob.y``,
 ``knob.flexion_duration``, ``knob.e1_onset`` are names of ``cerebellum.y0``,
 ``knobs.flexion_duration``, ``knobs.e1_onset``) with bounds, the objective's targets and
@@ -71,6 +71,7 @@ DEFAULTS = {"tune": {"start_spread": 0.0, "seed": 0, "mode": "reverse", "precisi
             "sim": {"fast_side": "right", "speed_ratio": 1.0, "truncate_s": 0.0,
                     "checkpoint": True, "contact_temperature_m": 2e-5,
                     "order_temperature_m": 1e-3, "backend": "jax"}}
+_T, _S = DEFAULTS["tune"], DEFAULTS["sim"]
 
 
 def has_evosax() -> bool:
@@ -125,7 +126,7 @@ def param_shapes(controller: str | None = None) -> dict:
   return out
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)
 class FreeParam:
   """One free parameter in the bounded space: ``lo < x0 < hi`` entry by entry, arrays of the
   parameter's shape (read-only)."""
@@ -154,18 +155,18 @@ class FreeParam:
 @dataclasses.dataclass(frozen=True)
 class MethodSpec:
   """The search method and its settings (``[tune]``; :data:`METHODS`)."""
-  name: str = "cma_es"
-  steps: int = 1                # gradient steps, or CMA-ES generations for cma_es
-  learning_rate: float = 0.1
-  clip_norm: float = 1.0        # global-norm clipping of the gradient before the optimiser
-  optimizer: str = "adam"       # OPTIMIZERS
-  backtrack: bool = False       # undo a step that raised the loss, halve the next
-  mode: str = "reverse"         # "reverse" (jax.grad) or "forward" (jax.jacfwd)
-  population: int = 16          # CMA-ES points per generation and start
-  sigma: float = 0.3            # CMA-ES initial step, in z
-  smooth_samples: int = 8       # smoothed: perturbed gradients per step
-  smooth_sigma: float = 0.1     # smoothed: SD of the perturbation, in z
-  es_generations: int = 10      # hybrid: CMA-ES generations before the gradient steps
+  steps: int                    # gradient steps, or CMA-ES generations for cma_es
+  learning_rate: float
+  clip_norm: float              # global-norm clipping of the gradient before the optimiser
+  name: str = _T["method"]      # METHODS
+  optimizer: str = _T["optimizer"]  # OPTIMIZERS
+  backtrack: bool = _T["backtrack"]  # undo a step that raised the loss, halve the next
+  mode: str = _T["mode"]        # "reverse" (jax.grad) or "forward" (jax.jacfwd)
+  population: int = _T["population"]  # CMA-ES points per generation and start
+  sigma: float = _T["sigma"]    # CMA-ES initial step, in z
+  smooth_samples: int = _T["smooth_samples"]  # smoothed: perturbed gradients per step
+  smooth_sigma: float = _T["smooth_sigma"]  # smoothed: SD of the perturbation, in z
+  es_generations: int = _T["es_generations"]  # hybrid: CMA-ES generations, then gradient steps
 
   def __post_init__(self):
     for k in ("steps", "learning_rate", "clip_norm"):
@@ -199,14 +200,14 @@ class TuneSim:
   duration_s: float
   settle_s: float
   speeds: tuple[float, ...]
-  speed_ratio: float = 1.0
-  fast_side: str = "right"
-  truncate_s: float = 0.0             # gradient windows (0: the whole rollout)
-  checkpoint: bool = True
+  speed_ratio: float = _S["speed_ratio"]
+  fast_side: str = _S["fast_side"]
+  truncate_s: float = _S["truncate_s"]  # gradient windows (0: the whole rollout)
+  checkpoint: bool = _S["checkpoint"]
   solver_iterations: int | None = None  # None: 1 for reverse-mode gradients, else the file's
-  contact_temperature_m: float = 2e-5
-  order_temperature_m: float = 1e-3
-  backend: str = "jax"
+  contact_temperature_m: float = _S["contact_temperature_m"]
+  order_temperature_m: float = _S["order_temperature_m"]
+  backend: str = _S["backend"]
   speeds_key: str = "belt_speed_m_per_min"  # which key gave the speeds (error messages)
 
   def __post_init__(self):
@@ -321,11 +322,11 @@ class TuneSpec:
   method: MethodSpec
   sim: TuneSim
   free: types.MappingProxyType    # name -> FreeParam, in the file's order
+  starts: int                     # independent starts (vmapped)
   success: types.MappingProxyType = dataclasses.field(default_factory=dict)  # term -> {kind: value}
-  starts: int = 1                 # independent starts (vmapped)
-  start_spread: float = 0.0       # SD of the starts around the first, in z
-  seed: int = 0
-  precision: str = "float64"      # of the tuning rollouts ("float64" or "float32")
+  start_spread: float = _T["start_spread"]  # SD of the starts around the first, in z
+  seed: int = _T["seed"]
+  precision: str = _T["precision"]  # of the tuning rollouts ("float64" or "float32")
   controller: str | None = None   # the start's controller file (absolute); None: the default
 
   def __post_init__(self):
