@@ -31,6 +31,7 @@ import optax
 from jax.flatten_util import ravel_pytree
 
 from mjx_mouse.tuning import gradients as G
+from mjx_mouse.tuning.spec import TuneSpec
 
 MAX_NONFINITE = 5  # consecutive non-finite evaluations after which a backtracking start is frozen
 # A non-finite fitness (a diverged rollout) ranks below every finite one in CMA-ES.
@@ -303,7 +304,7 @@ def cma_es(loss: Callable, population: int, sigma: float) -> Method:
 
 # --- From the spec ---------------------------------------------------------------------------
 
-def descent_of(spec, loss: Callable) -> Method:
+def descent_of(spec: TuneSpec, loss: Callable) -> Method:
   """The spec's gradient method (plain or smoothed gradient; optimiser, clipping,
   backtracking) on ``loss``, with the non-finite safeguard."""
   m = spec.method
@@ -318,7 +319,7 @@ def descent_of(spec, loss: Callable) -> Method:
                          MAX_NONFINITE if m.backtrack else 1)
 
 
-def from_spec(spec, loss: Callable, steps: int | None = None) -> tuple[Phase, ...]:
+def from_spec(spec: TuneSpec, loss: Callable, steps: int | None = None) -> tuple[Phase, ...]:
   """The phases of the spec's method on ``loss``: the one place a method is chosen.
 
   ``steps`` overrides ``tune.steps`` (gradient steps, or CMA-ES generations for ``cma_es``).
