@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from mjx_mouse import cli
+from mjx_mouse.config import spec as SP
 
 from mjx_mouse.core import model, muscles, params as P, protocol
 
@@ -605,3 +606,22 @@ def test_check_batch_is_every_point_at_every_speed_speed_major(tmp_path):
   np.testing.assert_allclose(np.asarray(params.cerebellum.y0), [[0.1, -0.1]] * 6, rtol=1e-6)
   np.testing.assert_allclose(np.asarray(params.protocol.base_speed),
                              np.repeat([4.0, 9.0], 3) * P.M_PER_MIN, rtol=1e-6)
+
+
+def test_check_batch_rows_are_each_run_resolved_with_its_point(tmp_path):
+  """Row j * N + i of the check batch is run j resolved on its own with point i's values set,
+  leaf by leaf and dtype by dtype."""
+  spec = tuning.TuneSpec.from_toml(_write(tmp_path, GOOD.replace(
+      "belt_speed_m_per_min = 6.0", "belt_speeds_m_per_min = [4.0, 9.0]")))
+  xs = {"cpg.hip_threshold": np.array([0.1, 0.2]), "cpg.onset": np.array([[0.1, 1.6, 2.9, 4.2],
+                                                                          [0.2, 1.5, 3.0, 4.1]])}
+  runs = [spec.run_spec(2.0, v) for v in spec.sim.speeds]
+  _, _, params = tuning.checks.check_batch(runs, xs)
+  for j, run in enumerate(runs):
+    for i in range(2):
+      want = P.replace_many(SP.resolve(run).params, {n: np.asarray(v[i], np.float32)
+                                                     for n, v in xs.items()})
+      got = jax.tree.map(lambda a: np.asarray(a)[j * 2 + i], params)
+      for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+        assert np.asarray(a).dtype == np.asarray(b).dtype
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

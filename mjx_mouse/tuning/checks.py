@@ -4,6 +4,7 @@ reset and contacts, event recorder on, cerebellum off so y stays at ``knob.y``),
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -12,6 +13,7 @@ import numpy as np
 
 from mjx_mouse.analysis import gait
 from mjx_mouse.config import spec as SP
+from mjx_mouse.config.batch import BatchSpec, resolve_batch
 from mjx_mouse.core import params as P, rollout as R
 from mjx_mouse.tuning.spec import KNOBS, TuneSpec
 
@@ -26,24 +28,30 @@ CHECK_SETTLE_S = 1.0  # strides counted from max(this, settle_s)
 
 def check_batch(runs: list[SP.RunSpec], xs: dict) -> tuple:
   """The batch of the check runs: every point at every belt speed, speed-major (row
-  ``j * N + i`` is point ``i`` at speed ``j``).
+  ``j * N + i`` is point ``i`` at speed ``j``), resolved as one :class:`BatchSpec` (an axis of
+  belt speeds, an axis of points; each value a mapping of the leaves it sets).
 
   Args:
     runs: the base run specification per belt speed (:meth:`TuneSpec.run_spec` at that speed
-      with the check's sim settings); they differ in the protocol only.
+      with the check's sim settings); they differ in the belt speed only.
     xs: the points' values, {tuning name (``knob.*`` or a dotted leaf): (N, ...) bounded}.
 
   Returns:
-    ``(hindlimb, sim, params)``: the model and static settings the runs share, and the stacked
+    ``(hindlimb, sim, params)``: the model and static settings the runs share, and the batched
     Params (leading axis ``len(runs) * N``; the free values as float32).
   """
+  base = runs[0]
+  for run in runs:
+    if run.replace(protocol=base.protocol) != base or dataclasses.replace(
+        run.protocol, base_speed_m_per_min=base.protocol.base_speed_m_per_min) != base.protocol:
+      raise ValueError("check runs must differ in the belt speed only")
   n = len(next(iter(xs.values())))
-  leaves = {name: KNOBS.get(name, name) for name in xs}
-  resolved = [SP.resolve(run) for run in runs]
-  params = P.stack([P.replace_many(r.params, {leaves[name]: np.asarray(v[i], np.float32)
-                                              for name, v in xs.items()})
-                    for r in resolved for i in range(n)])
-  return resolved[-1].hindlimb, resolved[-1].sim, params
+  speeds = [{"protocol.base_speed": run.protocol.base_speed_m_per_min * P.M_PER_MIN}
+            for run in runs]
+  points = [{KNOBS.get(name, name): np.asarray(v[i], np.float32).tolist()
+             for name, v in xs.items()} for i in range(n)]
+  r = resolve_batch(BatchSpec(base, {"belt_speed": speeds, "point": points}))
+  return r.hindlimb, r.sim, r.params
 
 
 def hard_check(spec: TuneSpec, x: dict, duration: float | None = None) -> dict:
