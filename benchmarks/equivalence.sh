@@ -8,13 +8,16 @@
 #   tune_METHOD/ one start of each tuning method, a few steps (history.json, best.json)
 # Compare two such directories with: python benchmarks/compare_results.py OLD/NAME NEW/NAME
 #   bash benchmarks/equivalence.sh OUT [MJX_MOUSE]   (MJX_MOUSE: the command, default mjx-mouse)
+# PARTS (default "run3 experiment individuals x64 tune") names the outputs to write.
 set -euo pipefail
 out=$(realpath -m "$1"); cli=${2:-mjx-mouse}
 mkdir -p "$out"
 tmp=$(mktemp -d)
-$cli run --duration 3 --out "$out/run3" --json > "$out/run3.log" 2>&1
-$cli experiment --out "$out/experiment" --json > "$out/experiment.log" 2>&1
-$cli experiment --config "$(dirname "$0")/../configs/paper_individuals.toml" --seeds 2 \
+parts=" ${PARTS:-run3 experiment individuals x64 tune} "
+want() { [[ "$parts" == *" $1 "* ]]; }
+want run3 && $cli run --duration 3 --out "$out/run3" --json > "$out/run3.log" 2>&1
+want experiment && $cli experiment --out "$out/experiment" --json > "$out/experiment.log" 2>&1
+want individuals && $cli experiment --config "$(dirname "$0")/../configs/paper_individuals.toml" --seeds 2 \
   --out "$out/individuals" --json > "$out/individuals.log" 2>&1
 cat > "$tmp/x64.toml" <<TOML
 [sweep]
@@ -37,8 +40,9 @@ seed = { list = [0, 1, 2] }
 [individuals]
 sd = 0.05
 TOML
-$cli sweep "$tmp/x64.toml" --no-progress > "$out/x64.log" 2>&1
+want x64 && $cli sweep "$tmp/x64.toml" --no-progress > "$out/x64.log" 2>&1
 for m in gradient smoothed cma_es hybrid; do
+  want tune || break
   case $m in
     gradient) extra='optimizer = "sgd"
 backtrack = true
