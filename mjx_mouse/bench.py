@@ -30,7 +30,9 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
+from mujoco import rollout as mr
 
 from mjx_mouse.config import spec as SP
 from mjx_mouse.core import model, params as P, rollout as R
@@ -210,8 +212,6 @@ def replay_mjx(b: int, duration: float, v: Variant = Variant(), repeats: int = 1
 
 def mujoco_c(b: int, duration: float, nthread: int | None = None, repeats: int = 1) -> dict:
   """Native MuJoCo C via ``mujoco.rollout`` on ``nthread`` host threads (default: all)."""
-  import mujoco
-  from mujoco import rollout as mr
   hl = model.load()
   m = hl.mj_model
   nthread = nthread or os.cpu_count()
@@ -241,7 +241,6 @@ def mujoco_c(b: int, duration: float, nthread: int | None = None, repeats: int =
 
 
 def environment() -> dict:
-  import mujoco
   dev = jax.devices()[0]
   return {"device": getattr(dev, "device_kind", str(dev)), "backend": jax.default_backend(),
           "n_devices": jax.device_count(), "jax": jax.__version__, "mujoco": mujoco.__version__,

@@ -10,15 +10,30 @@ measure) is one line too, after the results are written, exit status 3 (:data:`E
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import sys
 import time
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import jax
+import numpy as np
+
+from mjx_mouse import bench as BN
+from mjx_mouse import experiment as X
+from mjx_mouse import launch as L
+from mjx_mouse import render as RD
+from mjx_mouse import sweep as S
+from mjx_mouse import tune as TU
+from mjx_mouse.analysis import cells as AC, claims as C, gait, plots, stats
 from mjx_mouse.config import bounds as B
+from mjx_mouse.config import spec as SP
 from mjx_mouse.config.errors import ConfigError, UsageError, check_file  # noqa: F401 (cli.UsageError)
 from mjx_mouse.config.output import check_dir, check_stem
+from mjx_mouse.config.spec import FAST_SIDES
+from mjx_mouse.core import muscles, rollout as R
 from mjx_mouse.jaxsetup import enable_compilation_cache  # noqa: F401 (cli.enable_compilation_cache)
 from mjx_mouse.paths import MODELS_DIR, CONFIGS_DIR
 
@@ -36,7 +51,6 @@ class ResultError(Exception):
 def _backend(name: str, value: str) -> str:
   """An MJX backend name that can run here (warp: warp-lang installed), else a one-line
   UsageError naming the option (the run specification's check, before any compilation)."""
-  from mjx_mouse.config import spec as SP
   return SP.check_backend(name, value)
 
 
@@ -57,7 +71,6 @@ def cmd_run(args) -> int:
   _existing("--controller", args.controller)
   _existing("--muscles", args.muscles)
   _backend("--backend", args.backend)
-  from mjx_mouse.config import spec as SP
   spec = SP.RunSpec(protocol=SP.ProtocolSpec.tied(speed, duration),  # checks the files
                     model=SP.ModelSpec(timestep_s=args.timestep, backend=args.backend),
                     controller=SP.ControllerSpec(file=args.controller, muscles=args.muscles,
@@ -66,14 +79,6 @@ def cmd_run(args) -> int:
   out = check_dir("--out", args.out)
 
   enable_compilation_cache()
-  import functools
-
-  import jax
-  import numpy as np
-
-  from mjx_mouse.analysis import cells as AC, gait, plots
-  from mjx_mouse.config import spec as SP
-  from mjx_mouse.core import muscles, rollout as R
 
   hl, cfg, params, _ = SP.resolve(spec)
   t0 = time.time()
@@ -111,13 +116,11 @@ def cmd_run(args) -> int:
 
 
 def cmd_experiment(args) -> int:
-  from mjx_mouse import experiment as X
   cfg = X.load_config(args.config)  # ConfigError is a UsageError
   if args.seeds is not None:
     cfg["runs"]["seeds"] = B.check("seeds", args.seeds, "--seeds")
   out = check_dir("--out", args.out)
   enable_compilation_cache()
-  from mjx_mouse.analysis import claims as C, plots
   log = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
   result = X.run_experiment(cfg, out, progress=log)  # the sweep's files in out/sweep
   paths = X.write_results(result, out)
@@ -159,14 +162,11 @@ def cmd_sweep(args) -> int:
       raise UsageError(f"--process = {args.process!r}: must be INDEX/COUNT with 0 <= INDEX < COUNT")
     process = (int(i), int(n))
   if args.distributed:  # before anything touches JAX: loading a config already creates arrays
-    import jax
     jax.distributed.initialize()  # cluster auto-detection (SLURM, Open MPI, ...) or JAX_* env
-  from mjx_mouse import sweep as S
   cfg = S.load_config(args.config)  # ConfigError is a UsageError
   out = check_dir("sweep.output", cfg.output, ConfigError)
   enable_compilation_cache()
   pl = S.plan(cfg)
-  import jax
   msg = sys.stderr if args.json else sys.stdout
   print(f"{cfg.name}: {pl['n_cells']} cells ("
         + " x ".join(f"{len(v)} {k}" for k, v in cfg.axes.items()) + f"), chunks of "
@@ -226,7 +226,6 @@ def cmd_launch(args) -> int:
     raise UsageError(f"--tasks = {args.tasks!r}: must be an integer >= 1")
   if args.timeout_min is not None:
     params["timeout_min"] = args.timeout_min
-  from mjx_mouse import launch as L
   jobs = L.submit(args.config, args.tasks, args.folder, cluster=args.cluster,
                   resume=args.resume, **params)
   print(f"submitted {len(jobs)} task(s): " + ", ".join(j.job_id for j in jobs)
@@ -238,7 +237,6 @@ def cmd_launch(args) -> int:
 
 
 def cmd_tune(args) -> int:
-  from mjx_mouse import tune as TU
   cfg = TU.load_config(args.config)  # ConfigError is a UsageError
   if args.steps is not None:
     B.check("steps", args.steps, "--steps")
@@ -254,7 +252,6 @@ def cmd_tune(args) -> int:
 
 
 def cmd_summarize(args) -> int:
-  from mjx_mouse import sweep as S
   p = Path(args.results)
   found = S.result_path(p)
   if found is None:
@@ -278,7 +275,6 @@ def cmd_summarize(args) -> int:
   if "status" not in ds:
     raise UsageError(f"RESULTS = {args.results!r}: not a sweep dataset (no status variable)")
   if "seed" in ds.dims and ds.sizes["seed"] > 1:
-    from mjx_mouse.analysis import stats
     print(stats.seed_table(ds))  # statistics over the seeds ("individuals")
   else:
     print(S.summary_table(ds))
@@ -294,7 +290,6 @@ def cmd_bench(args) -> int:
   B.check("repeats", args.repeats, "--repeats")
   kinds = args.kinds
   backends = [_backend("--backend", b) for b in args.backend]
-  from mjx_mouse import bench as BN
   variants = [BN.Variant()]
   for text in args.variant:
     try:
@@ -371,7 +366,6 @@ def cmd_render(args) -> int:
   formats = tuple(f.strip().lower() for f in args.format.split(",") if f.strip())
   if not formats or any(f not in ("mp4", "gif") for f in formats):
     raise UsageError(f"--format = {args.format!r}: a comma-separated choice of mp4, gif")
-  from mjx_mouse import render as RD
   if args.sweep is not None:
     given = [o for o in RENDER_PROTOCOL_OPTIONS if getattr(args, o) is not None]
     if given:
@@ -379,7 +373,6 @@ def cmd_render(args) -> int:
       raise UsageError(f"{opt} = {getattr(args, given[0])!r}: not allowed with --sweep (the "
                        "sweep cell defines the protocol)")
     p = Path(args.sweep)
-    from mjx_mouse import sweep as S
     if S.result_path(p) is None:
       raise UsageError(f"--sweep = {args.sweep!r}: no sweep result (results.zarr or dataset.nc) there")
     if args.cell is None:
@@ -417,7 +410,6 @@ def cmd_render(args) -> int:
     alpha = args.alpha  # None: the controller file's
     if alpha is not None:
       B.check("alpha_rad_per_s", alpha, "--alpha")
-    from mjx_mouse.config.spec import FAST_SIDES
     side = FAST_SIDES.index(args.fast_side or "right")
     try:
       spec = RD.protocol_spec(kind, speed, ratio, t_split, t_post, on, alpha, side,
@@ -476,7 +468,6 @@ class _Help(argparse.HelpFormatter):
 
 def _model_timestep_ms() -> str:
   """The physics timestep of models/hindlimb.xml in ms, read from the XML (no MuJoCo import)."""
-  import xml.etree.ElementTree as ET
   opt = ET.parse(MODELS_DIR / "hindlimb.xml").getroot().find("option")
   dt = opt.get("timestep") if opt is not None else None
   return f"{1e3 * float(dt):g} ms" if dt else "MuJoCo's 2 ms"

@@ -12,14 +12,23 @@ vocabulary for both) and reads the runs back from its dataset.
 from __future__ import annotations
 
 import csv
+import json
 import math
+import os
+import platform
+import shutil
+import tempfile
+import time
 from pathlib import Path
 
+import jax
 import numpy as np
 
-from mjx_mouse.analysis import gait
+from mjx_mouse import sweep as S
+from mjx_mouse.analysis import claims as C, gait, stats
 from mjx_mouse.analysis.cells import METRICS, STATUS
 from mjx_mouse.config import bounds as B
+from mjx_mouse.config import learning as L
 from mjx_mouse.config.errors import ConfigError  # noqa: F401 (experiment.ConfigError)
 from mjx_mouse.config.spec import FAST_SIDES, check_sim_backend
 from mjx_mouse.config.tables import (PROTOCOL_SCHEMA, check, check_protocol,  # noqa: F401
@@ -66,7 +75,6 @@ def load_config(path: str | Path) -> dict:
   resolve_controller(raw, path)
   p, c, r = raw["protocol"], raw["cerebellum"], raw["runs"]
   check_protocol(p)
-  from mjx_mouse.config import learning as L
   _check("alpha" in c or "rule" in c, "cerebellum.alpha", None,
          "required (unless cerebellum.rule names a rule)")
   if "rule" in c:
@@ -97,7 +105,6 @@ def sweep_config(cfg: dict, out: str | Path) -> dict:
   ``out/sweep.toml`` with its results in ``out/sweep``: axes ``protocol.ratio`` x
   ``cerebellum.enabled`` x ``seed`` (ratio outer, seed fastest; :func:`seeds_of`), the
   learning rule in ``[fixed]``, ``[individuals]`` and ``[sim]`` passed on."""
-  from mjx_mouse import sweep as S
   out = Path(out)
   cb = cfg["cerebellum"]
   # a named rule first, then the explicit keys; without a rule an omitted e_max is the paper's
@@ -144,13 +151,10 @@ def run_experiment(cfg: dict, out: str | Path | None = None, progress=print) -> 
   """Runs the experiment's sweep into ``out/sweep`` (a temporary directory if None) and returns
   its runs: labels, per-stride parameters (2, K) slow/fast with period labels, summary rows
   (metrics and status), wall time, config and device."""
-  import tempfile
   if out is None:
     with tempfile.TemporaryDirectory() as tmp:
       return run_experiment(cfg, tmp, progress)
-  import shutil
 
-  from mjx_mouse import sweep as S
   # the experiment owns out/sweep: a rerun recomputes it (as it rewrites the CSVs), never
   # reusing chunks computed from other files or code
   shutil.rmtree(Path(out) / "sweep", ignore_errors=True)
@@ -160,7 +164,6 @@ def run_experiment(cfg: dict, out: str | Path | None = None, progress=print) -> 
   progress(f"{pl['n_cells']} runs ({pl['n_cells'] // n_seeds} conditions x {n_seeds} seeds) x "
            f"{cfg['protocol']['duration_s']:g} s in {pl['n_chunks']} batch(es) ({pl['steps']} "
            "steps each)")
-  import time
   t0, load0 = time.time(), _load_average()
   path = S.run(scfg, progress=False, pl=pl)
   result = from_dataset(S.load(path), cfg)
@@ -170,7 +173,6 @@ def run_experiment(cfg: dict, out: str | Path | None = None, progress=print) -> 
 
 
 def _load_average() -> float:
-  import os
   try:
     return round(os.getloadavg()[0], 2)
   except OSError:
@@ -180,10 +182,6 @@ def _load_average() -> float:
 def machine_info(**extra) -> dict:
   """Where a result was computed: host, CPUs (count, model), platform, Python, JAX backend and
   version, the 1-minute load average (a shared machine runs slower), plus ``extra``."""
-  import os
-  import platform
-
-  import jax
   model = ""
   try:
     for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -243,7 +241,6 @@ def from_dataset(ds, cfg: dict) -> dict:
 def summary_metrics(names) -> list[str]:
   """The metrics of summary.csv, in order: :data:`FIRST_METRICS`, then the others of
   ``analysis.cells.METRICS`` (``stats.seed_metrics``: no fit codes or per-run fit CIs)."""
-  from mjx_mouse.analysis import stats
   names = stats.seed_metrics(names)
   return [m for m in FIRST_METRICS if m in names] + [m for m in names if m not in FIRST_METRICS]
 
@@ -252,7 +249,6 @@ def summary_rows(ds) -> list[dict]:
   """One row per condition (ratio x cerebellum): ``n_seeds``, ``n_ok`` and, for each metric,
   ``NAME_mean``, ``NAME_sd``, ``NAME_ci_low``, ``NAME_ci_high``, ``NAME_n`` over the ok seeds
   where it is defined (``stats.reduce_seeds``; a dataset without a seed axis counts as one)."""
-  from mjx_mouse.analysis import stats
   if "seed" not in ds.dims:
     ds = ds.expand_dims(seed=[0])
   metrics = summary_metrics([m for m in METRICS if m in ds])
@@ -276,9 +272,6 @@ def write_results(result: dict, out: Path) -> dict[str, Path]:
   condition and seed), strides.csv (long format: one row per run, limb and stride),
   claims.csv / claims.json (``claims.evaluate`` of the runs) and run.json (config, device,
   wall time, seeds, summary, runs and claims); ``load_results`` reads them back."""
-  import json
-
-  from mjx_mouse.analysis import claims as C
   out = Path(out)
   out.mkdir(parents=True, exist_ok=True)
   paths = {"summary": out / "summary.csv", "runs": out / "runs.csv",
@@ -319,7 +312,6 @@ def load_results(out: str | Path) -> dict:
   """Reads a directory written by ``write_results`` (or ``mjx-mouse experiment``) back into
   the dict of ``run_experiment`` (labels, strides as (2, K) arrays slow/fast, runs, summary,
   config), so the figures can be redrawn without re-running."""
-  import json
   out = Path(out)
   for name in ("run.json", "strides.csv"):
     if not (out / name).is_file():
@@ -353,7 +345,6 @@ def load_results(out: str | Path) -> dict:
 
 def format_summary(rows: list[dict]) -> str:
   """The summary rows as a table: mean [95 % CI] over seeds, and ok / run seeds."""
-  from mjx_mouse.analysis import stats
   cols = (("early_split_asym_s", "early split (ms)", 1000), ("late_split_asym_s", "late split (ms)", 1000),
           ("strides_to_adapt", "strides to adapt", 1), ("aftereffect_s", "after-effect (ms)", 1000),
           ("strides_to_deadapt", "strides to de-adapt", 1))

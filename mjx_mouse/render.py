@@ -14,15 +14,31 @@ renders a frame here, also when ``mujoco`` was imported before.
 
 from __future__ import annotations
 
+import ctypes.util
+import dataclasses
 import functools
 import importlib
 import math
 import os
+import subprocess
+import sys
 import warnings
 from pathlib import Path
 from typing import NamedTuple
 
+import jax
+import mujoco
 import numpy as np
+from mujoco.rendering.classic import gl_context  # imported by mujoco itself: no side effect here
+from PIL import Image, ImageDraw, ImageFont
+
+from mjx_mouse import sweep as S
+from mjx_mouse.analysis import plots
+from mjx_mouse.analysis.cells import STATUS
+from mjx_mouse.config import spec as SP
+from mjx_mouse.config.batch import BatchSpec
+from mjx_mouse.config.sweep_file import axes_of
+from mjx_mouse.core import model, rollout as R
 
 BACKENDS = ("egl", "osmesa", "glfw")
 CAMERA = "render_side"  # added by render_model: side view of both legs and both belt tops
@@ -50,9 +66,6 @@ _SELECTED: str | None = None  # the backend this process uses, once chosen
 
 def probe_backend(backend: str, timeout: float = 60.0) -> str | None:
   """None if ``backend`` renders a frame here (in a subprocess), else why not (one line)."""
-  import ctypes.util
-  import subprocess
-  import sys
   if backend == "osmesa" and ctypes.util.find_library("OSMesa") is None:
     return "libOSMesa not found"
   env = {**os.environ, "MUJOCO_GL": backend}
@@ -73,7 +86,6 @@ def probe_backend(backend: str, timeout: float = 60.0) -> str | None:
 def find_backend() -> tuple[str | None, dict[str, str]]:
   """The first offscreen backend that renders here (``egl`` first when JAX sees a GPU, else
   ``osmesa`` first), or None; and why each failed one failed."""
-  import jax
   order = ("osmesa", "egl") if jax.default_backend() == "cpu" else ("egl", "osmesa")
   failed = {}
   for b in order:
@@ -98,7 +110,6 @@ def configure_gl(backend: str | None = None, check: bool = False) -> str:
   name, RuntimeError (one line, with the fix) when no backend works or the context fails.
   """
   global _SELECTED
-  import sys
   want = (backend or os.environ.get("MUJOCO_GL") or _SELECTED or "").lower().strip()
   if not want:
     found, failed = find_backend()
@@ -114,7 +125,6 @@ def configure_gl(backend: str | None = None, check: bool = False) -> str:
     os.environ["MUJOCO_GL"] = want
   if want in ("egl", "osmesa") and "OpenGL" not in sys.modules:
     os.environ.setdefault("PYOPENGL_PLATFORM", want)
-  from mujoco.rendering.classic import gl_context
   current = getattr(gl_context, "GLContext", None)
   if current is None or current.__module__ != f"mujoco.{want}":
     try:
@@ -181,12 +191,6 @@ class Replay(NamedTuple):
 def simulate(spec, t_start: float, t_end: float, frame_dt: float) -> Replay:
   """Runs the closed loop of run specification ``spec`` from 0 to ``t_end`` (s); samples frames
   from ``t_start`` every ``frame_dt`` (s, rounded to whole physics steps)."""
-  import dataclasses
-
-  import jax
-
-  from mjx_mouse.config import spec as SP
-  from mjx_mouse.core import rollout as R
   hl, sim, params, _ = SP.resolve(spec)
   every = max(1, int(round(frame_dt / hl.timestep)))
   cfg = dataclasses.replace(sim, duration=t_end, record_every=every)
@@ -210,11 +214,6 @@ def _rgb(color) -> np.ndarray:
 def render_model(width: int, height: int, fast_side: int, period: float, path=None):
   """The C model for rendering: ``models/hindlimb.xml`` with a framebuffer of at least
   ``width`` x ``height``, a sky, and checker belts of ``period`` (m) in the limb colours."""
-  import mujoco
-
-  from mjx_mouse.core import model
-
-  from mjx_mouse.analysis import plots
   spec = mujoco.MjSpec.from_file(str(path or model.MODELS_DIR / "hindlimb.xml"))
   g = spec.visual.global_
   g.offwidth, g.offheight = max(g.offwidth, width), max(g.offheight, height)
@@ -240,7 +239,6 @@ def render_model(width: int, height: int, fast_side: int, period: float, path=No
 
 
 def _font(size: int):
-  from PIL import ImageFont
   try:
     return ImageFont.load_default(size=size)
   except TypeError:  # Pillow without FreeType: fixed bitmap font
@@ -250,7 +248,6 @@ def _font(size: int):
 def overlay_lines(t: float, speed, e_t: float, y_fast: float, fast_side: int,
                   period: str) -> list[tuple[str, str]]:
   """(text, colour) lines of the overlay; speeds in m/s, e_t in s, y in rad."""
-  from mjx_mouse.analysis import plots
   lines = [(f"t = {t:6.2f} s   {period}", "white")]
   for leg, side in enumerate(("left", "right")):
     limb = "fast" if leg == fast_side else "slow"
@@ -261,7 +258,6 @@ def overlay_lines(t: float, speed, e_t: float, y_fast: float, fast_side: int,
 
 def draw_overlay(img: np.ndarray, lines: list[tuple[str, str]]) -> np.ndarray:
   """Text lines on a dark translucent box in the top-left corner of ``img`` (H, W, 3) uint8."""
-  from PIL import Image, ImageDraw
   h = img.shape[0]
   size = max(9, h // 30)
   font = _font(size)
@@ -284,9 +280,6 @@ class GaitRenderer:
 
   def __init__(self, width: int, height: int, fast_side: int, period: float,
                model_file: str | None = None):
-    import mujoco
-
-    from mjx_mouse.core import model
     self.backend = configure_gl()
     self.period = period
     self.model = render_model(width, height, fast_side, period, model_file)
@@ -304,7 +297,6 @@ class GaitRenderer:
 
   def frame(self, angles, belt_shift) -> np.ndarray:
     """(H, W, 3) uint8 image: joint angles (2, 3) rad, belt displacement (2,) m backwards."""
-    import mujoco
     d = self.data
     d.qpos[self._joints.reshape(-1)] = np.asarray(angles, float).reshape(-1)
     d.qpos[self._belts] = -np.mod(np.asarray(belt_shift, float), self.period)
@@ -314,7 +306,6 @@ class GaitRenderer:
 
   def geom_mask(self, names) -> np.ndarray:
     """(H, W) bool: pixels showing one of the geoms ``names`` in the last rendered pose."""
-    import mujoco
     ids = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in names]
     self._renderer.update_scene(self.data, camera=CAMERA)
     self._renderer.enable_segmentation_rendering()
@@ -382,7 +373,6 @@ def write_video(images, stem: str | Path, fps: float, formats=("mp4", "gif")) ->
 
 
 def _encode(images, writer, gif_frames: list, gif_every: int, formats) -> None:
-  from PIL import Image
   try:
     for i, img in enumerate(images):
       if writer is not None:
@@ -423,7 +413,6 @@ def protocol_spec(kind: str, speed_m_per_min: float, ratio: float, t_split: floa
                   duration: float | None = None):
   """The run specification of a tied or split-belt protocol (speeds m/min, times s, alpha
   rad/s; None = the controller file's)."""
-  from mjx_mouse.config import spec as SP
   duration = duration or max(t_post, 1.0)
   prot = (SP.ProtocolSpec.tied(speed_m_per_min, duration) if kind == "tied" else
           SP.ProtocolSpec(base_speed_m_per_min=speed_m_per_min, duration_s=duration,
@@ -489,10 +478,6 @@ def sweep_cell(results: str | Path, cell: str) -> dict:
   Returns {"params", "duration" (s), "index" (axis -> index), "values" (axis -> value),
   "status" (analysis.cells.STATUS name)}. ValueError for a bad cell description.
   """
-  from mjx_mouse import sweep as S
-  from mjx_mouse.analysis.cells import STATUS
-  from mjx_mouse.config.batch import BatchSpec
-  from mjx_mouse.config.sweep_file import axes_of
   ds = S.load(results, strides=False)
   axes = list(ds["status"].dims)
   batch = BatchSpec(S.stored_spec(ds), axes_of(ds.attrs["config"], axes))

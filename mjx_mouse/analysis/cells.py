@@ -3,14 +3,15 @@ metrics and per-stride parameters. The one analysis path of ``sweep`` (hence of 
 and ``studies/reproducibility``.
 
 Every cell is analysed by :func:`gait.recorder_strides`, :func:`status` and
-:func:`gait.split_metrics` (float64, scipy's least squares for the adaptation fits), exactly as
-before issue 16; what changed is where it runs: :func:`analyse_batch` takes a whole chunk as
-arrays, so the sweep can split a chunk over worker processes (``spawn``: this module imports
+:func:`gait.split_metrics` (float64, scipy's least squares for the adaptation fits), the same
+analysis for every caller; :func:`analyse_batch` takes a whole chunk as arrays, so the sweep can
+split a chunk over worker processes (``spawn``: this module imports
 NumPy, SciPy and ``gait`` only, never JAX) while the device computes the next chunk.
 """
 
 from __future__ import annotations
 
+import time
 import types
 
 import numpy as np
@@ -99,16 +100,14 @@ def analyse_batch(rec: dict, finite: np.ndarray, fast: np.ndarray, t_split: np.n
 
 
 def warm_up() -> None:
-  """Imports what :func:`analyse_batch` imports on first use (SciPy's least squares and
-  statistics), so that a worker process started early is ready for the first chunk."""
-  import scipy.optimize  # noqa: F401
-  import scipy.stats  # noqa: F401
+  """A first task for a worker process started early: unpickling it imports this module and,
+  through :mod:`~mjx_mouse.analysis.gait`, SciPy's least squares and statistics, so that the
+  worker is ready for the first chunk."""
 
 
 def timed_analyse_batch(*args) -> tuple[dict, float]:
   """(:func:`analyse_batch` of ``args``, its CPU seconds): what a worker process runs (defined
   here, so that unpickling it imports this module, never JAX)."""
-  import time
   t = time.process_time()
   return analyse_batch(*args), time.process_time() - t
 

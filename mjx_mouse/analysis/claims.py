@@ -32,9 +32,11 @@ from __future__ import annotations
 import csv
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
+from scipy import stats as sps
 
 from mjx_mouse.analysis import stats
 
@@ -109,7 +111,6 @@ def _holds(p) -> bool | str:
 def evaluate(runs: list[dict]) -> list[dict]:
   """The claims (module docstring) on per-run rows (``runs.csv``: ratio, cerebellum, seed,
   metrics, status): one dict per test with :data:`FIELDS`."""
-  from scipy import stats as sps
   idx = _index(runs)
   ratios = sorted({q for q, _ in idx})
   out = []
@@ -220,7 +221,6 @@ def evaluate(runs: list[dict]) -> list[dict]:
 
 
 def _spearman(blocks: np.ndarray, ratios) -> float:
-  from scipy import stats as sps
   x = np.repeat(np.asarray(ratios, float)[None], len(blocks), 0).ravel()
   y = blocks.ravel()
   if np.all(y == y[0]):
@@ -285,7 +285,6 @@ def format_table(tests: list[dict]) -> str:
 def main(argv=None) -> int:
   """``python -m mjx_mouse.analysis.claims DIR``: evaluates ``DIR/runs.csv`` again, prints
   the table and rewrites ``DIR/claims.csv`` / ``claims.json``."""
-  import sys
   argv = sys.argv[1:] if argv is None else argv
   if len(argv) != 1:
     print("usage: python -m mjx_mouse.analysis.claims EXPERIMENT_DIR", file=sys.stderr)

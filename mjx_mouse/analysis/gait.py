@@ -19,6 +19,8 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from scipy import stats
+from scipy.optimize import least_squares
 
 LEG_NAMES = ("left", "right")
 
@@ -342,7 +344,6 @@ def saturated_decay(n, c, d0, tau, e_max=math.inf):
 
 def _fit(model, n, e, p0, lo, hi):
   """Least squares of ``model(n, *p)`` to e inside [lo, hi]: (p, covariance or None, ok)."""
-  from scipy.optimize import least_squares
   lo, hi = np.asarray(lo, float), np.asarray(hi, float)
   p0 = np.clip(np.asarray(p0, float), lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
   try:
@@ -376,7 +377,6 @@ def adaptation_fits(e: np.ndarray, e_max: float = math.inf,
   A time constant is NaN unless its ``*_code`` (``TAU_CODES``) is 0: never a bound returned as
   a value. The CI is NaN with the time constant, or when the covariance is singular.
   """
-  from scipy import stats
   nan = float("nan")
   out = {"tau_adapt_strides": nan, "tau_adapt_code": float(TAU_CODES.index("too_few_strides")),
          "tau_sat_strides": nan, "tau_sat_ci_low": nan, "tau_sat_ci_high": nan,

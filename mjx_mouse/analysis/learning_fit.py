@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+from scipy.optimize import least_squares
 
 from mjx_mouse.paths import MODELS_DIR
 
@@ -129,7 +130,6 @@ def fit(plant: Plant, target: np.ndarray, n_split: int, n_washout: int, kind: st
   (per stride, / e0): retention (a, b) or two-rate (a_fast, b_fast, a_slow, b_slow). Returns
   the parameters, the RMS error (units of e0) of the grid optimum and of the refined fit, and
   the model curve."""
-  from scipy.optimize import least_squares
   if grid is None:
     if kind == "retention":
       grid = {"a": 1 - np.geomspace(1e-5, 0.2, 24), "b": np.geomspace(1e-3, 3.0, 30)}

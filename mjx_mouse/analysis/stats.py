@@ -15,6 +15,8 @@ import math
 import warnings
 
 import numpy as np
+import xarray as xr
+from scipy import stats
 
 CI_LEVEL = 0.95
 N_BOOT = 10_000           # bootstrap resamples
@@ -88,7 +90,6 @@ def sign_flip_test(d, alternative: str = "two-sided", seed: int = BOOT_SEED) -> 
 
 def clopper_pearson(k: int, n: int, level: float = CI_LEVEL) -> tuple[float, float]:
   """Exact binomial CI of a proportion k / n (NaN for n = 0)."""
-  from scipy import stats
   if n == 0:
     return float("nan"), float("nan")
   ci = stats.binomtest(int(k), int(n)).proportion_ci(confidence_level=level, method="exact")
@@ -128,7 +129,6 @@ def reduce_seeds(ds, metrics=None, dim: str = "seed"):
   ``NAME_sd``, ``NAME_ci_low``, ``NAME_ci_high`` (:func:`describe` of the ok seeds where the
   metric is defined) and ``NAME_n``; ``n_seeds`` (seeds run) and ``n_ok`` (status ok).
   Cells whose status is not ok never count (their metrics are NaN anyway)."""
-  import xarray as xr
   metrics = seed_metrics(metrics or cell_metrics(ds))
   if dim not in ds.dims:
     raise ValueError(f"dataset has no {dim!r} axis (axes: {list(ds.dims)})")

@@ -22,6 +22,7 @@ import types
 from collections.abc import Mapping
 from typing import Any, NamedTuple
 
+import jax
 import numpy as np
 
 from mjx_mouse.config import bounds as B
@@ -29,6 +30,7 @@ from mjx_mouse.config import learning as L
 from mjx_mouse.config import spec as SP
 from mjx_mouse.config.errors import ConfigError
 from mjx_mouse.config.tables import check
+from mjx_mouse.core import params as P
 
 SEED = "seed"               # axis of individuals
 RULE = "cerebellum.rule"    # axis / [fixed] name of a named learning rule (config/learning.py)
@@ -43,7 +45,6 @@ def check_value(name: str, value, defaults) -> None:
   if name == RULE:
     L.check_rule(value, name)
     return
-  from mjx_mouse.core import params as P
   try:
     leaf = P.get(defaults, name)
   except KeyError as e:
@@ -199,7 +200,6 @@ def axis_coord(name: str, vals) -> tuple[np.ndarray, dict]:
 def precision(spec: SP.RunSpec):
   """The context every array of a run or batch of ``spec`` is made in: ``jax.enable_x64``
   with ``model.x64`` (the float64 reference mode)."""
-  import jax
   return jax.enable_x64(bool(spec.model.x64))
 
 
@@ -226,7 +226,6 @@ def resolve_batch(batch: BatchSpec, start: int = 0, stop: int | None = None,
   indices, then each seed's individual jitter (``spec.apply_individual``: float64 factors on
   the leaves' current values). Row j equals ``spec.resolve(batch.cell(start + j)).params``
   leaf by leaf and dtype by dtype (test)."""
-  from mjx_mouse.core import params as P
   stop = batch.n_cells if stop is None else stop
   check(isinstance(start, int) and isinstance(stop, int) and 0 <= start < stop <= batch.n_cells,
         "cells", (start, stop), f"must be a slice start < stop of [0, {batch.n_cells}]")
@@ -268,14 +267,12 @@ def resolve_batch(batch: BatchSpec, start: int = 0, stop: int | None = None,
 
 
 def _broadcast(params, n: int):
-  import jax
   return jax.tree.map(lambda x: np.broadcast_to(np.asarray(x), (n,) + np.shape(x)), params)
 
 
 def _set_some(p, leaves: dict[str, list], idx: np.ndarray):
   """Sets each leaf (dotted name -> one value per axis value, None = unchanged) in the cells
   whose axis index is ``idx``."""
-  from mjx_mouse.core import params as P
   for name, per_value in leaves.items():
     cur = np.asarray(P.get(p, name))  # (n, ...): the cells' values so far
     sets = np.asarray([v is not None for v in per_value])[idx]

@@ -13,6 +13,8 @@ import functools
 import math
 import tomllib
 
+import jax.numpy as jnp
+
 from mjx_mouse.config import bounds as B
 from mjx_mouse.config.errors import ConfigError, unknown
 from mjx_mouse.paths import MODELS_DIR
@@ -83,7 +85,6 @@ def rule_leaves(name: str) -> dict:
 
 def apply_rule(params, name: str):
   """``params`` (core Params) with rule ``name``'s leaves set (in the leaves' dtypes)."""
-  import jax.numpy as jnp
   cb = params.cerebellum
   new = {}
   for leaf, v in rule_leaves(name).items():

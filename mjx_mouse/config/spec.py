@@ -20,11 +20,15 @@ import math
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import jax.numpy as jnp
 import numpy as np
 
 from mjx_mouse.config import bounds as B
+from mjx_mouse.config import learning as L
 from mjx_mouse.config import parameter_files as PF
 from mjx_mouse.config.errors import ConfigError, check_file, unknown
+from mjx_mouse.core import model, params as P, protocol, rollout as R
+from mjx_mouse.core.rollout import DIFFERENTIABLE
 from mjx_mouse.paths import MODELS_DIR
 
 FAST_SIDES = ("left", "right")
@@ -79,7 +83,6 @@ def check_backend(key: str, v) -> str:
   ``key`` (``warp`` needs warp-lang installed; checked without compiling anything)."""
   _choice(key, v, BACKENDS)
   if v == "warp":
-    from mjx_mouse.core import model
     if not model.warp_installed():
       _fail(key, v, "needs warp-lang, which is not installed here; pip install "
             "'mjx-mouse[warp]' (or use 'jax')")
@@ -208,7 +211,6 @@ class LearningSpec:
   once_per_stride: bool | None = None  # update only at the end of the fast leg's DS
 
   def __post_init__(self):
-    from mjx_mouse.config import learning as L
     _flag("learning.enabled", self.enabled, optional=True)
     _bound("alpha_rad_per_s", "learning.alpha", self.alpha)
     _bound("y_max_rad", "learning.y_max", self.y_max)
@@ -222,7 +224,6 @@ class LearningSpec:
 
   def leaves(self) -> dict:
     """{CerebellumParams leaf: value} of the set fields (the rule excluded)."""
-    from mjx_mouse.config import learning as L
     names = {"signed_ds": "signed", **{k: v[0] for k, v in L.SHAPE_KEYS.items()}}
     return {names.get(f.name, f.name): getattr(self, f.name) for f in dataclasses.fields(self)
             if f.name != "rule" and getattr(self, f.name) is not None}
@@ -286,7 +287,6 @@ class SimSpec:
   @classmethod
   def differentiable(cls, **overrides) -> "SimSpec":
     """The switches of gradient tuning (``rollout.DIFFERENTIABLE``), then ``overrides``."""
-    from mjx_mouse.core.rollout import DIFFERENTIABLE
     return cls(**{**DIFFERENTIABLE, **overrides})
 
   def overrides(self) -> dict:
@@ -413,7 +413,6 @@ def apply_individual(params, seed: int, sd: float):
   (:func:`seed_phase0`)."""
   if not seed or not sd:
     return params
-  from mjx_mouse.core import params as P
   shapes = {n: np.shape(P.get(params, n)) for n in INDIVIDUAL_PARAMS}
   for name, f in individual_factors(seed, sd, shapes).items():
     params = P.replace(params, name, np.asarray(P.get(params, name), np.float64) * f)
@@ -433,7 +432,6 @@ class Resolved(NamedTuple):
 @functools.lru_cache(maxsize=16)
 def load_model(m: ModelSpec):
   """The Hindlimb of a model spec (cached: one per spec, so jitted functions are reused)."""
-  from mjx_mouse.core import model
   return model.load(m.file, timestep=m.timestep_s, iterations=m.solver_iterations,
                     ls_iterations=m.ls_iterations, x64=m.x64, backend=m.backend)
 
@@ -447,9 +445,6 @@ def resolve(spec: RunSpec) -> Resolved:
   (``individual_sd``); float64 with ``model.x64``. Raises ConfigError naming
   the field for anything the files or the overrides refuse.
   """
-  import jax.numpy as jnp
-
-  from mjx_mouse.core import params as P, protocol, rollout as R
   hl = load_model(spec.model)
   params, table = P.default_params(muscle_file=spec.controller.muscles,
                                    controller_file=spec.controller.file)
@@ -465,7 +460,6 @@ def resolve(spec: RunSpec) -> Resolved:
   v = pr.base_speed_m_per_min * P.M_PER_MIN
   prot = (protocol.tied(v) if pr.ratio == 1.0 and pr.t_split_s == pr.t_post_s == 0.0 else
           protocol.split_belt(v, pr.ratio, pr.t_split_s, pr.t_post_s, pr.fast_index))
-  from mjx_mouse.config import learning as L
   if spec.learning.rule is not None:
     params = L.apply_rule(params, spec.learning.rule)
   cb = params.cerebellum

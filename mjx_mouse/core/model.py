@@ -19,9 +19,13 @@ import numpy as np
 # module named 'warp'" (and the same for mujoco_warp) on stdout. Those two lines are dropped;
 # anything else it prints goes to stderr (stdout stays clean for `mjx-mouse run --json`).
 _WARP_ABSENT = re.compile(r"Failed to import (warp|mujoco_warp): No module named '?warp'?$")
+# (The redirect is entered and left by hand so that the imports stay at the top of the file.)
 _printed = io.StringIO()
-with contextlib.redirect_stdout(_printed):
-  from mujoco import mjx  # noqa: E402
+_quiet = contextlib.redirect_stdout(_printed)
+_quiet.__enter__()
+from mujoco import mjx  # noqa: E402
+from mujoco.mjx import warp as mjx_warp  # noqa: E402 (MJX's Warp bridge; reports WARP_INSTALLED)
+_quiet.__exit__(None, None, None)
 for _line in _printed.getvalue().splitlines():
   if not _WARP_ABSENT.match(_line):
     print(_line, file=sys.stderr)
@@ -71,7 +75,6 @@ _WARP_DROPPED = (1 << 0) | (1 << 1) | (1 << 2) | (1 << 3) | (1 << 4) | (1 << 7)
 
 def warp_installed() -> bool:
   """Whether MJX's Warp backend can be used here (warp-lang importable, as MJX saw it)."""
-  from mujoco.mjx import warp as mjx_warp  # already imported (and reported) by ``mujoco.mjx``
   return bool(getattr(mjx_warp, "WARP_INSTALLED", False)) and mjx_warp.mujoco_warp is not None
 
 

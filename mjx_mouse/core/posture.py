@@ -12,8 +12,10 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 import mujoco
+from scipy.optimize import least_squares
 
 from mjx_mouse.core import muscles
+from mjx_mouse.core.model import JOINT_NAMES, LEGS
 
 
 def _torques(mp: muscles.MuscleParams, angles: jax.Array, act: jax.Array) -> jax.Array:
@@ -30,7 +32,6 @@ def static_torques(mp: muscles.MuscleParams, angles: np.ndarray, act: np.ndarray
 
 def toe_jacobian(m: mujoco.MjModel, angles: np.ndarray, leg: int = 0) -> tuple[np.ndarray, np.ndarray]:
   """Toe position (x, z) in m and its Jacobian (2, 3) w.r.t. hip, knee, ankle of ``leg``."""
-  from mjx_mouse.core.model import JOINT_NAMES, LEGS
   d = mujoco.MjData(m)
   adr = [m.joint(f"{j}_{LEGS[leg]}").qposadr[0] for j in JOINT_NAMES]
   dof = [m.joint(f"{j}_{LEGS[leg]}").dofadr[0] for j in JOINT_NAMES]
@@ -49,7 +50,6 @@ def solve_activation(mp: muscles.MuscleParams, angles: np.ndarray, tau_target: n
 
   Minimises |(tau - tau_target)/tau_scale|^2 + lam |a - a0|^2. Returns (act, residual torque).
   """
-  from scipy.optimize import least_squares
   n = mp.f_max.shape[0]
   s_min = float(mp.s_min)
   ang = jnp.asarray(angles, jnp.float32)

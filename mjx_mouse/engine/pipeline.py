@@ -23,6 +23,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+from tqdm import tqdm
 
 from mjx_mouse.analysis import cells as AC
 from mjx_mouse.config.batch import precision, resolve_batch
@@ -128,7 +129,6 @@ class _SweepRun:
     return [k for k in self.mine if not RS.marker(out, k).exists()]
 
   def run(self, progress: bool, stop_after: int | None, log) -> Path:
-    from tqdm import tqdm
     todo = self.prepare()
     done_before = sum(self.cells_of(k) for k in self.mine if k not in todo)
     if stop_after is not None:

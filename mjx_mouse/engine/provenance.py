@@ -10,6 +10,9 @@ import time
 import tomllib
 from pathlib import Path
 
+import jax
+import mujoco
+
 from mjx_mouse.analysis.cells import STATUS
 from mjx_mouse.paths import REPO
 
@@ -37,8 +40,6 @@ def git_commit() -> str:
 def sweep_attrs(sweep, pl: dict, chunk: int) -> dict:
   """The attributes a sweep's store is created with: its config and run specification, the
   versions, the device, the time step, the chunking and the axes."""
-  import jax
-  import mujoco
   return {"config": sweep.text, "run_spec": json.dumps(sweep.spec.to_dict()),
           "mjx_mouse_version": package_version(), "git_commit": git_commit(),
           "jax_version": jax.__version__, "mujoco_version": mujoco.__version__,

@@ -9,6 +9,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import xarray as xr
 
 from mjx_mouse.analysis.cells import METRICS, STATUS, STRIDE_VARS
 from mjx_mouse.config import spec as SP
@@ -44,7 +45,6 @@ def open_store(path: str | Path):
 
 def attributes(path: str | Path) -> dict:
   """The attributes of the sweep result at ``path`` (store or netCDF), without its data."""
-  import xarray as xr
   p = result_path(path)
   if p is None:
     raise FileNotFoundError(f"{path}: no sweep result ({ST.NAME} or dataset.nc) there")
@@ -58,7 +58,6 @@ def load(path: str | Path, strides: bool = True):
   """Opens a sweep result (its directory, ``results.zarr`` or a ``dataset.nc``) as an
   in-memory xarray Dataset with dims (axes..., limb, stride), as ``dataset.nc`` always had;
   status -1 = not computed yet. ``strides=False`` reads the per-cell variables only."""
-  import xarray as xr
   p = result_path(path)
   if p is None:
     raise FileNotFoundError(f"{path}: no sweep result ({ST.NAME} or dataset.nc) there")

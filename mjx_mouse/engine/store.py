@@ -23,6 +23,7 @@ the :func:`checksums` of the files written (``engine.resume`` checks them).
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import uuid
@@ -31,10 +32,12 @@ import zlib
 from pathlib import Path
 
 import numpy as np
+import xarray as xr
+import zarr
 
 NAME = "results.zarr"
 CELLS_PER_READ = 64  # largest per-stride inner chunk: what reading one cell fetches; one cell
-# per inner chunk made writing 16384 cells take minutes (issue 16, CPU machine)
+# per inner chunk makes writing many cells slow (minutes for 16384 cells on a CPU)
 LIMBS = ["slow", "fast"]  # limb 0, 1
 
 
@@ -51,7 +54,6 @@ def create(path: Path, *, n_cells: int, chunk: int, n_strides: int, metrics: tup
 
   ``coords``: axis name -> (n_cells,) value per cell.
   """
-  import zarr
   if path.exists():
     return False
   tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
@@ -96,14 +98,12 @@ def create(path: Path, *, n_cells: int, chunk: int, n_strides: int, metrics: tup
 
 def chunk_cells(path: Path) -> int:
   """The store's chunk size (cells per sweep chunk)."""
-  import zarr
   return int(zarr.open_array(str(path / "status"), mode="r").chunks[0])
 
 
 def region_files(path: Path, name: str, start: int, n: int) -> list[Path]:
   """The files of variable ``name`` that hold cells [start, start + n) (whole zarr chunks, or
   shards, along ``cell``)."""
-  import json
   meta = json.loads((path / name / "zarr.json").read_text())  # cheaper than opening the array
   grid, enc = meta["chunk_grid"], meta["chunk_key_encoding"]
   if grid["name"] != "regular" or enc["name"] != "default":
@@ -139,7 +139,6 @@ def write_region(path: Path, start: int, data: dict[str, np.ndarray]) -> None:
   The region's old files go first: zarr merges a shard write into the shard already stored
   (it reads it, even when the write covers it whole), so a shard left corrupt by a killed
   write would make the rewrite fail."""
-  import zarr
   root = zarr.open_group(str(path), mode="r+")
   for name, values in data.items():
     for f in region_files(path, name, start, len(values)):
@@ -149,7 +148,6 @@ def write_region(path: Path, start: int, data: dict[str, np.ndarray]) -> None:
 
 def read_region(path: Path, start: int, stop: int, names) -> dict[str, np.ndarray]:
   """Cells [start, stop) of the variables ``names`` (exceptions of a corrupt file pass)."""
-  import zarr
   root = zarr.open_group(str(path), mode="r")
   return {n: np.asarray(root[n][start:stop]) for n in names}
 
@@ -158,7 +156,6 @@ def _consolidate(path: Path) -> None:
   """Writes the arrays' metadata into the root ``zarr.json`` (Zarr's consolidated metadata), so
   that ``xarray.open_zarr`` opens the store in one read and without a warning. The arrays'
   metadata never changes after :func:`create`, so this stays true while regions are written."""
-  import zarr
   with warnings.catch_warnings():  # "not part of the Zarr format 3 specification": known, wanted
     warnings.filterwarnings("ignore", "Consolidated metadata", UserWarning)
     zarr.consolidate_metadata(str(path))
@@ -167,7 +164,6 @@ def _consolidate(path: Path) -> None:
 def set_attrs(path: Path, attrs: dict) -> None:
   """Adds attributes to the root group (one atomic rewrite of its ``zarr.json``, consolidated
   metadata included)."""
-  import zarr
   root = zarr.open_group(str(path), mode="r+")
   root.attrs.update(attrs)
   _consolidate(path)
@@ -175,21 +171,18 @@ def set_attrs(path: Path, attrs: dict) -> None:
 
 def attrs(path: Path) -> dict:
   """The root group's attributes."""
-  import zarr
   return dict(zarr.open_group(str(path), mode="r").attrs)
 
 
 def open_flat(path: Path):
   """The store as a lazy xarray Dataset (dims cell, limb, stride): ``.isel(cell=i)`` reads one
   cell's inner chunks only."""
-  import xarray as xr
   return xr.open_zarr(str(path), consolidated=False, mask_and_scale=False)
 
 
 def to_grid(flat, axes: dict[str, tuple[np.ndarray, dict]]):
   """The flat dataset (loaded) -> dims (axes..., limb, stride), as ``dataset.nc`` has them;
   ``axes``: axis name -> (its coordinate, the coordinate's attributes)."""
-  import xarray as xr
   names = list(axes)
   shape = tuple(len(v) for v, _ in axes.values())
   coords = {n: xr.Variable(n, v, a) for n, (v, a) in axes.items()}
