@@ -17,7 +17,8 @@ LAYERS = {"mjx_mouse.paths": 0, "mjx_mouse.core": 1, "mjx_mouse.config": 2,
           "mjx_mouse.analysis": 3, "mjx_mouse.engine": 4, "mjx_mouse.tuning": 4}
 COMMAND_LAYER = 5
 # Imported inside a function on purpose: optional extras, or heavy packages only one command uses.
-OPTIONAL = {"warp", "submitit", "imageio", "mujoco.viewer", "matplotlib", "nbformat"}
+# evosax: CMA-ES of `mjx-mouse tune` only; it imports flax, seconds that no other command needs.
+OPTIONAL = {"warp", "submitit", "imageio", "mujoco.viewer", "matplotlib", "nbformat", "evosax"}
 
 
 def modules() -> dict[str, Path]:
