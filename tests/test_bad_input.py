@@ -16,7 +16,7 @@ from mjx_mouse import cli
 from mjx_mouse.config import bounds as B, parameter_files as PF, spec as SP
 from mjx_mouse.config.errors import ConfigError, unknown
 from mjx_mouse.core import cerebellum, cpg, muscles, params as P
-from mjx_mouse.paths import CONFIGS_DIR, MODELS_DIR
+from mjx_mouse.paths import CONFIGS_DIR, CONTROLLERS_DIR, MODELS_DIR
 
 from conftest import sweep_config
 
@@ -88,10 +88,14 @@ MUSCLE_CASES = [
 
 
 def _edit(text: str, old: str | None, new: str) -> str:
+  """``text`` with the first ``old`` outside a comment replaced by ``new`` (a header's
+  ``# alpha = 0.4`` is not the value ``alpha = 0.4``)."""
   if old is None:
     return new
-  assert old in text, old
-  return text.replace(old, new, 1)
+  for m in re.finditer(re.escape(old), text):
+    if "#" not in text[text.rfind("\n", 0, m.start()) + 1:m.start()]:
+      return text[:m.start()] + new + text[m.end():]
+  raise AssertionError(f"{old!r} is not in the file outside a comment")
 
 
 def _tune_config(d, controller) -> str:
@@ -174,8 +178,8 @@ def test_invalid_toml_names_the_file(tmp_path, capsys):
 
 
 def test_every_shipped_parameter_file_passes_and_loads():
-  """models/controller*.toml and models/muscles.toml pass the schema, and what passes loads."""
-  files = sorted(MODELS_DIR.glob("controller*.toml"))
+  """models/controller.toml, models/controllers/*.toml and models/muscles.toml pass the schema, and what passes loads."""
+  files = [MODELS_DIR / "controller.toml", *sorted(CONTROLLERS_DIR.glob("*.toml"))]
   assert len(files) >= 5
   names = PF.check_muscles(MODELS_DIR / "muscles.toml")
   assert names == muscles.load_params(MODELS_DIR / "muscles.toml")[1]
