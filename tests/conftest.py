@@ -10,7 +10,7 @@ import pytest
 
 os.environ.setdefault("MJX_MOUSE_CACHE", str(Path(__file__).resolve().parent.parent / ".jax_cache"))
 
-from mjx_mouse.cli import enable_compilation_cache  # noqa: E402
+from mjx_mouse.jaxsetup import enable_compilation_cache  # noqa: E402
 
 enable_compilation_cache()
 

@@ -128,28 +128,30 @@ def test_sweep_whose_every_cell_fails_exits_3(tmp_path, capsys):
 
 
 def _mjx_mouse(*argv, timeout=300):
-  """The installed command line in a fresh interpreter: (rc, stdout, stderr, wall s)."""
+  """The installed command line in a fresh interpreter: (rc, stdout, stderr, wall s). JAX logs
+  every compilation to stderr there (JAX_LOG_COMPILES), so a test that expects stderr to be
+  one line also asserts that nothing was compiled."""
   t0 = time.time()
   r = subprocess.run([sys.executable, "-m", "mjx_mouse.cli", *map(str, argv)],
-                     capture_output=True, text=True, timeout=timeout)
+                     capture_output=True, text=True, timeout=timeout,
+                     env={**os.environ, "JAX_LOG_COMPILES": "1"})
   return r.returncode, r.stdout, r.stderr, time.time() - t0
 
 
 def test_unwritable_output_is_refused_before_any_work(tmp_path):
   (tmp_path / "afile").write_text("")
-  rc, out, err, wall = _mjx_mouse("run", "--out", tmp_path / "afile" / "run")
+  rc, out, err, _ = _mjx_mouse("run", "--out", tmp_path / "afile" / "run")
   assert rc == 2 and out == ""
   assert err == (f"mjx-mouse run: error: --out = '{tmp_path / 'afile' / 'run'}': cannot be "
-                 f"created, '{tmp_path / 'afile'}' is a file\n")
-  assert wall < 30  # interpreter start and imports; a run compiles for about a minute here
+                 f"created, '{tmp_path / 'afile'}' is a file\n")  # one line: nothing compiled
   assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]  # nothing written
 
 
 def test_run_timestep_above_2ms_is_refused(tmp_path):
-  rc, out, err, wall = _mjx_mouse("run", "--timestep", "0.01", "--out", tmp_path / "r")
+  rc, out, err, _ = _mjx_mouse("run", "--timestep", "0.01", "--out", tmp_path / "r")
   assert rc == 2 and out == ""
   assert err == "mjx-mouse run: error: --timestep = 0.01: must be > 0 and <= 0.002 s\n"
-  assert wall < 30 and not (tmp_path / "r").exists()
+  assert not (tmp_path / "r").exists()  # nothing written, and (stderr is one line) compiled
 
 
 @pytest.mark.slow

@@ -4,10 +4,15 @@ optional dependencies listed below)."""
 
 from __future__ import annotations
 
+import argparse
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
+
+from mjx_mouse import cli
 
 PACKAGE = Path(__file__).resolve().parents[1] / "mjx_mouse"
 
@@ -144,3 +149,18 @@ def test_no_history_in_code_or_model_files(folder):
           if p.suffix in (".py", ".toml", ".xml")
           for i, line in enumerate(p.read_text().splitlines()) if pat.search(line)]
   assert hits == []
+
+
+def test_the_entry_point_is_light():
+  """``mjx_mouse.cli`` parses without JAX, MuJoCo, NumPy or the analysis stack (they load with
+  the command's module in mjx_mouse.app), so that --help and a mistyped option answer at once."""
+  code = ("import sys, mjx_mouse.cli as c; c.build_parser(); print(sorted(m for m in ('jax', "
+          "'mujoco', 'numpy', 'scipy', 'xarray', 'matplotlib') if m in sys.modules))")
+  r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+  assert r.stdout.strip() == "[]"
+
+
+def test_one_app_module_per_command():
+  parser = cli.build_parser()
+  sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+  assert set(sub.choices) == {p.stem for p in (PACKAGE / "app").glob("*.py")} - {"__init__"}

@@ -32,7 +32,7 @@ def main(argv=None):
   ap.add_argument("--out", default="runs/debounce_dates.json")
   a = ap.parse_args(argv)
   import jax
-  from mjx_mouse.cli import enable_compilation_cache
+  from mjx_mouse.jaxsetup import enable_compilation_cache
   enable_compilation_cache()
   from mjx_mouse.core import model, params as P, protocol, rollout as R
   hl = model.load()

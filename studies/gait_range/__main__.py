@@ -39,7 +39,7 @@ def label(cond) -> str:
 def simulate(conds, duration, t_split, out: Path, controller=None) -> dict:
   """Runs every condition in one batch; writes RUN/trace.npz per condition; returns meta."""
   import jax
-  from mjx_mouse.cli import enable_compilation_cache
+  from mjx_mouse.jaxsetup import enable_compilation_cache
   enable_compilation_cache()
   from mjx_mouse.core import model, params as P, protocol, rollout as R
 

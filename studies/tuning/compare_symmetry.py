@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from mjx_mouse import experiment as X, tuning
-from mjx_mouse.cli import enable_compilation_cache
+from mjx_mouse.jaxsetup import enable_compilation_cache
 from mjx_mouse.paths import CONFIGS_DIR
 
 

@@ -20,7 +20,7 @@ from jax.flatten_util import ravel_pytree
 
 from mjx_mouse import tuning
 from mjx_mouse.analysis import gait, objectives as O
-from mjx_mouse.cli import enable_compilation_cache
+from mjx_mouse.jaxsetup import enable_compilation_cache
 from mjx_mouse.core import model, params as P, rollout as R
 
 TARGETS = {"stride_frequency_hz": 3.0, "duty_factor": 0.54, "relative_phase_rad": 3.14159,
