@@ -24,7 +24,10 @@ from mjx_mouse.app import EXIT_FAILED, EXIT_USAGE, ResultError
 from mjx_mouse.config.errors import UsageError
 from mjx_mouse.paths import CONFIGS_DIR, MODELS_DIR
 
-__all__ = ["EXIT_FAILED", "EXIT_USAGE", "ResultError", "UsageError", "build_parser", "main"]
+__all__ = ["COMMANDS", "EXIT_FAILED", "EXIT_USAGE", "ResultError", "UsageError", "build_parser",
+           "main"]
+# the commands; each is the module mjx_mouse.app.NAME
+COMMANDS = ("run", "experiment", "sweep", "tune", "launch", "summarize", "bench", "render")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -1,7 +1,9 @@
 """Shared, session-scoped fixtures: the model and the compiled rollouts are built once."""
 
 import functools
+import importlib
 import os
+import time
 from pathlib import Path
 
 import jax
@@ -14,7 +16,41 @@ from mjx_mouse.jaxsetup import enable_compilation_cache  # noqa: E402
 
 enable_compilation_cache()
 
+from mjx_mouse import cli  # noqa: E402
 from mjx_mouse.core import model, muscles, params as P, rollout as R  # noqa: E402
+
+# Every XLA compilation in this process (s): a refused input must not add any of weight.
+COMPILES: list[float] = []
+jax.monitoring.register_event_duration_secs_listener(
+    lambda event, secs, **kw: COMPILES.append(secs)
+    if event == "/jax/core/compile/backend_compile_duration" else None)
+MAX_COMPILE_S = 1.0  # eager one-op kernels of loading a config at most, never a rollout
+
+
+def refused(argv, capsys, max_wall_s: float = 10.0) -> str:
+  """The one stderr line of a refused in-process ``mjx-mouse`` call: exit 2, one line naming
+  the command, no traceback, nothing compiled, within ``max_wall_s`` (a rollout compiles for
+  a minute or more). The command's module is imported first: importing it is not the
+  refusal's work (a fresh ``mjx-mouse`` process pays it once)."""
+  argv = [str(a) for a in argv]
+  if argv and argv[0] in cli.COMMANDS:
+    importlib.import_module(f"mjx_mouse.app.{argv[0]}")
+  n_compiles = len(COMPILES)
+  t0 = time.time()
+  try:
+    rc = cli.main(argv)
+  except SystemExit as e:  # argparse's own errors
+    rc = e.code
+  wall = time.time() - t0
+  out = capsys.readouterr()
+  assert rc == cli.EXIT_USAGE, out.err
+  lines = out.err.strip().splitlines()
+  assert len(lines) == 1, out.err
+  assert lines[0].startswith(f"mjx-mouse {argv[0]}: error: "), lines[0]
+  assert "Traceback" not in out.err + out.out
+  assert wall < max_wall_s, f"{wall:.1f} s: work was done before refusing"
+  assert sum(COMPILES[n_compiles:]) < MAX_COMPILE_S, "something was compiled before refusing"
+  return lines[0]
 
 # Gait trials: 2 s settle + 5 s measured (issue: >= 5 s after a 2 s settle).
 GAIT_DURATION = 7.0

@@ -7,26 +7,15 @@ value and what is allowed, before anything is compiled. And the schema
 repeats from the core match."""
 
 import re
-import time
 
-import jax
 import pytest
 
-from mjx_mouse import cli
 from mjx_mouse.config import bounds as B, parameter_files as PF, spec as SP
 from mjx_mouse.config.errors import ConfigError, unknown
 from mjx_mouse.core import cerebellum, cpg, muscles, params as P
 from mjx_mouse.paths import CONFIGS_DIR, CONTROLLERS_DIR, MODELS_DIR
 
-from conftest import sweep_config
-
-# Every XLA compilation in this process (seconds): a refused input must not add any.
-COMPILES: list[float] = []
-jax.monitoring.register_event_duration_secs_listener(
-    lambda event, secs, **kw: COMPILES.append(secs)
-    if event == "/jax/core/compile/backend_compile_duration" else None)
-MAX_WALL_S = 10.0    # a refused input returns at once; a rollout compiles for minutes
-MAX_COMPILE_S = 1.0  # eager one-op kernels at most, never a rollout
+from conftest import refused, sweep_config
 
 CONTROLLER = (MODELS_DIR / "controller.toml").read_text()
 MUSCLES = (MODELS_DIR / "muscles.toml").read_text()
@@ -121,22 +110,6 @@ ENTRY = {
 }
 
 
-def _refused(argv, capsys) -> str:
-  """The one stderr line of a refused in-process ``mjx-mouse`` call (exit 2, nothing
-  compiled, at once, no traceback)."""
-  n_compiles = len(COMPILES)
-  t0 = time.time()
-  rc = cli.main(argv)
-  wall = time.time() - t0
-  out = capsys.readouterr()
-  assert rc == cli.EXIT_USAGE, out.err
-  lines = out.err.strip().splitlines()
-  assert len(lines) == 1, out.err
-  assert lines[0].startswith(f"mjx-mouse {argv[0]}: error: "), lines[0]
-  assert "Traceback" not in out.err + out.out
-  assert wall < MAX_WALL_S, f"{wall:.1f} s: work was done before refusing"
-  assert sum(COMPILES[n_compiles:]) < MAX_COMPILE_S, "something was compiled before refusing"
-  return lines[0]
 
 
 @pytest.mark.parametrize("entry", list(ENTRY))
@@ -145,7 +118,7 @@ def _refused(argv, capsys) -> str:
 def test_bad_controller_file_is_one_line(entry, kind, old, new, needle, tmp_path, capsys):
   bad = tmp_path / "bad_controller.toml"
   bad.write_text(_edit(CONTROLLER, old, new))
-  line = _refused(ENTRY[entry](tmp_path, str(bad)), capsys)
+  line = refused(ENTRY[entry](tmp_path, str(bad)), capsys)
   assert f"{bad}: {needle}" in line, line
   assert not (tmp_path / "run").exists() and not (tmp_path / "sweep_out").exists()
 
@@ -154,7 +127,7 @@ def test_bad_controller_file_is_one_line(entry, kind, old, new, needle, tmp_path
 def test_bad_muscle_file_is_one_line(kind, old, new, needle, tmp_path, capsys):
   bad = tmp_path / "bad_muscles.toml"
   bad.write_text(_edit(MUSCLES, old, new))
-  line = _refused(["run", "--muscles", str(bad), "--out", str(tmp_path / "run")], capsys)
+  line = refused(["run", "--muscles", str(bad), "--out", str(tmp_path / "run")], capsys)
   assert f"{bad}: {needle}" in line, line
   assert not (tmp_path / "run").exists()
 
@@ -166,14 +139,14 @@ def test_controller_weights_follow_the_muscle_file(tmp_path, capsys):
   fewer.write_text(text[:text.index("[LG]")] + text[text.index("# Constants shared"):])
   with pytest.raises(ConfigError, match=r"weights\.LG = \[.*\]: unknown key"):
     SP.ControllerSpec(muscles=str(fewer))
-  line = _refused(["run", "--muscles", str(fewer), "--out", str(tmp_path / "run")], capsys)
+  line = refused(["run", "--muscles", str(fewer), "--out", str(tmp_path / "run")], capsys)
   assert "controller.toml: weights.LG = [" in line
 
 
 def test_invalid_toml_names_the_file(tmp_path, capsys):
   bad = tmp_path / "bad.toml"
   bad.write_text("[cpg]\nomega = = 1\n")
-  line = _refused(["run", "--controller", str(bad)], capsys)
+  line = refused(["run", "--controller", str(bad)], capsys)
   assert f"error: {bad}: not valid TOML (" in line
 
 

@@ -9,22 +9,16 @@ import math
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
-import jax
 import pytest
 
 from mjx_mouse import cli
 from mjx_mouse.paths import CONFIGS_DIR
 
-# Every XLA compilation in this process (seconds): a refused input must not add any of weight.
-COMPILES: list[float] = []
-jax.monitoring.register_event_duration_secs_listener(
-    lambda event, secs, **kw: COMPILES.append(secs)
-    if event == "/jax/core/compile/backend_compile_duration" else None)
+from conftest import refused
+
 MAX_WALL_S = 20.0     # a refused input returns in seconds; any rollout compiles for longer
-MAX_COMPILE_S = 1.0   # eager one-op kernels of loading a config at most, never a rollout
 
 SWEEP = """
 [sweep]
@@ -233,23 +227,8 @@ def _cases():
 
 @pytest.mark.parametrize("argv, needle", _cases())
 def test_bad_input_is_one_line_before_any_work(argv, needle, f, capsys):
-  argv = argv(f)
-  n_compiles = len(COMPILES)
-  t0 = time.time()
-  try:
-    rc = cli.main(argv)
-  except SystemExit as e:  # argparse's own errors
-    rc = e.code
-  wall = time.time() - t0
-  err = capsys.readouterr().err
-  assert rc == cli.EXIT_USAGE, err
-  lines = err.strip().splitlines()
-  assert len(lines) == 1, err
-  assert lines[0].startswith(f"mjx-mouse {argv[0]}: error: "), lines[0]
-  assert needle in lines[0], lines[0]
-  assert "Traceback" not in err
-  assert wall < MAX_WALL_S, f"{wall:.1f} s: work was done before refusing"
-  assert sum(COMPILES[n_compiles:]) < MAX_COMPILE_S, "something was compiled before refusing"
+  line = refused(argv(f), capsys, MAX_WALL_S)
+  assert needle in line, line
 
 
 def test_each_subcommand_has_the_bad_input_kinds():

@@ -6,7 +6,6 @@ Uses the session's tied trials at 6, 9 and 12 m/min (conftest) and one more batc
 """
 
 import functools
-import math
 
 import jax
 import jax.numpy as jnp

@@ -10,7 +10,6 @@ import subprocess
 import sys
 import time
 import types
-import warnings
 
 import numpy as np
 import pytest
@@ -20,7 +19,7 @@ from mjx_mouse.analysis import cells as AC
 from mjx_mouse.engine import store as ST
 from mjx_mouse.paths import MODELS_DIR, REPO
 
-from conftest import sweep_config  # the small sweep (conftest.SWEEP_CONFIG)
+from conftest import refused, sweep_config  # sweep_config: the small sweep (SWEEP_CONFIG)
 
 
 def _cli(argv, capsys):
@@ -127,31 +126,18 @@ def test_sweep_whose_every_cell_fails_exits_3(tmp_path, capsys):
   assert S.status_counts(S.load(tmp_path / "diverging"))["diverged"] == 4
 
 
-def _mjx_mouse(*argv, timeout=300):
-  """The installed command line in a fresh interpreter: (rc, stdout, stderr, wall s). JAX logs
-  every compilation to stderr there (JAX_LOG_COMPILES), so a test that expects stderr to be
-  one line also asserts that nothing was compiled."""
-  t0 = time.time()
-  r = subprocess.run([sys.executable, "-m", "mjx_mouse.cli", *map(str, argv)],
-                     capture_output=True, text=True, timeout=timeout,
-                     env={**os.environ, "JAX_LOG_COMPILES": "1"})
-  return r.returncode, r.stdout, r.stderr, time.time() - t0
-
-
-def test_unwritable_output_is_refused_before_any_work(tmp_path):
+def test_unwritable_output_is_refused_before_any_work(tmp_path, capsys):
   (tmp_path / "afile").write_text("")
-  rc, out, err, _ = _mjx_mouse("run", "--out", tmp_path / "afile" / "run")
-  assert rc == 2 and out == ""
-  assert err == (f"mjx-mouse run: error: --out = '{tmp_path / 'afile' / 'run'}': cannot be "
-                 f"created, '{tmp_path / 'afile'}' is a file\n")  # one line: nothing compiled
+  line = refused(["run", "--out", tmp_path / "afile" / "run"], capsys)
+  assert line == (f"mjx-mouse run: error: --out = '{tmp_path / 'afile' / 'run'}': cannot be "
+                  f"created, '{tmp_path / 'afile'}' is a file")
   assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]  # nothing written
 
 
-def test_run_timestep_above_2ms_is_refused(tmp_path):
-  rc, out, err, _ = _mjx_mouse("run", "--timestep", "0.01", "--out", tmp_path / "r")
-  assert rc == 2 and out == ""
-  assert err == "mjx-mouse run: error: --timestep = 0.01: must be > 0 and <= 0.002 s\n"
-  assert not (tmp_path / "r").exists()  # nothing written, and (stderr is one line) compiled
+def test_run_timestep_above_2ms_is_refused(tmp_path, capsys):
+  line = refused(["run", "--timestep", "0.01", "--out", tmp_path / "r"], capsys)
+  assert line == "mjx-mouse run: error: --timestep = 0.01: must be > 0 and <= 0.002 s"
+  assert not (tmp_path / "r").exists()
 
 
 @pytest.mark.slow
@@ -191,6 +177,7 @@ def test_too_short_needs_two_strides_per_leg_in_the_measured_time():
   assert "too_short" in AC.FAILED and AC.STATUS.index("too_short") == len(AC.STATUS) - 1
 
 
+@pytest.mark.slow
 def test_run_too_short_to_measure_exits_3_saying_what_to_do(tmp_path, capsys):
   """0.3 s measured holds at most one stride per leg: the metrics would be NaN or one stride's;
   the run writes its outputs, reports `too_short` and exits 3 (was: ok and exit 0)."""
