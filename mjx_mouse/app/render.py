@@ -8,7 +8,7 @@ from pathlib import Path
 
 from mjx_mouse import render as RD
 from mjx_mouse import sweep as S
-from mjx_mouse.app import ResultError
+from mjx_mouse.app import ResultError, options_named
 from mjx_mouse.config import bounds as B
 from mjx_mouse.config.errors import UsageError
 from mjx_mouse.config.output import check_stem
@@ -16,6 +16,9 @@ from mjx_mouse.config.spec import FAST_SIDES
 from mjx_mouse.jaxsetup import enable_compilation_cache
 
 
+# the run specification's keys that come from options, named as the options in a refusal
+OPTIONS = {"protocol.base_speed_m_per_min": "--belt-speed", "protocol.ratio": "--ratio",
+           "learning.alpha": "--alpha"}
 RENDER_PROTOCOL_OPTIONS = ("protocol", "belt_speed", "ratio", "t_split", "t_post", "cerebellum",
                            "alpha", "fast_side")
 
@@ -68,13 +71,12 @@ def main(args) -> int:
     if args.cell is not None:
       raise UsageError(f"--cell = {args.cell!r}: only with --sweep RESULTS")
     kind = args.protocol or "split"
-    speed = B.check("belt_speed_m_per_min", 6.0 if args.belt_speed is None else args.belt_speed,
-                    "--belt-speed")
+    speed = 6.0 if args.belt_speed is None else args.belt_speed
     for opt in ("ratio", "t_split", "t_post", "fast_side"):
       if kind == "tied" and getattr(args, opt) is not None:
         raise UsageError(f"--{opt.replace('_', '-')} = {getattr(args, opt)!r}: only with "
                          "--protocol split")
-    ratio = B.check("speed_ratio", 1.5 if args.ratio is None else args.ratio, "--ratio")
+    ratio = 1.5 if args.ratio is None else args.ratio
     t_split = B.check("time_s", 2.0 if args.t_split is None else args.t_split, "--t-split")
     start, end = _render_window(args, t_split if kind == "split" else None, None)
     if kind == "split":
@@ -84,15 +86,10 @@ def main(args) -> int:
     else:  # tied belts: no split onset, no return (the protocol ignores both)
       t_split, t_post = 0.0, 0.0
     on = (args.cerebellum or "on") == "on"
-    alpha = args.alpha  # None: the controller file's
-    if alpha is not None:
-      B.check("alpha_rad_per_s", alpha, "--alpha")
     side = FAST_SIDES.index(args.fast_side or "right")
-    try:
-      spec = RD.protocol_spec(kind, speed, ratio, t_split, t_post, on, alpha, side,
+    with options_named(OPTIONS):  # validated once, by the specification
+      spec = RD.protocol_spec(kind, speed, ratio, t_split, t_post, on, args.alpha, side,
                               duration=max(end, t_post))
-    except UsageError as e:  # a ConfigError of the run specification
-      raise UsageError(f"render: {e}") from None
     what = (f"tied belts at {speed:g} m/min" if kind == "tied" else
             f"split belts {speed:g} m/min x {ratio:g} from {t_split:g} s to {t_post:g} s, "
             f"{args.fast_side or 'right'} fast") + f", cerebellum {'on' if on else 'off'}"
