@@ -1,6 +1,6 @@
 """The contact edges around liftoff of one tied trial (left leg), with the joint angles, the CPG
 phase and the toe's clearance and position at each edge, and the F-pulse onsets (phase wraps
-or resets to 0): where the toe leaves the belt, comes back and leaves again (issue 14).
+or resets to 0): where the toe leaves the belt, comes back and leaves again.
 
   python -m studies.controller_search.scuff_trace 6 > studies/controller_search/records/scuff_default_6.txt
   python -m studies.controller_search.scuff_trace 6 --controller models/controllers/stance_hold_3_15.toml

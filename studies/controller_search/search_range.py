@@ -1,7 +1,7 @@
-"""Batched random search for a controller that walks cleanly over a range of belt speeds (issue 14).
+"""Batched random search for a controller that walks cleanly over a range of belt speeds.
 
 Extends ``search.py`` (same candidate sampling around a controller file, same vmapped runs) to
-the criteria of issue 14: each candidate runs at the tied speeds ``--speeds`` and at the split
+the clean-gait criteria: each candidate runs at the tied speeds ``--speeds`` and at the split
 belts ``--splits`` in one batch, and is scored on
 - a clean swing: no contact run shorter than 8 ms (``gait.flickers``), the flexion pulse
   starting before the toe leaves the belt (``lead``, ms), the toe well above the belt in the

@@ -1,10 +1,10 @@
-"""Debounce independence of the online event dates (issue 14) with the default controller.
+"""Debounce independence of the online event dates with the default controller.
 
 Runs the same trials (tied belts at ``--speeds`` and the paper's 1.5x and 2.0x splits on 6 m/min,
 split from 2 s; the cerebellum on in the splits unless ``--no-learning``) with the recorder's debounce ``--debounces``
 (s; SimConfig.debounce_s, the experiment's 10 ms among them) and reports, per trial, the largest
 shift of any touchdown or liftoff date against the 10 ms debounce, in physics timesteps
-(issue 14: at most one timestep between 5 and 20 ms), and whether the event counts agree.
+(the criterion: at most one timestep between 5 and 20 ms), and whether the event counts agree.
 
   python -m studies.debounce_dates [--duration 10] [--out runs/debounce_dates.json]
 """

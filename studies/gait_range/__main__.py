@@ -1,4 +1,4 @@
-"""The gait over the belt-speed range: runs, speed table, docs/gait_range.md (issue 14).
+"""The gait over the belt-speed range: runs, speed table, docs/gait_range.md.
 
 Runs the default model and controller (``models/controller.toml``; ``--controller`` another) at the
 tied belt speeds ``--speeds`` (default: its stated range, 3-15 m/min) and

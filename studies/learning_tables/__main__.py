@@ -493,7 +493,7 @@ def document(rules: dict | None, sens: dict | None, docs: Path) -> str:
           "the fast stance change is the removal of the missed resets, not a property of the "
           f"learning rule ({_claim4_by_rule(rules)}). A fix belongs to the "
           "controller (the reset window's lower edge, or a level-triggered reset, "
-          "`stance_hold`), outside this issue (the gait's files are issue 14's).", ""]
+          "`stance_hold`), outside the learning rules (the gait's own files).", ""]
   out += _fits_section(docs)
   out += _long_section(docs)
   out += WHERE
@@ -543,7 +543,7 @@ WHERE = [
     "between the start and the end of every run here "
     "`mjx_mouse/` did not change and `models/` only gained the fitted rules' entries of "
     "`learning_rules.toml` (`git diff` of those paths).", "",
-    "Engines: the rules sweep (`learning_rules_short`) was run again after issue 15 was merged "
+    "Engines: the rules sweep (`learning_rules_short`) was run again with the merged engine "
     "onto main's issue-16 sweep engine (Zarr store, 4000-step segments; the commit in its "
     "source line); against its first run on the pre-issue-16 engine (commit `ad5b198e42`, the "
     "same single batch of 315 cells) every event of 314 of the 315 cells is the same, y within "

@@ -212,7 +212,7 @@ def main(argv=None) -> int:
   # the experiment's own sweep
   exp_ds = None
   if a.experiment:
-    p = Path(a.experiment) / "sweep"  # its results.zarr (or a dataset.nc of before issue 16)
+    p = Path(a.experiment) / "sweep"  # its results.zarr (or an older output's dataset.nc)
     exp_ds = S.load(p)
     want = X.sweep_config(dict(cfg, runs=dict(cfg["runs"], seeds=a.seeds)), out / "experiment_check")
     if _cells_of(exp_ds.attrs["config"]) != _cells_of(want["text"]):

@@ -1,4 +1,4 @@
-"""Tuning benchmark (issue 17): every method on every problem from the same starts, on equal
+"""Tuning benchmark: every method on every problem from the same starts, on equal
 budgets of rollouts per start, judged by each problem's ``[success]`` criteria in the ordinary
 rollout (hard contacts, the file's solver).
 

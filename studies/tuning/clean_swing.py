@@ -1,4 +1,4 @@
-"""Clean-swing and gait numbers of controller files at tied belt speeds (issue 17, problem 3).
+"""Clean-swing and gait numbers of controller files at tied belt speeds (tuning problem 3).
 
 Each controller runs at every ``--speeds`` belt speed with its own ``[sim]`` table (smooth
 pulses for tuned files), 1 ms traces; the per-trial numbers are those of

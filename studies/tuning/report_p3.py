@@ -1,4 +1,4 @@
-"""The problem-3 section of docs/tuning.md from its output files (issue 17).
+"""The problem-3 tables (docs/tuning/benchmark_cpu_p3) from their output files.
 
 Reads DIR (docs/tuning/benchmark_cpu_p3): benchmark.json / benchmark.md, p3_cma_es/summary.json
 (every start's ordinary-rollout check), screen.json (screen_claims.py), clean_swing.json
@@ -6,7 +6,7 @@ Reads DIR (docs/tuning/benchmark_cpu_p3): benchmark.json / benchmark.md, p3_cma_
 checker's output in experiment/check.txt); replaces the text between ``<!-- p3 -->`` and
 ``<!-- /p3 -->`` of the doc (or prints it).
 
-  python -m studies.tuning.report_p3 docs/tuning/benchmark_cpu_p3 --doc docs/tuning.md
+  python -m studies.tuning.report_p3 docs/tuning/benchmark_cpu_p3
 """
 
 from __future__ import annotations

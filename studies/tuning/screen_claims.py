@@ -1,4 +1,4 @@
-"""Pre-screen of controller files on the split-belt experiment (issue 17, problem 3).
+"""Pre-screen of controller files on the split-belt experiment (tuning problem 3).
 
 Each controller TOML gets the experiment's runs (ratios x cerebellum x seeds of the experiment
 TOML, its learning rule, cells built by the sweep's own ``resolve_batch``); controllers whose
