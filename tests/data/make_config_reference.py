@@ -1,0 +1,108 @@
+"""Writes tests/data/config_reference.json: for every shipped config (configs/, configs/tuning/,
+benchmarks/), what its loader builds, as plain data: the base RunSpec (``to_dict`` without file
+hashes, paths relative to the repository), the axes, and a SHA-256 of the resolved params and
+SimConfig of cells (sweeps: the first and last cell; experiments: every cell; tune: every belt
+speed's run spec, with the TuneSpec's protocol, method, objective and free parameters).
+tests/test_config_schema.py compares the loaders of today against it.
+
+Regenerate (from the commit whose loaders define the reference, here d6653fd, the schema
+before the one-schema change):
+  git worktree add /tmp/ref d6653fd && cd /tmp/ref && \\
+  PYTHONPATH=$PWD python /path/to/tests/data/make_config_reference.py > config_reference.json
+"""
+
+import dataclasses
+import hashlib
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+import mjx_mouse
+from mjx_mouse.config import spec as SP
+from mjx_mouse.core import params as P
+
+ROOT = Path(mjx_mouse.__file__).resolve().parent.parent
+SWEEPS = ["configs/alpha_scan.toml", "configs/cpg.toml", "configs/learning_fit_human.toml",
+          "configs/learning_fit_mouse.toml", "configs/learning_rules.toml",
+          "configs/learning_rules_short.toml", "configs/learning_sensitivity.toml",
+          "configs/learning_sensitivity_dense.toml", "configs/learning_sensitivity_gpu.toml",
+          "configs/ratio_x_learning_rate.toml", "configs/ratio_x_learning_rate_100k.toml",
+          "configs/ratio_x_learning_rate_4096.toml", "configs/ratio_x_learning_rate_short.toml",
+          "benchmarks/gpu_check.toml", "benchmarks/sweep_4096_5s.toml"]
+EXPERIMENTS = ["configs/paper.toml", "configs/paper_individuals.toml"]
+TUNES = ["configs/tune_gait.toml", "configs/tune_symmetry.toml",
+         *sorted(f"configs/tuning/{p.name}" for p in (ROOT / "configs/tuning").glob("*.toml"))]
+
+
+def rel(v):
+  """Absolute paths inside the repository as repository-relative ones (recursively)."""
+  if isinstance(v, dict):
+    return {k: rel(x) for k, x in v.items()}
+  if isinstance(v, (list, tuple)):
+    return [rel(x) for x in v]
+  if isinstance(v, str) and v.startswith(str(ROOT) + "/"):
+    return v[len(str(ROOT)) + 1:]
+  if isinstance(v, float) and not np.isfinite(v):
+    return repr(v)
+  return v
+
+
+def spec_dict(spec) -> dict:
+  d = spec.to_dict()
+  d.pop("files_sha256")
+  return rel(d)
+
+
+def resolved_sha(spec) -> str:
+  """SHA-256 of a RunSpec's resolved params (every leaf's dtype, shape, bytes) and SimConfig."""
+  r = SP.resolve(spec)
+  h = hashlib.sha256()
+  for n in P.leaf_names(r.params):
+    a = np.asarray(P.get(r.params, n))
+    h.update(f"{n}:{a.dtype}:{a.shape}:".encode() + a.tobytes())
+  h.update(repr(r.sim).encode())
+  return h.hexdigest()
+
+
+def sweep_entry(cfg) -> dict:
+  b = cfg.batch
+  cells = range(b.n_cells) if b.n_cells <= 64 else (0, b.n_cells - 1)
+  return {"base": spec_dict(b.base), "axes": rel({k: list(v) for k, v in b.axes.items()}),
+          "name": cfg.name, "output": cfg.output, "chunk_memory_mb": cfg.chunk_memory_mb,
+          "max_chunk_cells": cfg.max_chunk_cells,
+          "resolved": {str(i): resolved_sha(b.cell(i)) for i in cells}}
+
+
+def main():
+  from mjx_mouse import experiment as X, sweep as S
+  from mjx_mouse.tuning import TuneSpec
+  out = {}
+  for f in SWEEPS:
+    out[f] = sweep_entry(S.load_config(ROOT / f))
+  for f in EXPERIMENTS:
+    with tempfile.TemporaryDirectory() as tmp:
+      e = sweep_entry(X.sweep_config(X.load_config(ROOT / f), tmp))
+    out[f] = {"resolved": e["resolved"], "axes": e["axes"], "n_cells": len(e["resolved"])}
+  for f in TUNES:
+    t = TuneSpec.from_toml(ROOT / f)
+    free = {n: {"lo": p.lo.tolist(), "hi": p.hi.tolist(), "x0": p.x0.tolist()}
+            for n, p in t.free.items()}
+    out[f] = rel({"output": t.output, "sim": dataclasses.asdict(t.sim),
+                  "method": dataclasses.asdict(t.method),
+                  "objective": {"name": t.objective.name, "targets": dict(t.objective.targets),
+                                "weights": dict(t.objective.weights),
+                                "scales": dict(t.objective.scales)},
+                  "success": dict(t.success), "free": free, "starts": t.starts,
+                  "start_spread": t.start_spread, "seed": t.seed, "precision": t.precision,
+                  "controller": t.controller, "solver_iterations": t.solver_iterations,
+                  "run_specs": [spec_dict(t.run_spec(speed=v)) for v in t.sim.speeds],
+                  "resolved": [resolved_sha(t.run_spec(speed=v)) for v in t.sim.speeds]})
+  json.dump(out, sys.stdout, indent=1, sort_keys=True)
+  print()
+
+
+if __name__ == "__main__":
+  main()
