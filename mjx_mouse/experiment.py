@@ -3,9 +3,9 @@ on/off, each over N seeds ("individual mice"), written as per-stride and per-run
 summary over seeds (mean, SD, bootstrap CI, n), the paper's claims tested over seeds, and the
 paper's figures (mean with a CI band over seeds).
 
-``load_config`` validates ``configs/paper.toml``; ``sweep_config`` turns it into a sweep over
-``protocol.ratio`` x ``cerebellum.enabled`` x ``seed`` (the learning rule as ``[fixed]``
-values); ``run_experiment`` runs that sweep (``sweep.run``: one analysis path and one status
+``load_config`` validates ``configs/paper.toml`` (the shared tables of ``config/schema.py`` and
+the conditions, ``[runs]``); ``sweep_config`` turns it into a sweep over ``protocol.ratio`` x
+``cerebellum.enabled`` x ``seed`` (the learning rule as its ``[learning]``); ``run_experiment`` runs that sweep (``sweep.run``: one analysis path and one status
 vocabulary for both) and reads the runs back from its dataset.
 """
 
@@ -28,11 +28,10 @@ from mjx_mouse import sweep as S
 from mjx_mouse.analysis import claims as C, gait, stats
 from mjx_mouse.analysis.cells import METRICS, STATUS
 from mjx_mouse.config import bounds as B
-from mjx_mouse.config import learning as L
+from mjx_mouse.config import schema
 from mjx_mouse.config.errors import ConfigError  # noqa: F401 (experiment.ConfigError)
-from mjx_mouse.config.spec import FAST_SIDES, check_sim_backend
-from mjx_mouse.config.tables import (PROTOCOL_SCHEMA, check, check_protocol,  # noqa: F401
-                                     check_tables, read_toml, resolve_controller, to_toml)
+from mjx_mouse.config.spec import FAST_SIDES
+from mjx_mouse.config.tables import check, to_toml
 from mjx_mouse.paths import CONFIGS_DIR
 
 LIMBS = ("slow", "fast")
@@ -40,89 +39,84 @@ PERIOD_NAMES = ("baseline", "early_split", "split", "late_split", "early_post", 
                 "late_post")
 
 PAPER_CONFIG = CONFIGS_DIR / "paper.toml"  # the six runs
-_SCHEMA = {
-    "protocol": PROTOCOL_SCHEMA,
-    "runs": {"ratio": list, "cerebellum": list, "seeds": int},
-    "cerebellum": {"alpha": float, "y_max": float, "signed_ds": bool, "e_max": float,
-                   "rule": str, "retention": float, "alpha_slow": float,
-                   "retention_slow": float, "normalise": bool, "t_ref": float,
-                   "split_flexion": float, "split_e1": float, "once_per_stride": bool},
-    "controller": {"file": str},  # optional: a controller TOML instead of models/controller.toml
-    "individuals": {"sd": float},  # optional: parameter jitter of each seed (RunSpec.individual_sd)
-    "sim": {"x64": bool,           # optional: the float64 reference mode
-            "backend": str},       # optional: MJX's backend, "jax" (default) or "warp"
-}
-_RULE_KEYS = ("retention", "alpha_slow", "retention_slow", "normalise", "t_ref", "split_flexion",
-              "split_e1", "once_per_stride")  # config/learning.py SHAPE_KEYS but e_max
-_OPTIONAL = {"cerebellum.e_max", "cerebellum.rule", "cerebellum.alpha",
-             *(f"cerebellum.{k}" for k in _RULE_KEYS), "controller.file", "runs.seeds",
-             "individuals.sd", "sim.x64", "sim.backend"}
-DEFAULT_SEEDS = 8  # individuals per condition when neither --seeds nor [runs] seeds says
+OWN = {"runs": {"ratio": list, "cerebellum": list}}  # the conditions: ratios x learning off/on
+# shared tables: all keys but those the conditions set (protocol.ratio, learning.enabled)
+USED = {**{t: None for t in schema.SHARED},
+        "protocol": ("base_speed_m_per_min", "duration_s", "t_split_s", "t_post_s", "fast_side"),
+        "learning": tuple(k for k in schema.fields("learning") if k != "enabled")}
+DEFAULT_SEEDS = 8  # individuals per condition when neither --seeds nor [individuals] says
 
 
 def seeds_of(cfg: dict) -> list[int]:
-  """The seeds (individuals) of an experiment config: 1..N, N = ``[runs] seeds`` (default
-  :data:`DEFAULT_SEEDS`). Seed 0, the un-jittered individual, is left out so that every
-  individual is a draw of the same distribution."""
-  return list(range(1, int(cfg["runs"].get("seeds", DEFAULT_SEEDS)) + 1))
-_check = check
+  """The seeds (individuals) of an experiment config: ``[individuals] seeds``, or 1..N with
+  N = ``[individuals] n`` (default :data:`DEFAULT_SEEDS`); a count set in the loaded config's
+  ``cfg["runs"]["seeds"]`` (``--seeds``) replaces both. Seed 0, the un-jittered individual, is
+  left out so that every individual is a draw of the same distribution."""
+  ind = cfg.get("individuals", {})
+  if "seeds" in cfg["runs"]:
+    return list(range(1, int(cfg["runs"]["seeds"]) + 1))
+  if "seeds" in ind:
+    return list(ind["seeds"])
+  return list(range(1, int(ind.get("n", DEFAULT_SEEDS)) + 1))
+
+
+def learning_table(cfg: dict) -> dict:
+  """The ``[learning]`` of the experiment's sweep: the config's; without a named rule an omitted
+  e_max is the paper's linear rule (inf), with one it is the rule's."""
+  t = dict(cfg["learning"])
+  if "rule" not in t:
+    t.setdefault("e_max", math.inf)
+  return t
 
 
 def load_config(path: str | Path) -> dict:
-  """Reads and validates an experiment TOML; raises ConfigError naming key, value, allowed."""
-  raw, _ = read_toml(path)
-  check_tables(raw, _SCHEMA, optional=_OPTIONAL)  # no e_max: linear
-  resolve_controller(raw, path)
-  p, c, r = raw["protocol"], raw["cerebellum"], raw["runs"]
-  check_protocol(p)
-  _check("alpha" in c or "rule" in c, "cerebellum.alpha", None,
-         "required (unless cerebellum.rule names a rule)")
-  if "rule" in c:
-    L.check_rule(c["rule"], "cerebellum.rule")
-  for k in _RULE_KEYS:
-    if k in c:
-      L.check_key(k, c[k], "cerebellum")
-  if "alpha" in c:
-    B.check("alpha_rad_per_s", c["alpha"], "cerebellum.alpha", ConfigError)
-  B.check("y_max_rad", c["y_max"], "cerebellum.y_max", ConfigError)
-  if "e_max" in c:  # omitted: the paper's linear rule
-    B.check("e_max_s", c["e_max"], "cerebellum.e_max", ConfigError)
-  _check(len(r["ratio"]) > 0, "runs.ratio", r["ratio"], "must be a non-empty list")
+  """Reads and validates an experiment TOML (its tables as a dict, file names absolute);
+  raises ConfigError naming the file, key, value and what is allowed."""
+  raw, _ = schema.read(path, OWN, USED, kind="experiment",
+                       required=("protocol", "runs", "learning"))
+  for k in USED["protocol"]:
+    check(k in raw["protocol"], f"{path}: protocol.{k}", None, "required")
+  lr = raw["learning"]
+  for k in ("y_max", "signed_ds"):
+    check(k in lr, f"{path}: learning.{k}", None, "required")
+  check("alpha" in lr or "rule" in lr, f"{path}: learning.alpha", None,
+        "required (unless learning.rule names a rule)")
+  spec = schema.run_spec({**raw, "learning": learning_table(raw)}, path)
+  schema.check_split(spec.protocol, path)
+  for t, keys in schema.FILES.items():  # absolute file names, as the sweep reads them
+    for k in keys:
+      if k in raw.get(t, {}):
+        raw[t][k] = getattr(getattr(spec, t), k)
+  r = raw["runs"]
+  for k in ("ratio", "cerebellum"):
+    check(k in r, f"{path}: runs.{k}", None, "required")
+  check(len(r["ratio"]) > 0, f"{path}: runs.ratio", r["ratio"], "must be a non-empty list")
   for q in r["ratio"]:
-    B.check("speed_ratio", q, "runs.ratio", ConfigError)
+    B.check("speed_ratio", q, f"{path}: runs.ratio", ConfigError)
+  check(len(r["cerebellum"]) > 0, f"{path}: runs.cerebellum", r["cerebellum"],
+        "must be a non-empty list")
   for b in r["cerebellum"]:
-    _check(isinstance(b, bool), "runs.cerebellum", b, "each entry must be true or false")
-  if "seeds" in r:
-    B.check("seeds", r["seeds"], "runs.seeds", ConfigError)
-  if "sd" in raw.get("individuals", {}):
-    B.check("individual_sd", raw["individuals"]["sd"], "individuals.sd", ConfigError)
-  check_sim_backend(raw.get("sim", {}))  # the sweep's check (its [sim] table is passed on)
+    check(isinstance(b, bool), f"{path}: runs.cerebellum", b, "each entry must be true or false")
+  schema.individuals(raw, path)
   return raw
 
 
 def sweep_config(cfg: dict, out: str | Path) -> dict:
   """The experiment as a sweep (validated by ``sweep.load_config``), written to
   ``out/sweep.toml`` with its results in ``out/sweep``: axes ``protocol.ratio`` x
-  ``cerebellum.enabled`` x ``seed`` (ratio outer, seed fastest; :func:`seeds_of`), the
-  learning rule in ``[fixed]``, ``[individuals]`` and ``[sim]`` passed on."""
+  ``cerebellum.enabled`` x ``seed`` (ratio outer, seed fastest; :func:`seeds_of`, as
+  ``[individuals] seeds``), the learning rule as ``[learning]`` (:func:`learning_table`), the
+  other shared tables passed on."""
   out = Path(out)
-  cb = cfg["cerebellum"]
-  # a named rule first, then the explicit keys; without a rule an omitted e_max is the paper's
-  # linear rule (inf), with one it is the rule's
-  fixed = {"cerebellum.rule": cb["rule"]} if "rule" in cb else {}
-  fixed.update({f"cerebellum.{k}": cb[k] for k in ("alpha",) if k in cb})
-  fixed.update({"cerebellum.y_max": cb["y_max"], "cerebellum.signed": cb["signed_ds"]})
-  if "e_max" in cb or "rule" not in cb:
-    fixed["cerebellum.e_max"] = cb.get("e_max", math.inf)
-  fixed.update({f"cerebellum.{k}": cb[k] for k in _RULE_KEYS if k in cb})
   raw = {"sweep": {"name": "experiment", "output": str(out / "sweep")},
-         "protocol": dict(cfg["protocol"]), "fixed": fixed,
+         "protocol": dict(cfg["protocol"]), "learning": learning_table(cfg),
          "axes": {"protocol.ratio": {"list": [float(q) for q in cfg["runs"]["ratio"]]},
-                  "cerebellum.enabled": {"list": list(cfg["runs"]["cerebellum"])},
-                  "seed": {"list": seeds_of(cfg)}}}
-  for table in ("controller", "individuals", "sim"):
+                  "cerebellum.enabled": {"list": list(cfg["runs"]["cerebellum"])}}}
+  for table in ("model", "controller", "sim"):
     if table in cfg:
       raw[table] = dict(cfg[table])
+  raw["individuals"] = {"seeds": seeds_of(cfg), **{k: v for k, v in cfg.get(
+      "individuals", {}).items() if k == "sd"}}
   out.mkdir(parents=True, exist_ok=True)
   path = out / "sweep.toml"
   path.write_text(to_toml(raw, "the split-belt experiment as a sweep (mjx-mouse experiment)"))

@@ -216,9 +216,9 @@ def test_missing_warp_is_one_line_before_compiling(monkeypatch, capsys, tmp_path
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"mjx-mouse {argv[0]}: error: --backend = 'warp': needs " \
         "warp-lang" in err, err
-  path = _config(tmp_path, **{"[fixed]": '[sim]\nbackend = "warp"\n[fixed]'})
+  path = _config(tmp_path, **{"[fixed]": '[model]\nbackend = "warp"\n[fixed]'})
   assert cli.main(["sweep", str(path)]) == 2
-  assert "mjx-mouse sweep: error: sim.backend = 'warp': needs warp-lang" in capsys.readouterr().err
+  assert "model.backend = 'warp': needs warp-lang" in capsys.readouterr().err
 
 
 def test_missing_warp_in_a_fresh_process(tmp_path):
@@ -234,26 +234,26 @@ def test_missing_warp_in_a_fresh_process(tmp_path):
 
 
 def test_sweep_sim_backend_is_checked(tmp_path):
-  for value, needle in (('"mjx"', "sim.backend = 'mjx': one of ['jax', 'warp']"),
-                        ("1", "sim.backend = 1: must be a str"),
-                        ('"warp"\nx64 = true', "sim.x64 = True: float64 runs on the JAX backend "
-                         "only (sim.backend = 'warp')")):
-    path = _config(tmp_path, **{"[fixed]": f"[sim]\nbackend = {value}\n[fixed]"})
+  for value, needle in (('"mjx"', "model.backend = 'mjx': one of ['jax', 'warp']"),
+                        ("1", "model.backend = 1: one of ['jax', 'warp']"),
+                        ('"warp"\nx64 = true', "model.x64 = True: float64 runs on the JAX backend "
+                         "only (model.backend = 'warp')")):
+    path = _config(tmp_path, **{"[fixed]": f"[model]\nbackend = {value}\n[fixed]"})
     with pytest.raises(X.ConfigError) as e:
       S.load_config(path)
     assert needle in str(e.value)
   with pytest.raises(ConfigError, match=r"^model.x64 = True: float64 runs on the JAX backend"):
     SP.ModelSpec(backend="warp", x64=True)
-  path = _config(tmp_path, **{"[fixed]": '[sim]\nbackend = "jax"\n[fixed]'})
+  path = _config(tmp_path, **{"[fixed]": '[model]\nbackend = "jax"\n[fixed]'})
   cfg = S.load_config(path)
   assert cfg.spec.model.backend == "jax" and S.plan(cfg)["hindlimb"].backend == "jax"
 
 
 @needs_warp
 def test_sweep_sim_backend_warp_reaches_the_model(tmp_path):
-  """``[sim] backend = "warp"`` is the cells' ModelSpec.backend, and the plan sizes Warp's
+  """``[model] backend = "warp"`` is the cells' ModelSpec.backend, and the plan sizes Warp's
   contact buffer for one chunk (nothing is compiled)."""
-  path = _config(tmp_path, **{"[fixed]": '[sim]\nbackend = "warp"\n[fixed]'})
+  path = _config(tmp_path, **{"[fixed]": '[model]\nbackend = "warp"\n[fixed]'})
   cfg = S.load_config(path)
   assert cfg.spec.model.backend == "warp"
   pl = S.plan(cfg)
@@ -262,16 +262,16 @@ def test_sweep_sim_backend_warp_reaches_the_model(tmp_path):
 
 def test_experiment_sim_backend_is_checked(tmp_path):
   text = (CONFIGS_DIR / "paper.toml").read_text()
-  assert "[sim]" not in text
-  for value, needle in (('"mjx"', "sim.backend = 'mjx': one of ['jax', 'warp']"),
-                        ('"warp"\nx64 = true', "sim.x64 = True: float64 runs on the JAX")):
+  assert "[model]" not in text
+  for value, needle in (('"mjx"', "model.backend = 'mjx': one of ['jax', 'warp']"),
+                        ('"warp"\nx64 = true', "model.x64 = True: float64 runs on the JAX")):
     path = tmp_path / "paper.toml"
-    path.write_text(text + f"\n[sim]\nbackend = {value}\n")
+    path.write_text(text + f"\n[model]\nbackend = {value}\n")
     with pytest.raises(X.ConfigError) as e:
       X.load_config(path)
     assert needle in str(e.value)
-  path.write_text(text + '\n[sim]\nbackend = "jax"\n')
-  assert X.load_config(path)["sim"]["backend"] == "jax"
+  path.write_text(text + '\n[model]\nbackend = "jax"\n')
+  assert X.load_config(path)["model"]["backend"] == "jax"
 
 
 def test_gradient_tuning_refuses_warp(tmp_path):

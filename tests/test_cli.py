@@ -112,20 +112,23 @@ def _cases():
   add("experiment", "invalid-toml", lambda f: ["experiment", "--config", str(f.invalid)],
       "not valid TOML")
   add("experiment", "unknown-key", lambda f: ["experiment", "--config",
-      f.paper("y_max = 1.0", "y_max = 1.0\nbeta = 2")], "cerebellum.beta = 2: unknown key; allowed: [")
+      f.paper("y_max = 1.0", "y_max = 1.0\nbeta = 2")], "learning.beta = 2: unknown key; allowed: [")
   add("experiment", "misspelt-key", lambda f: ["experiment", "--config",
       f.paper("y_max = 1.0", "y_max = 1.0\nalpah = 2")],
-      "cerebellum.alpah = 2: unknown key (did you mean 'alpha'?); allowed: [")
+      "learning.alpah = 2: unknown key (did you mean 'alpha'?); allowed: [")
   add("experiment", "misspelt-table", lambda f: ["experiment", "--config",
-      f.paper("[cerebellum]", "[cerebelum]")],
-      "cerebelum = '[table]': unknown table (did you mean 'cerebellum'?); allowed: [")
+      f.paper("[learning]", "[learnin]")],
+      "[learnin]: unknown table (did you mean 'learning'?); allowed: [")
+  add("experiment", "old-table", lambda f: ["experiment", "--config",
+      f.paper("[learning]", "[cerebellum]")],
+      "[cerebellum]: unknown table (did you mean 'learning'?); allowed: [")
   add("experiment", "negative", lambda f: ["experiment", "--config",
       f.paper("base_speed_m_per_min = 6.0", "base_speed_m_per_min = -6.0")],
       "protocol.base_speed_m_per_min = -6.0: must be > 0")
   add("experiment", "zero", lambda f: ["experiment", "--config",
-      f.paper("y_max = 1.0", "y_max = 0.0")], "cerebellum.y_max = 0.0: must be > 0")
+      f.paper("y_max = 1.0", "y_max = 0.0")], "learning.y_max = 0.0: must be > 0")
   add("experiment", "nan", lambda f: ["experiment", "--config",
-      f.paper("alpha = 0.4", "alpha = nan")], "cerebellum.alpha = nan: must be finite")
+      f.paper("alpha = 0.4", "alpha = nan")], "learning.alpha = nan: must be >= 0")
   add("experiment", "inf", lambda f: ["experiment", "--config",
       f.paper("duration_s = 50.0", "duration_s = inf")], "protocol.duration_s = inf")
   add("experiment", "range", lambda f: ["experiment", "--config",
@@ -134,13 +137,13 @@ def _cases():
   add("experiment", "seeds-zero", lambda f: ["experiment", "--seeds", "0"],
       "--seeds = 0: must be an integer >= 1 and <= 65536")
   add("experiment", "seeds-config", lambda f: ["experiment", "--config",
-      f.paper("seeds = 8", "seeds = 2.5")],
-      "runs.seeds = 2.5: must be an int")
+      f.paper("n = 8", "n = 2.5")],
+      "individuals.n = 2.5: must be an integer")
   add("experiment", "individual-sd", lambda f: ["experiment", "--config",
-      f.paper("[cerebellum]", "[individuals]\nsd = 0.5\n[cerebellum]")],
+      f.paper("n = 8", "n = 8\nsd = 0.5")],
       "individuals.sd = 0.5: must be >= 0 and <= 0.2")
   add("experiment", "backend", lambda f: ["experiment", "--config",
-      f.paper("[cerebellum]", '[sim]\nbackend = "mjx"\n[cerebellum]')], "sim.backend = 'mjx': one of ['jax', 'warp']")
+      f.paper("[learning]", '[model]\nbackend = "mjx"\n[learning]')], "model.backend = 'mjx': one of ['jax', 'warp']")
   add("experiment", "file-in-way", lambda f: ["experiment", "--out", str(f.blocked)], "--out = '")
   add("experiment", "read-only", lambda f: ["experiment", "--out", str(f.readonly)],
       "not writable")
@@ -149,21 +152,23 @@ def _cases():
   add("sweep", "invalid-toml", lambda f: ["sweep", str(f.invalid)], "not valid TOML")
   add("sweep", "unknown-key", lambda f: ["sweep", f.sweep('name = "t"', 'name = "t"\nspeed = 1')],
       "sweep.speed = 1: unknown key; allowed: [")
-  add("sweep", "negative", lambda f: ["sweep", f.sweep("[fixed]", "[sim]\ntimestep_s = -1e-4\n[fixed]")],
-      "sim.timestep_s = -0.0001: must be > 0")
+  add("sweep", "negative", lambda f: ["sweep", f.sweep("[fixed]", "[model]\ntimestep_s = -1e-4\n[fixed]")],
+      "model.timestep_s = -0.0001: must be > 0")
+  add("sweep", "moved-key", lambda f: ["sweep", f.sweep("[fixed]", "[sim]\ntimestep_s = 1e-4\n[fixed]")],
+      "sim.timestep_s = 0.0001: unknown key (did you mean 'model.timestep_s'?); allowed: [")
   add("sweep", "zero", lambda f: ["sweep", f.sweep('name = "t"', 'name = "t"\nchunk_memory_mb = 0')],
       "sweep.chunk_memory_mb = 0: must be a finite number > 0")
   add("sweep", "nan", lambda f: ["sweep", f.sweep("[1.5, 2.0]", "[1.5, nan]")],
       "protocol.ratio = nan: must be >= 1")
   add("sweep", "inf", lambda f: ["sweep", f.sweep('"cerebellum.enabled" = true',
       '"cerebellum.enabled" = true\n"cerebellum.alpha" = inf')], "cerebellum.alpha = inf")
-  add("sweep", "range", lambda f: ["sweep", f.sweep("[fixed]", "[sim]\ntimestep_s = 0.01\n[fixed]")],
-      "sim.timestep_s = 0.01: must be > 0 and <= 0.002 s")
-  add("sweep", "backend", lambda f: ["sweep", f.sweep("[fixed]", '[sim]\nbackend = "mjx"\n[fixed]')],
-      "sim.backend = 'mjx': one of ['jax', 'warp']")
+  add("sweep", "range", lambda f: ["sweep", f.sweep("[fixed]", "[model]\ntimestep_s = 0.01\n[fixed]")],
+      "model.timestep_s = 0.01: must be > 0 and <= 0.002 s")
+  add("sweep", "backend", lambda f: ["sweep", f.sweep("[fixed]", '[model]\nbackend = "mjx"\n[fixed]')],
+      "model.backend = 'mjx': one of ['jax', 'warp']")
   add("sweep", "backend-x64", lambda f: ["sweep", f.sweep("[fixed]",
-      '[sim]\nbackend = "warp"\nx64 = true\n[fixed]')],
-      "sim.x64 = True: float64 runs on the JAX backend only (sim.backend = 'warp')")
+      '[model]\nbackend = "warp"\nx64 = true\n[fixed]')],
+      "model.x64 = True: float64 runs on the JAX backend only (model.backend = 'warp')")
   add("sweep", "file-in-way", lambda f: ["sweep", f.sweep(f'output = "{f.d / "sweep_out"}"',
       f'output = "{f.blocked}"')], "sweep.output = '")
   add("sweep", "file-in-way-dry-run", lambda f: ["sweep", "--dry-run", f.sweep(

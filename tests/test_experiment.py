@@ -31,7 +31,7 @@ def test_paper_config_is_valid():
   cfg = X.load_config(PAPER)
   assert cfg["runs"]["ratio"] == [1.5, 1.7, 2.0] and cfg["runs"]["cerebellum"] == [False, True]
   assert X.seeds_of(cfg) == list(range(1, 9))  # >= 8 individuals by default
-  del cfg["runs"]["seeds"]
+  del cfg["individuals"]["n"]
   assert X.seeds_of(cfg) == list(range(1, X.DEFAULT_SEEDS + 1)) and X.DEFAULT_SEEDS >= 8
 
 
@@ -40,14 +40,19 @@ def test_paper_config_is_valid():
     ("ratio = [1.5, 1.7, 2.0]", "ratio = [0.8, 1.7]", "runs.ratio = 0.8: must be >= 1 and <= 10"),
     ("t_split_s = 10.0", "t_split_s = 40.0", "need 0 <= t_split_s < t_post_s <= duration_s"),
     ('fast_side = "right"', 'fast_side = "up"', "protocol.fast_side = 'up'"),
-    ("alpha = 0.4", 'alpha = "fast"', "cerebellum.alpha = 'fast': must be a float"),
-    ("alpha = 0.4", "alpha = nan", "cerebellum.alpha = nan: must be finite"),
-    ("y_max = 1.0", "y_max = 1.0\nbeta = 2", "cerebellum.beta = 2: unknown key"),
-    ("signed_ds = true", "signed_ds = 1", "cerebellum.signed_ds = 1: must be a bool"),
-    ("e_max = 0.01", "e_max = -0.01", "cerebellum.e_max = -0.01: must be > 0 s"),
-    ("seeds = 8", "seeds = 0", "runs.seeds = 0: must be an integer >= 1"),
-    ("[cerebellum]", "[individuals]\nsd = -0.1\n[cerebellum]", "individuals.sd = -0.1: must be >= 0"),
-    ("[cerebellum]", "[sim]\nx64 = \"yes\"\n[cerebellum]", "sim.x64 = 'yes': must be a bool"),
+    ("alpha = 0.4", 'alpha = "fast"', "learning.alpha = 'fast': must be >= 0"),
+    ("alpha = 0.4", "alpha = nan", "learning.alpha = nan: must be >= 0"),
+    ("y_max = 1.0", "y_max = 1.0\nbeta = 2", "learning.beta = 2: unknown key"),
+    ("signed_ds = true", "signed_ds = 1", "learning.signed_ds = 1: must be true or false"),
+    ("e_max = 0.01", "e_max = -0.01", "learning.e_max = -0.01: must be > 0 s"),
+    ("n = 8", "n = 0", "individuals.n = 0: must be an integer >= 1"),
+    ("n = 8", "n = 8\nsd = -0.1", "individuals.sd = -0.1: must be >= 0"),
+    ("[learning]", "[model]\nx64 = \"yes\"\n[learning]", "model.x64 = 'yes': must be true or false"),
+    ("[learning]", "[cerebellum]", "[cerebellum]: unknown table (did you mean 'learning'?)"),
+    ("[learning]", "[sim]\nx64 = true\n[learning]", "sim.x64 = True: unknown key (did you mean 'model.x64'?)"),
+    ("cerebellum = [false, true]", "cerebellum = [false, true]\nseeds = 4", "runs.seeds = 4: unknown key (did you mean 'individuals.n'?)"),
+    ("y_max = 1.0", "y_max = 1.0\nenabled = true", "learning.enabled = True: not used by an experiment file"),
+    ("t_split_s = 10.0", "t_split_s = 10.0\nratio = 1.5", "protocol.ratio = 1.5: not used by an experiment file"),
 ])
 def test_bad_config_is_refused(tmp_path, old, new, needle):
   path = _write(tmp_path, _paper_with(**{old: new}))

@@ -229,20 +229,21 @@ def test_sweep_and_experiment_configs_check_rules(tmp_path):
       (S.load_config, text, '"linear"', '"lineal"', "cerebellum.rule = 'lineal': must be one of"),
       (S.load_config, text, "[fixed]", '[fixed]\n"cerebellum.retention" = 1.2',
        "cerebellum.retention = 1.2: must be > 0 and <= 1"),
-      (X.load_config, paper, "[cerebellum]\n", '[cerebellum]\nrule = "two_rates"\n',
-       "cerebellum.rule = 'two_rates': must be one of"),
-      (X.load_config, paper, "[cerebellum]\n", "[cerebellum]\nsplit_flexion = 9.0\n",
-       "cerebellum.split_flexion = 9.0: must be >= -2")]:
+      (X.load_config, paper, "[learning]\n", '[learning]\nrule = "two_rates"\n',
+       "learning.rule = 'two_rates': must be one of"),
+      (X.load_config, paper, "[learning]\n", "[learning]\nsplit_flexion = 9.0\n",
+       "learning.split_flexion = 9.0: must be >= -2")]:
     q.write_text(base.replace(old, new, 1))
     with pytest.raises(ConfigError, match=message) as e:
       load(q)
     assert "\n" not in str(e.value)
-  # a valid rule reaches the experiment's sweep as [fixed], before the explicit keys
-  q.write_text(paper.replace("[cerebellum]\n", '[cerebellum]\nrule = "retention"\nretention = 0.9\n', 1))
+  # a valid rule reaches the experiment's sweep as its [learning] (the rule applied before the
+  # explicit keys, spec.resolve)
+  q.write_text(paper.replace("[learning]\n", '[learning]\nrule = "retention"\nretention = 0.9\n', 1))
   scfg = X.sweep_config(X.load_config(q), tmp_path / "exp")
-  fixed = list(scfg.spec.fixed)
-  assert fixed[0] == ("cerebellum.rule", "retention") and ("cerebellum.retention", 0.9) in fixed
-  assert "cerebellum.e_max" in dict(fixed)  # paper.toml sets e_max explicitly
+  lr = scfg.spec.learning
+  assert lr.rule == "retention" and lr.retention == 0.9
+  assert lr.e_max == 0.01  # paper.toml sets e_max explicitly
 
 
 def _short_sweep(tmp_path, name, fixed, axes):

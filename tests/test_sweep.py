@@ -25,8 +25,12 @@ from conftest import SWEEP_CONFIG as CONFIG, sweep_config as _config  # the smal
 
 @pytest.mark.parametrize("old, new, needle", [
     ('name = "test"', 'name = "test"\nspeed = 1', "sweep.speed = 1: unknown key"),
-    ("[fixed]", "[extra]\nx = 1\n[fixed]", "extra = '[table]': unknown table"),
-    ("duration_s = 5.0", 'duration_s = "long"', "protocol.duration_s = 'long': must be a float"),
+    ("[fixed]", "[extra]\nx = 1\n[fixed]", "[extra]: unknown table"),
+    ("[fixed]", "[cerebellum]\nalpha = 0.4\n[fixed]", "[cerebellum]: unknown table (did you mean 'learning'?)"),
+    ("[fixed]", "[sim]\ntimestep_s = 1e-4\n[fixed]", "sim.timestep_s = 0.0001: unknown key (did you mean 'model.timestep_s'?)"),
+    ("[fixed]", "[learning]\nalpha = -1\n[fixed]", "learning.alpha = -1: must be >= 0 and <= 100 rad/s"),
+    ("[fixed]", "[individuals]\nn = 0\n[fixed]", "individuals.n = 0: must be an integer >= 1"),
+    ("duration_s = 5.0", 'duration_s = "long"', "protocol.duration_s = 'long': must be > 0"),
     ("base_speed_m_per_min = 6.0", "base_speed_m_per_min = -6.0", "protocol.base_speed_m_per_min = -6.0: must be > 0"),
     ("[1.5, 2.0]", "[0.5, 2.0]", "protocol.ratio = 0.5: must be >= 1 and <= 10"),
     ("[1.5, 2.0]", "[1.5, nan]", "protocol.ratio = nan: must be >= 1 and <= 10"),
@@ -34,12 +38,12 @@ from conftest import SWEEP_CONFIG as CONFIG, sweep_config as _config  # the smal
     ("log = [0.1, 1.0, 2]", "log = [0.0, 1.0, 2]", "axes.cerebellum.alpha.log = [0.0, 1.0, 2]: start and stop must be > 0"),
     ("log = [0.1, 1.0, 2]", "log = [0.1, 1.0, -2]", "must be [start, stop, n] with an integer n >= 1"),
     ("chunk_memory_mb = 0.3", "chunk_memory_mb = 0", "sweep.chunk_memory_mb = 0: must be a finite number > 0 MiB"),
-    ("[fixed]", "[sim]\ntimestep_s = 0.0\n[fixed]", "sim.timestep_s = 0.0: must be > 0 and <= 0.002 s"),
-    ("[fixed]", "[sim]\ntimestep_s = -1e-4\n[fixed]", "sim.timestep_s = -0.0001: must be > 0"),
+    ("[fixed]", "[model]\ntimestep_s = 0.0\n[fixed]", "model.timestep_s = 0.0: must be > 0 and <= 0.002 s"),
+    ("[fixed]", "[model]\ntimestep_s = -1e-4\n[fixed]", "model.timestep_s = -0.0001: must be > 0"),
     ("[fixed]", "[sim]\nmuscle_substeps = 0\n[fixed]", "sim.muscle_substeps = 0: must be an integer >= 1"),
-    ("[fixed]", "[sim]\nmuscle_substeps = 2.5\n[fixed]", "sim.muscle_substeps = 2.5: must be an int"),
-    ("[fixed]", "[sim]\nx64 = 1\n[fixed]", "sim.x64 = 1: must be a bool"),
-    ("[fixed]", "[sim]\nsolver_iterations = 0\n[fixed]", "sim.solver_iterations = 0: must be an integer >= 1 and <= 100"),
+    ("[fixed]", "[sim]\nmuscle_substeps = 2.5\n[fixed]", "sim.muscle_substeps = 2.5: must be an integer"),
+    ("[fixed]", "[model]\nx64 = 1\n[fixed]", "model.x64 = 1: must be true or false"),
+    ("[fixed]", "[model]\nsolver_iterations = 0\n[fixed]", "model.solver_iterations = 0: must be an integer >= 1 and <= 100"),
     ("[fixed]", "[individuals]\nsd = 0.3\n[fixed]", "individuals.sd = 0.3: must be >= 0 and <= 0.2"),
     ("[fixed]", "[individuals]\nspread = 0.1\n[fixed]", "individuals.spread = 0.1: unknown key"),
     ('"cerebellum.enabled" = true', '"cerebellum.enabled" = true\n"cerebellum.e_max" = nan', "cerebellum.e_max = nan: must be > 0 s, or inf"),
@@ -238,10 +242,10 @@ def test_four_cpu_devices_equal_one(tmp_path, full_run):
 
 def test_individuals_and_x64_reach_every_cell(tmp_path):
   """[individuals] sd jitters each seed's parameters as spec.resolve does (resolve_batch ==
-  resolve(cell), leaf by leaf and dtype by dtype); [sim] x64 = true gives float64 params and
+  resolve(cell), leaf by leaf and dtype by dtype); [model] x64 = true gives float64 params and
   model in the plan."""
   from mjx_mouse.core import params as P
-  path = _config(tmp_path, **{"[fixed]": "[individuals]\nsd = 0.05\n[sim]\nx64 = true\n[fixed]",
+  path = _config(tmp_path, **{"[fixed]": "[individuals]\nsd = 0.05\n[model]\nx64 = true\n[fixed]",
                               '"cerebellum.alpha" = { log = [0.1, 1.0, 2] }':
                               'seed = { list = [0, 2] }'})
   cfg = S.load_config(path)

@@ -112,7 +112,7 @@ def test_analysis_in_worker_processes_equals_the_main_process(tmp_path, one_proc
 def test_x64_sweep_runs_its_chunks_in_float64(tmp_path):
   """``jax.enable_x64`` is per thread: the dispatcher thread enters the sweep's precision, so
   an x64 sweep's chunks run in float64 and equal the pre-issue-16 engine's, cell by cell."""
-  text = (CONFIG.replace("[fixed]", "[sim]\nx64 = true\n[fixed]")
+  text = (CONFIG.replace("[fixed]", "[model]\nx64 = true\n[fixed]")
           .replace("t_split_s = 2.0", "t_split_s = 0.5").replace("t_post_s = 3.5", "t_post_s = 1.0")
           .replace("duration_s = 5.0", "duration_s = 1.5")
           .replace('"protocol.ratio" = {{ list = [1.5, 2.0] }}', '"protocol.ratio" = {{ list = [2.0] }}'))
@@ -133,7 +133,7 @@ def test_x64_sweep_runs_its_chunks_in_float64(tmp_path):
 
 # --- chunk params as arrays -------------------------------------------------------------
 
-@pytest.mark.parametrize("extra", ["", "[individuals]\nsd = 0.05\n", "[sim]\nx64 = true\n"])
+@pytest.mark.parametrize("extra", ["", "[individuals]\nsd = 0.05\n", "[model]\nx64 = true\n"])
 def test_resolve_batch_equals_the_stacked_resolved_cells(tmp_path, extra):
   """``resolve_batch`` of a slice (padded with its last cell) equals ``spec.resolve`` of each
   ``BatchSpec.cell``, stacked, leaf by leaf and dtype by dtype."""

@@ -1,10 +1,12 @@
-"""A sweep config file (``sweeps/*.toml``) -> a frozen :class:`SweepSpec`.
+"""A sweep config file (``configs/*.toml``) -> a frozen :class:`SweepSpec`.
 
-Tables: ``[sweep]`` (name, output, chunk caps), ``[protocol]`` (as ``sweeps/paper.toml``),
-``[fixed]`` (overrides by dotted parameter name), ``[axes]`` (dotted name -> ``{list = [...]}``,
-``{linear = [a, b, n]}`` or ``{log = [a, b, n]}``; the axis ``seed`` jitters the initial CPG
-phases), and the optional ``[sim]``, ``[controller] file``, ``[individuals] sd``. Everything is
-validated here, before anything is compiled: errors name the key, the value and what is allowed.
+Its own tables: ``[sweep]`` (name, output, chunk caps), ``[fixed]`` (overrides by dotted
+parameter name) and ``[axes]`` (dotted name -> ``{list = [...]}``, ``{linear = [a, b, n]}`` or
+``{log = [a, b, n]}``; the axis ``seed`` is the individual); the shared tables
+(``config/schema.py``): ``[protocol]`` (required: the split window), ``[model]``,
+``[controller]``, ``[learning]``, ``[sim]``, ``[individuals]`` (``n`` / ``seeds``: a seed
+axis, last; ``sd``). Everything is validated here, before anything is compiled: errors name
+the key, the value and what is allowed.
 """
 
 from __future__ import annotations
@@ -17,21 +19,16 @@ import numpy as np
 
 from mjx_mouse.config import bounds as B
 from mjx_mouse.config import spec as SP
-from mjx_mouse.config.batch import BatchSpec, check_grid, check_value, defaults
+from mjx_mouse.config import schema
+from mjx_mouse.config.batch import SEED, BatchSpec, check_grid, check_value, defaults
 from mjx_mouse.config.errors import ConfigError
-from mjx_mouse.config.tables import (PROTOCOL_SCHEMA, check, check_tables, protocol_spec,
-                                     read_toml, resolve_controller)
+from mjx_mouse.config.tables import check
 
-TABLES = {"sweep": {"name": str, "output": str, "chunk_memory_mb": float,
-                    "max_chunk_cells": int},
-          "protocol": PROTOCOL_SCHEMA, "fixed": None, "axes": None,
-          "sim": {"timestep_s": float, "muscle_substeps": int, "scan_unroll": int,
-                  "x64": bool, "backend": str,  # backend: MJX's, "jax" (default) or "warp"
-                  "solver_iterations": int, "ls_iterations": int,
-                  "max_strides": int, "segment_s": float, "stream_strides": int},
-          "controller": {"file": str}, "individuals": {"sd": float}}
-_OPTIONAL = ({"sweep.chunk_memory_mb", "sweep.max_chunk_cells", "controller.file",
-              "individuals.sd"} | {f"sim.{k}" for k in TABLES["sim"]})
+OWN = {"sweep": {"name": str, "output": str, "chunk_memory_mb": float, "max_chunk_cells": int},
+       "fixed": None, "axes": None}
+_OPTIONAL = {"sweep.chunk_memory_mb", "sweep.max_chunk_cells"}
+# the split window of the sweep's protocol is given (the ratio is an axis or [fixed])
+PROTOCOL_REQUIRED = ("base_speed_m_per_min", "t_split_s", "t_post_s", "duration_s", "fast_side")
 DEFAULT_CHUNK_MEMORY_MB = 1024.0  # on the CPU, without [sweep] chunk_memory_mb
 
 
@@ -90,47 +87,28 @@ def axes_of(config_text: str, names) -> dict[str, list]:
   return {a: axis_values(a, raw["axes"][a]) for a in names}
 
 
-def base_spec(raw: dict) -> SP.RunSpec:
-  """The run specification every cell starts from: the config's protocol (ratio 1 until an
-  axis sets it), ``[sim]`` (``x64 = true``: the float64 reference mode; ``backend``: MJX's
-  implementation, ``"jax"`` or ``"warp"``; ``solver_iterations`` / ``ls_iterations``: MJX's
-  constraint solver, default the model file's), ``[controller]``, ``[fixed]`` and
-  ``[individuals] sd`` (the parameter jitter of each seed)."""
-  sim = dict(raw.get("sim", {}))
-  return SP.RunSpec(
-      protocol=protocol_spec(raw["protocol"]),
-      model=SP.ModelSpec(timestep_s=sim.pop("timestep_s", None), x64=sim.pop("x64", False),
-                         backend=sim.pop("backend", "jax"),
-                         solver_iterations=sim.pop("solver_iterations", None),
-                         ls_iterations=sim.pop("ls_iterations", None)),
-      controller=SP.ControllerSpec(file=raw.get("controller", {}).get("file")),
-      sim=SP.SimSpec(**sim), fixed=tuple(raw.get("fixed", {}).items()),
-      individual_sd=float(raw.get("individuals", {}).get("sd", 0.0)))
+def base_spec(raw: dict, path) -> SP.RunSpec:
+  """The run specification every cell starts from: the config's shared tables
+  (``schema.run_spec``: ``[protocol]`` with ratio 1 until an axis or ``[fixed]`` sets it,
+  ``[model]``, ``[controller]``, ``[learning]``, ``[sim]``, ``[individuals] sd``) and
+  ``[fixed]``."""
+  for k in PROTOCOL_REQUIRED:
+    check(k in raw["protocol"], f"{path}: protocol.{k}", None, "required")
+  spec = schema.run_spec(raw, path, fixed=tuple(raw.get("fixed", {}).items()))
+  schema.check_split(spec.protocol, path)
+  return spec
 
 
 def load_config(path: str | Path) -> SweepSpec:
   """Reads and validates a sweep TOML (errors name the key, the value and what is allowed)."""
-  raw, text = read_toml(path)
-  for t in ("sweep", "protocol", "axes"):
-    check(t in raw, t, None, "required table")
-  check_tables(raw, TABLES, optional=_OPTIONAL)
-  resolve_controller(raw, path)
-  sim = raw.get("sim", {})
-  for k in ("timestep_s", "muscle_substeps", "scan_unroll"):
-    if k in sim:
-      B.check(k, sim[k], f"sim.{k}", ConfigError)
-  SP.check_sim_backend(sim)
-  for k in ("solver_iterations", "ls_iterations"):
-    if k in sim:
-      B.check("solver_iterations", sim[k], f"sim.{k}", ConfigError)
-  if "sd" in raw.get("individuals", {}):
-    B.check("individual_sd", raw["individuals"]["sd"], "individuals.sd", ConfigError)
+  raw, text = schema.read(path, OWN, kind="sweep", optional=_OPTIONAL,
+                          required=("sweep", "protocol", "axes"))
   sw = raw["sweep"]
   B.check("chunk_memory_mb", sw.get("chunk_memory_mb", DEFAULT_CHUNK_MEMORY_MB),
           "sweep.chunk_memory_mb", ConfigError)
   if "max_chunk_cells" in sw:
     B.check("max_chunk_cells", sw["max_chunk_cells"], "sweep.max_chunk_cells", ConfigError)
-  base = base_spec(raw)  # checks [protocol] and builds the cells' run specification
+  base = base_spec(raw, path)  # checks the shared tables and builds the cells' spec
   p = defaults(base)
   for k, v in raw.get("fixed", {}).items():
     check_value(k, v, p)
@@ -138,6 +116,12 @@ def load_config(path: str | Path) -> SweepSpec:
   kinds = {k: _axis_kind(k, spec) for k, spec in raw["axes"].items()}
   check_grid({k: len(v) if kind == "list" else v[2] for k, (kind, v) in kinds.items()})
   axes = {k: axis_values(k, spec) for k, spec in raw["axes"].items()}  # checked by BatchSpec
+  seeds, _ = schema.individuals(raw, path)
+  if seeds is not None:
+    check(SEED not in axes, f"{path}: individuals", raw["individuals"],
+          "the seeds are given twice: as [individuals] and as the axis seed")
+    check_grid({**{k: len(v) for k, v in axes.items()}, SEED: len(seeds)})
+    axes[SEED] = seeds
   return SweepSpec(name=sw["name"], output=sw["output"], batch=BatchSpec(base, axes), text=text,
                    path=str(path), chunk_memory_mb=sw.get("chunk_memory_mb"),
                    max_chunk_cells=sw.get("max_chunk_cells"))

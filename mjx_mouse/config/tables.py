@@ -1,4 +1,5 @@
-"""TOML config files: reading, schema checks of their tables, and writing them back.
+"""TOML config files: reading, type checks of a command's own tables, and writing them back
+(the shared tables and every name: ``config/schema.py``).
 
 Every check raises :class:`ConfigError` naming the key, the value and what is allowed, before
 anything is compiled.
@@ -11,12 +12,7 @@ import math
 import tomllib
 from pathlib import Path
 
-from mjx_mouse.config import bounds as B, spec as SP
 from mjx_mouse.config.errors import ConfigError, check_file, unknown
-
-# [protocol] of experiment and sweep configs (ProtocolSpec fields)
-PROTOCOL_SCHEMA = {"base_speed_m_per_min": float, "t_split_s": float, "t_post_s": float,
-                   "duration_s": float, "fast_side": str}
 
 
 def check(cond: bool, key: str, value, allowed: str) -> None:
@@ -55,40 +51,6 @@ def check_tables(raw: dict, schema: dict, optional: set = frozenset()) -> None:
         check(math.isfinite(v), f"{table}.{k}", v, "must be finite")
     for k in keys:
       check(k in got or f"{table}.{k}" in optional, f"{table}.{k}", None, "required")
-
-
-def check_protocol(p: dict) -> None:
-  """Bounds (:mod:`mjx_mouse.config.bounds`) and order of a ``[protocol]`` table."""
-  B.check("belt_speed_m_per_min", p["base_speed_m_per_min"], "protocol.base_speed_m_per_min",
-          ConfigError)
-  B.check("duration_s", p["duration_s"], "protocol.duration_s", ConfigError)
-  for k in ("t_split_s", "t_post_s"):
-    B.check("time_s", p[k], f"protocol.{k}", ConfigError)
-  check(0 <= p["t_split_s"] < p["t_post_s"] <= p["duration_s"], "protocol.t_split_s / t_post_s",
-        (p["t_split_s"], p["t_post_s"]), "need 0 <= t_split_s < t_post_s <= duration_s")
-  check(p["fast_side"] in ("left", "right"), "protocol.fast_side", p["fast_side"],
-        "'left' or 'right'")
-
-
-def protocol_spec(p: dict):
-  """A ``[protocol]`` table (checked) as the tied baseline of a ``ProtocolSpec``; the split
-  values t_split_s / t_post_s / fast_side are kept, the ratio is set per run."""
-  check_protocol(p)
-  return SP.ProtocolSpec(**{k: (float(v) if k != "fast_side" else v) for k, v in p.items()})
-
-
-def resolve_controller(raw: dict, path: str | Path) -> None:
-  """An optional ``[controller] file`` (e.g. the tuned.toml of `mjx-mouse tune`), relative to
-  the config's directory, made absolute in place and checked against the parameter files'
-  schema (``spec.ControllerSpec``: ConfigError naming the file, the key and the value)."""
-  if "controller" not in raw:
-    return
-  given = raw["controller"].get("file", "")
-  f = Path(given)
-  f = f if f.is_absolute() or f.is_file() else Path(path).parent / f
-  check_file("controller.file", f, ConfigError, given=given)
-  SP.ControllerSpec(file=str(f))  # the parameter files' schema, before anything is compiled
-  raw["controller"]["file"] = str(f)
 
 
 def _value(v) -> str:

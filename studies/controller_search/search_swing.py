@@ -279,7 +279,7 @@ def screen(base: P.Params, cands: list[dict], names: list[str], a, log=print) ->
     # late-split y of the fast leg (learning's size): the recorder's y at late split strides
     runs[name].append({"ratio": q, "cerebellum": on, "seed": seed, **m, "status": st})
   out = {"protocol": pr, "seeds": a.screen_seeds, "wall_s": wall, "device": str(jax.devices()[0]),
-         "config": str(a.config), "learning": dict(cfg["cerebellum"]),
+         "config": str(a.config), "learning": dict(cfg["learning"]),
          "candidates": {}}
   for name in names:
     rows = runs[name]

@@ -228,7 +228,7 @@ def main(argv=None) -> int:
     exp_ds = S.load(S.run(se, progress=False))
     record("experiment", *_from_dataset(exp_ds), time.time() - t0)
   if a.x64:
-    cfg64 = dict(cfg, sim={"x64": True}, runs=dict(cfg["runs"], seeds=1))
+    cfg64 = dict(cfg, model={"x64": True}, runs=dict(cfg["runs"], seeds=1))
     s64 = X.sweep_config(cfg64, out / "x64")
     pl64 = S.plan(s64)
     with BA.precision(s64.spec):

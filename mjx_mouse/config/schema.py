@@ -1,0 +1,204 @@
+"""The one schema of the config files (sweep, experiment, tune): their shared tables as a
+:class:`~mjx_mouse.config.spec.RunSpec`, and the check of every table name and key.
+
+Shared tables, one per part of the run specification, keyed by its dataclass's field names
+(so that the allowed keys are the fields; there is no second list):
+
+- ``[model]`` = :class:`ModelSpec`, ``[protocol]`` = :class:`ProtocolSpec`,
+  ``[controller]`` = :class:`ControllerSpec`, ``[learning]`` = :class:`LearningSpec`,
+  ``[sim]`` = :class:`SimSpec`; each value is checked once, by the part's ``__post_init__``
+  (against ``config.bounds``).
+- ``[individuals]``: ``n`` (seeds 1..n) or ``seeds`` (a list), and ``sd`` (the parameter
+  jitter of each, ``RunSpec.individual_sd``).
+
+A command adds its own tables (sweep ``[sweep] [fixed] [axes]``; experiment ``[runs]``; tune
+``[tune] [free] [perturb] [targets] [target_weights] [scales] [success]``) and may use only
+some keys of a shared table. File names (``model.file``, ``controller.file``,
+``controller.muscles``) are relative to the config's folder. Every error is one
+:class:`ConfigError` line ``FILE: KEY = VALUE: what is allowed``; a name of an older schema
+gets its new name (:data:`RENAMED`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from mjx_mouse.config import bounds as B
+from mjx_mouse.config import spec as SP
+from mjx_mouse.config.errors import ConfigError, check_file, unknown
+from mjx_mouse.config.tables import check, check_tables, read_toml
+
+# table -> the part of RunSpec it sets
+PARTS = {"model": SP.ModelSpec, "protocol": SP.ProtocolSpec, "controller": SP.ControllerSpec,
+         "learning": SP.LearningSpec, "sim": SP.SimSpec}
+INDIVIDUALS = {"n": "how many individuals: seeds 1..n",
+               "seeds": "the individuals' seeds, a list of integers",
+               "sd": "relative SD of each individual's parameter jitter (RunSpec.individual_sd)"}
+SHARED = (*PARTS, "individuals")
+FILES = {"model": ("file",), "controller": ("file", "muscles")}  # relative to the config
+
+# Names of older schemas -> the name now: a table, or "table.key" (a hint only where the new
+# name is allowed in the file at hand).
+RENAMED = {
+    "cerebellum": "learning",
+    "weights": "target_weights",
+    "sim.timestep_s": "model.timestep_s",
+    "sim.x64": "model.x64",
+    "sim.backend": "model.backend",
+    "sim.solver_iterations": "model.solver_iterations",
+    "sim.ls_iterations": "model.ls_iterations",
+    "sim.duration_s": "protocol.duration_s",
+    "sim.belt_speed_m_per_min": "protocol.base_speed_m_per_min",
+    "sim.speed_ratio": "protocol.ratio",
+    "sim.fast_side": "protocol.fast_side",
+    "sim.settle_s": "tune.settle_s",
+    "sim.belt_speeds_m_per_min": "tune.belt_speeds_m_per_min",
+    "sim.contact_temperature_m": "tune.contact_temperature_m",
+    "sim.order_temperature_m": "tune.order_temperature_m",
+    "sim.contact_threshold": "sim.contact_threshold_m",
+    "tune.controller": "controller.file",
+    "runs.seeds": "individuals.n",
+    "learning.signed": "learning.signed_ds",
+}
+
+
+def fields(table: str) -> tuple[str, ...]:
+  """The keys of a shared table, in their dataclass's order."""
+  if table == "individuals":
+    return tuple(INDIVIDUALS)
+  return tuple(f.name for f in dataclasses.fields(PARTS[table]))
+
+
+def _renamed(name: str, allowed: dict) -> str | None:
+  """The new name of an old table or ``table.key``, if it is allowed here."""
+  new = RENAMED.get(name)
+  if new is None:
+    return None
+  table, _, key = new.partition(".")
+  keys = allowed.get(table, ())
+  return new if table in allowed and (not key or keys is None or key in keys) else None
+
+
+def _unknown(what: str, name: str, choices, allowed: dict) -> str:
+  new = _renamed(name, allowed)
+  if new is not None:
+    return f"unknown {what} (did you mean {new!r}?); allowed: {sorted(choices)}"
+  return unknown(what, name.rpartition(".")[2], choices)
+
+
+def check_names(raw: dict, path, allowed: dict, kind: str) -> None:
+  """Every table of ``raw`` in ``allowed`` (table -> its keys, None: free-form) and every key
+  of a keyed table among them; a shared table's field that ``allowed`` leaves out is refused
+  as not used by this ``kind`` of file."""
+  for table, got in raw.items():
+    if table not in allowed:
+      raise ConfigError(f"{path}: [{table}]: " + _unknown("table", table, allowed, allowed))
+    check(isinstance(got, dict), f"{path}: {table}", got, "must be a table")
+    keys = allowed[table]
+    if keys is None:
+      continue
+    for k, v in got.items():
+      if k in keys:
+        continue
+      if table in SHARED and k in fields(table):
+        raise ConfigError(f"{path}: {table}.{k} = {v!r}: not used by {'an' if kind[0] in 'aeiou' else 'a'} "
+                          f"{kind} file; allowed "
+                          f"here: {sorted(keys)}")
+      raise ConfigError(f"{path}: {table}.{k} = {v!r}: "
+                        + _unknown("key", f"{table}.{k}", keys, allowed))
+
+
+def shared(used: dict | None = None) -> dict:
+  """The shared tables and their keys (``used``: table -> the keys a command uses, or None
+  for all of a table's fields; tables left out of ``used`` are not allowed)."""
+  used = {t: None for t in SHARED} if used is None else used
+  return {t: tuple(fields(t) if keys is None else keys) for t, keys in used.items()}
+
+
+def read(path, own: dict, used: dict | None = None, *, kind: str,
+         optional: set = frozenset(), required: tuple = ()) -> tuple[dict, str]:
+  """(tables, text) of the config ``path``: names checked (:func:`check_names`) against the
+  shared tables (``used``, see :func:`shared`) and the command's ``own`` tables (as
+  ``tables.check_tables`` types them, ``optional`` their optional keys); the tables in
+  ``required`` must be there."""
+  raw, text = read_toml(path)
+  allowed = {**shared(used), **{t: (None if s is None else tuple(s)) for t, s in own.items()}}
+  check_names(raw, path, allowed, kind)
+  for t in required:
+    check(t in raw, f"{path}: [{t}]", None, "required table")
+  try:
+    check_tables({t: v for t, v in raw.items() if t in own}, own, optional)
+  except ConfigError as e:
+    raise ConfigError(f"{path}: {e}") from None
+  return raw, text
+
+
+def _file(path, table: str, key: str, v) -> str:
+  """A file name of the config ``path`` made absolute (relative: to the config's folder)."""
+  check(isinstance(v, str), f"{path}: {table}.{key}", v, "must be a file name (a string)")
+  f = Path(v).expanduser()
+  f = f if f.is_absolute() else Path(path).resolve().parent / f
+  check_file(f"{path}: {table}.{key}", f, ConfigError, given=v)
+  return str(f.resolve())
+
+
+def part(raw: dict, table: str, path, defaults: dict | None = None):
+  """The part of RunSpec the table ``table`` of the config ``path`` gives (``defaults``
+  under the file's keys; file names made absolute), checked by its ``__post_init__``."""
+  got = {**(defaults or {}), **raw.get(table, {})}
+  for k in FILES.get(table, ()):
+    if got.get(k) is not None and k in raw.get(table, {}):
+      got[k] = _file(path, table, k, got[k])
+  try:
+    return PARTS[table](**got)
+  except ConfigError as e:
+    text = str(e)
+    raise ConfigError(text if text.startswith(str(path)) else f"{path}: {text}") from None
+
+
+def individuals(raw: dict, path) -> tuple[list[int] | None, float]:
+  """(seeds or None, sd) of the ``[individuals]`` table: ``n`` gives seeds 1..n, ``seeds``
+  the list; at most one of them."""
+  t = raw.get("individuals", {})
+  check(not ("n" in t and "seeds" in t), f"{path}: individuals.seeds", t.get("seeds"),
+        "give one of individuals.n (seeds 1..n) and individuals.seeds (a list)")
+  seeds = None
+  if "n" in t:
+    B.check("seeds", t["n"], f"{path}: individuals.n", ConfigError)
+    seeds = list(range(1, t["n"] + 1))
+  if "seeds" in t:
+    v = t["seeds"]
+    check(isinstance(v, list) and len(v) > 0, f"{path}: individuals.seeds", v,
+          "must be a non-empty list of integers")
+    for s in v:
+      B.check("seed", s, f"{path}: individuals.seeds", ConfigError)
+    check(len(set(v)) == len(v), f"{path}: individuals.seeds", v, "seeds must be distinct")
+    seeds = list(v)
+  sd = t.get("sd", 0.0)
+  B.check("individual_sd", sd, f"{path}: individuals.sd", ConfigError)
+  return seeds, float(sd)
+
+
+def run_spec(raw: dict, path, defaults: dict | None = None, **rest) -> SP.RunSpec:
+  """The RunSpec of a config's shared tables (``defaults``: table -> values under the file's;
+  ``rest``: RunSpec fields, e.g. ``fixed``)."""
+  defaults = defaults or {}
+  parts = {t: part(raw, t, path, defaults.get(t)) for t in PARTS}
+  _, sd = individuals(raw, path)
+  return SP.RunSpec(**parts, individual_sd=sd, **rest)
+
+
+def check_split(p: SP.ProtocolSpec, path) -> None:
+  """A protocol with a split window: ``0 <= t_split_s < t_post_s <= duration_s``."""
+  check(0 <= p.t_split_s < p.t_post_s <= p.duration_s, f"{path}: protocol.t_split_s / t_post_s",
+        (p.t_split_s, p.t_post_s), f"need 0 <= t_split_s < t_post_s <= duration_s = "
+        f"{p.duration_s}")
+
+
+def table_of(spec: SP.RunSpec, table: str) -> dict:
+  """The keys of ``spec``'s part ``table`` that differ from the part's defaults, as a config
+  table (what :func:`part` reads back to the same part)."""
+  value, default = getattr(spec, table), PARTS[table]()
+  return {f: getattr(value, f) for f in fields(table)
+          if getattr(value, f) != getattr(default, f)}

@@ -1,0 +1,40 @@
+"""The one schema of the config files (config/schema.py): every shipped config builds the run
+specifications (and resolved params) it built before the schema was unified
+(tests/data/config_reference.json, written by tests/data/make_config_reference.py), and bad
+input in each kind of file (sweep, experiment, tune) is one line naming the file, the key, the
+value and, for an old name, the new one."""
+
+import importlib.util
+import json
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from mjx_mouse import experiment as X, sweep as S
+from mjx_mouse.config import schema
+from mjx_mouse.config.errors import ConfigError
+from mjx_mouse.tuning import TuneSpec
+
+DATA = Path(__file__).parent / "data"
+REFERENCE = json.loads((DATA / "config_reference.json").read_text())
+_spec = importlib.util.spec_from_file_location("make_config_reference",
+                                               DATA / "make_config_reference.py")
+MAKE = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(MAKE)
+ROOT = MAKE.ROOT
+
+
+@pytest.mark.parametrize("name", MAKE.SWEEPS)
+def test_a_shipped_sweep_builds_the_same_batch(name):
+  got = MAKE.sweep_entry(S.load_config(ROOT / name))
+  assert got == REFERENCE[name]
+
+
+@pytest.mark.parametrize("name", MAKE.EXPERIMENTS)
+def test_a_shipped_experiment_builds_the_same_runs(name):
+  with tempfile.TemporaryDirectory() as tmp:
+    got = MAKE.sweep_entry(X.sweep_config(X.load_config(ROOT / name), tmp))
+  ref = REFERENCE[name]
+  assert got["axes"] == ref["axes"]
+  assert got["resolved"] == ref["resolved"]  # every cell's params and SimConfig
