@@ -276,13 +276,13 @@ def test_experiment_sim_backend_is_checked(tmp_path):
 
 def test_gradient_tuning_refuses_warp(tmp_path):
   text = (CONFIGS_DIR / "tune_gait.toml").read_text()
-  # its [tune] controller is relative to configs/: the copy in tmp_path names the same file
-  text = text.replace('controller = "../models/controllers/random_search_6_12.toml"',
-                      f'controller = "{(CONFIGS_DIR / ".." / "models" / "controllers" / "random_search_6_12.toml").resolve()}"')
-  text = text.replace("[sim]\n", '[sim]\nbackend = "warp"\n', 1)
+  # its [controller] file is relative to configs/: the copy in tmp_path names the same file
+  text = text.replace('file = "../models/controllers/random_search_6_12.toml"',
+                      f'file = "{(CONFIGS_DIR / ".." / "models" / "controllers" / "random_search_6_12.toml").resolve()}"')
+  text = text.replace("[sim]\n", '[model]\nbackend = "warp"\n[sim]\n', 1)
   path = tmp_path / "tune.toml"
   path.write_text(text)
   with pytest.raises(X.ConfigError) as e:
     tuning.TuneSpec.from_toml(path)
-  assert str(e.value) == ("sim.backend = 'warp': gradient tuning runs on the JAX backend only "
+  assert str(e.value) == (f"{path}: model.backend = 'warp': gradient tuning runs on the JAX backend only "
                           "('jax'): gradients are taken through MJX's JAX step, not Warp's")

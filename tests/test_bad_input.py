@@ -1,6 +1,6 @@
 """The bad-input table of the controller and muscle files: for every way a user hands one in
 (``run --controller``, ``run --muscles``, a sweep's ``[controller] file``, a tune config's
-``[tune] controller``) an unknown key or table, an empty file, NaN, a value out of bounds and a
+``[controller] file``) an unknown key or table, an empty file, NaN, a value out of bounds and a
 wrong type are refused with exit status 2 and one line on stderr naming the file, the key, the
 value and what is allowed, before anything is compiled. And the schema
 (config/parameter_files.py) is the loaders' own: every shipped file passes it, and the names it
@@ -99,9 +99,9 @@ def _edit(text: str, old: str | None, new: str) -> str:
 
 
 def _tune_config(d, controller) -> str:
-  """configs/tune_gait.toml with its [tune] controller = ``controller`` (absolute)."""
+  """configs/tune_gait.toml with its [controller] file = ``controller`` (absolute)."""
   text = (CONFIGS_DIR / "tune_gait.toml").read_text()
-  text = re.sub(r'(?m)^controller = "[^"]*"', f'controller = "{controller}"', text)
+  text = re.sub(r'(?m)^file = "[^"]*"', f'file = "{controller}"', text)
   p = d / "tune.toml"
   p.write_text(text.replace('output = "runs/tune_gait"', f'output = "{d / "tune_out"}"'))
   return str(p)

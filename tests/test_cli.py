@@ -75,11 +75,11 @@ def f(tmp_path_factory):
   ns.sweep = lambda old="", new="": edited(good_sweep, old, new)
   paper = (CONFIGS_DIR / "paper.toml").read_text()
   ns.paper = lambda old, new: edited(paper, old, new)
-  # its [tune] controller is relative to configs/: the copy under d names the same file
+  # its [controller] file is relative to configs/: the copy under d names the same file
   tune = (CONFIGS_DIR / "tune_gait.toml").read_text()
-  rel = 'controller = "../models/controllers/random_search_6_12.toml"'
+  rel = 'file = "../models/controllers/random_search_6_12.toml"'
   assert rel in tune
-  tune = tune.replace(rel, f'controller = "{(CONFIGS_DIR / ".." / "models" / "controllers" / "random_search_6_12.toml").resolve()}"')
+  tune = tune.replace(rel, f'file = "{(CONFIGS_DIR / ".." / "models" / "controllers" / "random_search_6_12.toml").resolve()}"')
   ns.tune = lambda old="", new="": edited(tune, old, new)
   return ns
 
@@ -192,11 +192,13 @@ def _cases():
   add("tune", "nan", lambda f: ["tune", f.tune("learning_rate = 0.5", "learning_rate = nan")],
       "tune.learning_rate = nan")
   add("tune", "inf", lambda f: ["tune", f.tune("duration_s = 1.5", "duration_s = inf")],
-      "sim.duration_s = inf")
+      "protocol.duration_s = inf")
   add("tune", "range", lambda f: ["tune", f.tune("starts = 2", "starts = 100")],
       "tune.starts = 100: must be an integer >= 1 and <= 64")
-  add("tune", "backend", lambda f: ["tune", f.tune("[sim]\n", '[sim]\nbackend = "warp"\n')],
-      "sim.backend = 'warp': gradient tuning runs on the JAX backend only")
+  add("tune", "backend", lambda f: ["tune", f.tune("[sim]\n", '[model]\nbackend = "warp"\n[sim]\n')],
+      "model.backend = 'warp': gradient tuning runs on the JAX backend only")
+  add("tune", "old-table", lambda f: ["tune", f.tune("[target_weights]", "[weights]")],
+      "[weights]: unknown table (did you mean 'target_weights'?); allowed: [")
   add("tune", "file-in-way", lambda f: ["tune", f.tune(), "--out", str(f.blocked)], "--out = '")
   add("tune", "read-only-config-output", lambda f: ["tune", f.tune(
       'output = "runs/tune_gait"', f'output = "{f.readonly}"')], "tune.output = '")

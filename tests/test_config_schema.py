@@ -38,3 +38,16 @@ def test_a_shipped_experiment_builds_the_same_runs(name):
   ref = REFERENCE[name]
   assert got["axes"] == ref["axes"]
   assert got["resolved"] == ref["resolved"]  # every cell's params and SimConfig
+
+
+# the key that gave a tune file's belt speeds, then and now (TuneSim.speeds_key)
+SPEEDS_KEY = {"belt_speed_m_per_min": "protocol.base_speed_m_per_min",
+              "belt_speeds_m_per_min": "tune.belt_speeds_m_per_min"}
+
+
+@pytest.mark.parametrize("name", MAKE.TUNES)
+def test_a_shipped_tune_problem_is_the_same(name):
+  got = MAKE.tune_entry(TuneSpec.from_toml(ROOT / name))
+  ref = json.loads(json.dumps(REFERENCE[name]))
+  ref["sim"]["speeds_key"] = SPEEDS_KEY[ref["sim"]["speeds_key"]]
+  assert got == ref

@@ -74,4 +74,4 @@ def test_problem_4_starts_from_its_controller_file(tmp_path):
   bad.write_text(path.read_text().replace("../../models/controllers/mouse_duty.toml", "nope.toml"))
   with pytest.raises(cli.UsageError) as e:
     tuning.TuneSpec.from_toml(bad)
-  assert "tune.controller = 'nope.toml': a controller TOML relative to the config" in str(e.value)
+  assert f"{bad}: controller.file = 'nope.toml': no such file" in str(e.value)

@@ -120,18 +120,26 @@ learning_rate = 0.1
 clip_norm = 1.0
 starts = 2
 start_spread = 0.2
-[sim]
-duration_s = 1.0
 settle_s = 0.3
-belt_speed_m_per_min = 6.0
+[protocol]
+duration_s = 1.0
+base_speed_m_per_min = 6.0
 [free]
 "cpg.hip_threshold" = {lo = -0.2, hi = 0.5}
 "cpg.onset" = {lo = [-1.0, 0.7, 1.7, 3.5], hi = [1.0, 2.7, 3.7, 5.5]}
 [targets]
 stride_frequency_hz = 3.0
-[weights]
+[target_weights]
 stride_frequency_hz = 1.0
 """
+ONE_SPEED = "settle_s = 0.3\n[protocol]\nduration_s = 1.0\nbase_speed_m_per_min = 6.0\n"
+
+
+def _speeds(text: str, speeds: str) -> str:
+  """``text`` (GOOD's tables) tuned at the belt speeds ``speeds`` (a TOML list) at once."""
+  assert ONE_SPEED in text
+  return text.replace(ONE_SPEED, ONE_SPEED.replace("base_speed_m_per_min = 6.0\n", "").replace(
+      "settle_s = 0.3\n", f"settle_s = 0.3\nbelt_speeds_m_per_min = {speeds}\n"))
 
 
 @pytest.mark.parametrize("old,new,expect", [
@@ -148,11 +156,22 @@ stride_frequency_hz = 1.0
      "strictly inside"),
     ("hi = [1.0, 2.7, 3.7, 5.5]", "hi = [1.0, 2.7, 3.7]", "does not fit the parameter's shape (4,)"),
     ('objective = "gait"', 'objective = "speed"', "tune.objective = 'speed': one of"),
-    ("stride_frequency_hz = 1.0", "cadence = 1.0", "weights.cadence = 1.0: unknown gait term"),
+    ("stride_frequency_hz = 1.0", "cadence = 1.0", "target_weights.cadence = 1.0: unknown gait term"),
     ("[targets]\nstride_frequency_hz = 3.0\n", "", "targets.stride_frequency_hz = None: required"),
     ("steps = 3", 'steps = 3\nmode = "reverse"\n[x]', "unknown table"),
-    ("belt_speed_m_per_min = 6.0", "belt_speed_m_per_min = 6.0\nsolver_iterations = 4",
-     "sim.solver_iterations = 4: reverse mode needs 1"),
+    ("base_speed_m_per_min = 6.0", "base_speed_m_per_min = 6.0\n[model]\nsolver_iterations = 4",
+     "model.solver_iterations = 4: reverse mode needs 1"),
+    # the shared tables: old names, wrong types, bounds, keys a tune file does not use
+    ("[protocol]", "[sim]", "sim.duration_s = 1.0: unknown key (did you mean 'protocol.duration_s'?)"),
+    ("[target_weights]", "[weights]", "[weights]: unknown table (did you mean 'target_weights'?)"),
+    ("steps = 3", 'steps = 3\ncontroller = "x.toml"',
+     "tune.controller = 'x.toml': unknown key (did you mean 'controller.file'?)"),
+    ("duration_s = 1.0", "duration_s = -1.0", "protocol.duration_s = -1.0: must be > 0"),
+    ("base_speed_m_per_min = 6.0", 'base_speed_m_per_min = "fast"',
+     "protocol.base_speed_m_per_min = 'fast': must be > 0"),
+    ("base_speed_m_per_min = 6.0", "base_speed_m_per_min = 6.0\nt_split_s = 1.0",
+     "protocol.t_split_s = 1.0: not used by a tune file"),
+    ("[free]", "[controller]\nfile = \"nope.toml\"\n[free]", "controller.file = 'nope.toml': no such file"),
     # the methods (issue 17)
     ('method = "gradient"', 'method = "lbfgs"', "tune.method = 'lbfgs': one of ['gradient', "
      "'smoothed', 'cma_es', 'hybrid']"),
@@ -172,21 +191,19 @@ stride_frequency_hz = 1.0
      "tune.mode = 'forward': tune.method = 'smoothed' uses reverse mode"),
     ("steps = 3", 'steps = 3\npopulations = 8', "tune.populations = 8: unknown key"),
     # several belt speeds, [success]
-    ("belt_speed_m_per_min = 6.0", "belt_speed_m_per_min = 6.0\nbelt_speeds_m_per_min = [4.0]",
-     "give exactly one of"),
-    ("belt_speed_m_per_min = 6.0", "belt_speeds_m_per_min = [4.0, -6.0]",
-     "sim.belt_speeds_m_per_min = [4.0, -6.0]: must be > 0"),
-    ("belt_speed_m_per_min = 6.0\n", "belt_speeds_m_per_min = [4.0, 6.0]\n",
-     None),  # valid: one target for both speeds
-    ("stride_frequency_hz = 3.0\n[weights]", "stride_frequency_hz = [3.0, 3.1]\n[weights]",
+    ("settle_s = 0.3", "settle_s = 0.3\nbelt_speeds_m_per_min = [4.0]", "give exactly one of"),
+    (ONE_SPEED, _speeds(ONE_SPEED, "[4.0, -6.0]"),
+     "tune.belt_speeds_m_per_min = [4.0, -6.0]: must be > 0"),
+    (ONE_SPEED, _speeds(ONE_SPEED, "[4.0, 6.0]"), None),  # valid: one target for both speeds
+    ("stride_frequency_hz = 3.0\n[target_weights]", "stride_frequency_hz = [3.0, 3.1]\n[target_weights]",
      "targets.stride_frequency_hz = [3.0, 3.1]: must be a finite number or a list of 1"),
-    ("[weights]", "[success]\nstride_frequency_hz = {rel = 0.03}\nduty_factor = {abs = 0.03}"
-     "\n[weights]", "success.duty_factor = {'abs': 0.03}: needs targets.duty_factor"),
-    ("[weights]", "[success]\nstride_frequency_hz = {within = 0.03}\n[weights]",
+    ("[target_weights]", "[success]\nstride_frequency_hz = {rel = 0.03}\nduty_factor = {abs = 0.03}"
+     "\n[target_weights]", "success.duty_factor = {'abs': 0.03}: needs targets.duty_factor"),
+    ("[target_weights]", "[success]\nstride_frequency_hz = {within = 0.03}\n[target_weights]",
      "success.stride_frequency_hz = {'within': 0.03}: must be one of {abs = d}"),
-    ("[weights]", "[success]\nduty_factor = {range = [0.7, 0.6]}\n[weights]",
+    ("[target_weights]", "[success]\nduty_factor = {range = [0.7, 0.6]}\n[target_weights]",
      "range must be [lo, hi] with lo < hi"),
-    ("[weights]", "[success]\nstride_frequency_hz = {rel = -1}\n[weights]",
+    ("[target_weights]", "[success]\nstride_frequency_hz = {rel = -1}\n[target_weights]",
      "rel must be a number > 0"),
 ])
 def test_config_errors_name_key_value_and_allowed(tmp_path, old, new, expect):
@@ -555,7 +572,7 @@ def test_cma_es_on_the_real_rollout_lowers_the_gait_loss(tmp_path):
       '"cpg.onset" = {lo = [-1.0, 0.7, 1.7, 3.5], hi = [1.0, 2.7, 3.7, 5.5]}',
       '"cpg.omega" = {lo = 10.0, hi = 30.0}\n[perturb]\n"cpg.omega" = {scale = 1.3}').replace(
       "seed", 'precision = "float32"\nseed')
-  text = text.replace("[weights]", "[success]\nstride_frequency_hz = {rel = 0.03}\n[weights]")
+  text = text.replace("[target_weights]", "[success]\nstride_frequency_hz = {rel = 0.03}\n[target_weights]")
   spec = tuning.TuneSpec.from_toml(_write(tmp_path, text))
   summary = tuning.tune(spec, steps=3, progress=lambda *a: None, validate=True)
   assert summary["solver_iterations"] is None        # the file's solver: no gradient needed
@@ -572,8 +589,8 @@ def test_cma_es_on_the_real_rollout_lowers_the_gait_loss(tmp_path):
 
 
 def test_success_judges_the_ordinary_rollout_against_the_criteria(tmp_path):
-  text = GOOD.replace("[weights]", "[success]\nstride_frequency_hz = {rel = 0.03}\n"
-                      "duty_factor = {range = [0.6, 0.7]}\n[weights]")
+  text = GOOD.replace("[target_weights]", "[success]\nstride_frequency_hz = {rel = 0.03}\n"
+                      "duty_factor = {range = [0.6, 0.7]}\n[target_weights]")
   spec = tuning.TuneSpec.from_toml(_write(tmp_path, text))
   check = {"finite": True, "stride_frequency_hz": 3.05, "duty_factor_left": 0.62,
            "duty_factor_right": 0.69}
@@ -582,8 +599,7 @@ def test_success_judges_the_ordinary_rollout_against_the_criteria(tmp_path):
   assert tuning.success(spec, {**check, "duty_factor_right": 0.71})["reached"] is False
   assert tuning.success(spec, {**check, "duty_factor_left": float("nan")})["reached"] is False
   assert tuning.success(spec, {**check, "finite": False})["reached"] is False
-  two = tuning.TuneSpec.from_toml(_write(tmp_path, text.replace(
-      "belt_speed_m_per_min = 6.0", "belt_speeds_m_per_min = [4.0, 9.0]").replace(
+  two = tuning.TuneSpec.from_toml(_write(tmp_path, _speeds(text, "[4.0, 9.0]").replace(
       "stride_frequency_hz = 3.0\n[success]", "stride_frequency_hz = [2.5, 3.5]\n[success]")))
   per = {"finite": True, "per_speed": [{**check, "stride_frequency_hz": 2.55},
                                        {**check, "stride_frequency_hz": 3.45}]}
@@ -596,8 +612,7 @@ def test_success_judges_the_ordinary_rollout_against_the_criteria(tmp_path):
 def test_check_batch_is_every_point_at_every_speed_speed_major(tmp_path):
   """The check runs' one batch: point i at speed j is row j * N + i, the free values set (knob
   names to their leaves), the protocol that speed's."""
-  spec = tuning.TuneSpec.from_toml(_write(tmp_path, GOOD.replace(
-      "belt_speed_m_per_min = 6.0", "belt_speeds_m_per_min = [4.0, 9.0]")))
+  spec = tuning.TuneSpec.from_toml(_write(tmp_path, _speeds(GOOD, "[4.0, 9.0]")))
   xs = {"cpg.hip_threshold": np.array([0.1, 0.2, 0.3]), "knob.y": np.array([[0.1, -0.1]] * 3)}
   runs = [spec.run_spec(2.0, v) for v in spec.sim.speeds]
   _, sim, params = tuning.checks.check_batch(runs, xs)
@@ -611,8 +626,7 @@ def test_check_batch_is_every_point_at_every_speed_speed_major(tmp_path):
 def test_check_batch_rows_are_each_run_resolved_with_its_point(tmp_path):
   """Row j * N + i of the check batch is run j resolved on its own with point i's values set,
   leaf by leaf and dtype by dtype."""
-  spec = tuning.TuneSpec.from_toml(_write(tmp_path, GOOD.replace(
-      "belt_speed_m_per_min = 6.0", "belt_speeds_m_per_min = [4.0, 9.0]")))
+  spec = tuning.TuneSpec.from_toml(_write(tmp_path, _speeds(GOOD, "[4.0, 9.0]")))
   xs = {"cpg.hip_threshold": np.array([0.1, 0.2]), "cpg.onset": np.array([[0.1, 1.6, 2.9, 4.2],
                                                                           [0.2, 1.5, 3.0, 4.1]])}
   runs = [spec.run_spec(2.0, v) for v in spec.sim.speeds]

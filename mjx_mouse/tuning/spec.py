@@ -5,9 +5,12 @@ A config (``configs/tune_gait.toml``, ``configs/tune_symmetry.toml``, ``configs/
 names the free parameters by dotted name (``params.leaf_names``; the per-leg knobs ``knob.y``,
 ``knob.flexion_duration``, ``knob.e1_onset`` are names of ``cerebellum.y0``,
 ``knobs.flexion_duration``, ``knobs.e1_onset``) with bounds, the objective's targets and
-weights, optional ``[success]`` criteria, the protocol of the tuning runs (``[sim]``) and the
-search method (``[tune]``). Every error is one :class:`ConfigError` line naming the key, the
-value and what is allowed.
+weights (``[targets]``, ``[target_weights]``, ``[scales]``), optional ``[success]`` criteria,
+the search method and the tuning runs' own settings (``[tune]``: settle time, belt speeds,
+soft-contact temperatures), and of the shared tables (``config/schema.py``) ``[protocol]``
+(duration, one belt speed, ratio, fast side), ``[model]`` (solver iterations, backend),
+``[sim]`` (checkpoint, truncate_s) and ``[controller] file`` (the start). Every error is one
+:class:`ConfigError` line naming the file, the key, the value and what is allowed.
 """
 
 from __future__ import annotations
@@ -21,9 +24,9 @@ import numpy as np
 
 from mjx_mouse.analysis.objectives import GAIT_TERMS
 from mjx_mouse.config import bounds as B
-from mjx_mouse.config import spec as SP
+from mjx_mouse.config import schema, spec as SP
 from mjx_mouse.config.errors import ConfigError
-from mjx_mouse.config.tables import check, check_tables, read_toml
+from mjx_mouse.config.tables import check, check_tables
 from mjx_mouse.core import params as P
 
 # Per-leg knobs (2,) rad by their tuning names: the cerebellum's output y held at y0 (F duration
@@ -42,36 +45,38 @@ SYMMETRY_TERMS = ("e_t_s",)
 SUCCESS_KINDS = ("abs", "rel", "range")
 MAX_SPEEDS = 16  # belt speeds one controller is tuned at, at most
 
-SCHEMA = {
+OWN = {
     "tune": {"objective": str, "output": str, "steps": int, "learning_rate": float,
              "clip_norm": float, "starts": int, "start_spread": float, "seed": int,
              "mode": str, "precision": str, "optimizer": str, "backtrack": bool,
              "method": str, "population": int, "sigma": float, "smooth_samples": int,
-             "controller": str,
-             "smooth_sigma": float, "es_generations": int},
-    "sim": {"duration_s": float, "settle_s": float, "belt_speed_m_per_min": float,
-            "belt_speeds_m_per_min": list,
-            "speed_ratio": float, "fast_side": str, "truncate_s": float, "checkpoint": bool,
-            "solver_iterations": int, "contact_temperature_m": float,
-            "order_temperature_m": float, "backend": str},
-    "free": None, "perturb": None, "targets": None, "weights": None, "scales": None,
+             "smooth_sigma": float, "es_generations": int,
+             "settle_s": float, "belt_speeds_m_per_min": list,
+             "contact_temperature_m": float, "order_temperature_m": float},
+    "free": None, "perturb": None, "targets": None, "target_weights": None, "scales": None,
     "success": None,
 }
+# the keys of the shared tables a tune file uses (the rest of a run is the tuning's own)
+USED = {"protocol": ("duration_s", "base_speed_m_per_min", "ratio", "fast_side"),
+        "model": ("solver_iterations", "backend"), "sim": ("checkpoint", "truncate_s"),
+        "controller": ("file",)}
 OPTIONAL = {"tune.start_spread", "tune.seed", "tune.mode", "tune.precision", "tune.optimizer",
             "tune.backtrack", "tune.method", "tune.population", "tune.sigma",
             "tune.smooth_samples", "tune.smooth_sigma", "tune.es_generations",
-            "tune.controller",
-            "sim.fast_side", "sim.belt_speed_m_per_min", "sim.belt_speeds_m_per_min",
-            "sim.speed_ratio", "sim.truncate_s", "sim.checkpoint", "sim.solver_iterations",
-            "sim.contact_temperature_m", "sim.order_temperature_m", "sim.backend"}
+            "tune.belt_speeds_m_per_min", "tune.contact_temperature_m",
+            "tune.order_temperature_m"}
 DEFAULTS = {"tune": {"start_spread": 0.0, "seed": 0, "mode": "reverse", "precision": "float64",
                      "optimizer": "adam", "backtrack": False, "method": "cma_es",
                      "population": 16, "sigma": 0.3, "smooth_samples": 8, "smooth_sigma": 0.1,
-                     "es_generations": 10},
-            "sim": {"fast_side": "right", "speed_ratio": 1.0, "truncate_s": 0.0,
-                    "checkpoint": True, "contact_temperature_m": 2e-5,
-                    "order_temperature_m": 1e-3, "backend": "jax"}}
-_T, _S = DEFAULTS["tune"], DEFAULTS["sim"]
+                     "es_generations": 10, "contact_temperature_m": 2e-5,
+                     "order_temperature_m": 1e-3},
+            "protocol": {"fast_side": "right", "ratio": 1.0},
+            "sim": {"truncate_s": 0.0, "checkpoint": True},
+            "model": {"backend": "jax"}}
+SPEED_KEYS = ("protocol.base_speed_m_per_min", "tune.belt_speeds_m_per_min")
+_T = DEFAULTS["tune"]
+_S = {**DEFAULTS["tune"], "speed_ratio": 1.0, "fast_side": "right", **DEFAULTS["sim"],
+      **DEFAULTS["model"]}
 
 
 def has_evosax() -> bool:
@@ -195,7 +200,7 @@ class MethodSpec:
 
 @dataclasses.dataclass(frozen=True)
 class TuneSim:
-  """The protocol of the tuning runs (``[sim]``): tied belts at each of ``speeds`` (m/min), or
+  """The protocol of the tuning runs: tied belts at each of ``speeds`` (m/min), or
   one split belt at ``speed_ratio`` from t = 0, the measured window after ``settle_s``."""
   duration_s: float
   settle_s: float
@@ -208,7 +213,7 @@ class TuneSim:
   contact_temperature_m: float = _S["contact_temperature_m"]
   order_temperature_m: float = _S["order_temperature_m"]
   backend: str = _S["backend"]
-  speeds_key: str = "belt_speed_m_per_min"  # which key gave the speeds (error messages)
+  speeds_key: str = SPEED_KEYS[0]  # which key gave the speeds (error messages)
 
   def __post_init__(self):
     object.__setattr__(self, "speeds", tuple(float(v) for v in self.speeds))
@@ -216,14 +221,15 @@ class TuneSim:
                      ("speed_ratio", "speed_ratio"), ("truncate_s", "time_s"),
                      ("contact_temperature_m", "temperature_m"),
                      ("order_temperature_m", "temperature_m")):
-      B.check(bound, getattr(self, k), f"sim.{k}", ConfigError)
-    check(self.settle_s < self.duration_s - 0.2, "sim.settle_s", self.settle_s,
+      B.check(bound, getattr(self, k), KEYS[k], ConfigError)
+    check(self.settle_s < self.duration_s - 0.2, KEYS["settle_s"], self.settle_s,
           f"must be >= 0 and leave >= 0.2 s of the {self.duration_s} s rollout to measure")
-    check(self.fast_side in ("left", "right"), "sim.fast_side", self.fast_side,
+    check(self.fast_side in ("left", "right"), KEYS["fast_side"], self.fast_side,
           "'left' or 'right'")
     if self.solver_iterations is not None:
-      B.check("solver_iterations", self.solver_iterations, "sim.solver_iterations", ConfigError)
-    check(self.backend == "jax", "sim.backend", self.backend, "gradient tuning runs on the JAX "
+      B.check("solver_iterations", self.solver_iterations, KEYS["solver_iterations"],
+              ConfigError)
+    check(self.backend == "jax", KEYS["backend"], self.backend, "gradient tuning runs on the JAX "
           "backend only ('jax'): gradients are taken through MJX's JAX step, not Warp's")
 
   @property
@@ -232,28 +238,37 @@ class TuneSim:
     return SP.FAST_SIDES.index(self.fast_side)
 
 
-def _check_speeds(s: dict) -> tuple[list[float], str]:
-  """The belt speeds of a [sim] table (one of its two speed keys) and the key that gave them."""
-  one, many = "belt_speed_m_per_min" in s, "belt_speeds_m_per_min" in s
-  check(one != many, "sim.belt_speed_m_per_min", s.get("belt_speed_m_per_min"),
-        "give exactly one of sim.belt_speed_m_per_min (one speed) and sim.belt_speeds_m_per_min "
+# TuneSim field -> the key of a tune file that sets it (error messages)
+KEYS = {"duration_s": "protocol.duration_s", "speed_ratio": "protocol.ratio",
+        "fast_side": "protocol.fast_side", "settle_s": "tune.settle_s",
+        "contact_temperature_m": "tune.contact_temperature_m",
+        "order_temperature_m": "tune.order_temperature_m", "truncate_s": "sim.truncate_s",
+        "checkpoint": "sim.checkpoint", "solver_iterations": "model.solver_iterations",
+        "backend": "model.backend"}
+
+
+def _check_speeds(protocol: dict, tune: dict) -> tuple[list[float], str]:
+  """The belt speeds of a tune file (``protocol.base_speed_m_per_min``, one speed, or
+  ``tune.belt_speeds_m_per_min``, a list) and the key that gave them."""
+  one, many = "base_speed_m_per_min" in protocol, "belt_speeds_m_per_min" in tune
+  check(one != many, SPEED_KEYS[0], protocol.get("base_speed_m_per_min"),
+        f"give exactly one of {SPEED_KEYS[0]} (one speed) and {SPEED_KEYS[1]} "
         "(a list: one controller tuned at several tied speeds at once)")
   if many:
-    v = s["belt_speeds_m_per_min"]
-    check(1 <= len(v) <= MAX_SPEEDS and all(_is_number(x) for x in v),
-          "sim.belt_speeds_m_per_min", v, f"must be a list of 1 to {MAX_SPEEDS} numbers")
-    B.check("belt_speed_m_per_min", v, "sim.belt_speeds_m_per_min", ConfigError)
-    return [float(x) for x in v], "belt_speeds_m_per_min"
-  B.check("belt_speed_m_per_min", s["belt_speed_m_per_min"], "sim.belt_speed_m_per_min",
-          ConfigError)
-  return [float(s["belt_speed_m_per_min"])], "belt_speed_m_per_min"
+    v = tune["belt_speeds_m_per_min"]
+    check(1 <= len(v) <= MAX_SPEEDS and all(_is_number(x) for x in v), SPEED_KEYS[1], v,
+          f"must be a list of 1 to {MAX_SPEEDS} numbers")
+    B.check("belt_speed_m_per_min", v, SPEED_KEYS[1], ConfigError)
+    return [float(x) for x in v], SPEED_KEYS[1]
+  B.check("belt_speed_m_per_min", protocol["base_speed_m_per_min"], SPEED_KEYS[0], ConfigError)
+  return [float(protocol["base_speed_m_per_min"])], SPEED_KEYS[0]
 
 
 @dataclasses.dataclass(frozen=True)
 class Objective:
   """What is minimised: ``gait`` (weighted squared errors of the soft gait terms against
   ``targets``, a number or one per belt speed; ``scales`` divide the errors) or ``symmetry``
-  (the soft double-support asymmetry e_t, weight ``weights.e_t_s``, default 1)."""
+  (the soft double-support asymmetry e_t, weight ``target_weights.e_t_s``, default 1)."""
   name: str
   targets: types.MappingProxyType = dataclasses.field(default_factory=dict)
   weights: types.MappingProxyType = dataclasses.field(default_factory=dict)
@@ -267,7 +282,7 @@ class Objective:
   def validate(self, n_speeds: int) -> None:
     """Terms, numbers and weights against the objective, with ``n_speeds`` belt speeds."""
     if self.name == "gait":
-      for tab, d in (("targets", self.targets), ("weights", self.weights),
+      for tab, d in (("targets", self.targets), ("target_weights", self.weights),
                      ("scales", self.scales)):
         for k, v in d.items():
           check(k in GAIT_TERMS, f"{tab}.{k}", v, f"unknown gait term; allowed: {list(GAIT_TERMS)}")
@@ -276,17 +291,18 @@ class Objective:
                        and all(num(x) for x in v))
           check(num(v) or per_speed, f"{tab}.{k}", v, "must be a finite number" + (
               f" or a list of {n_speeds} (one per belt speed)" if tab == "targets" else ""))
-      check(any(self.weights.get(k, 0) > 0 for k in GAIT_TERMS), "weights", dict(self.weights),
+      check(any(self.weights.get(k, 0) > 0 for k in GAIT_TERMS), "target_weights",
+            dict(self.weights),
             "at least one positive weight")
       for k, v in self.weights.items():
-        check(v >= 0, f"weights.{k}", v, "must be >= 0")
+        check(v >= 0, f"target_weights.{k}", v, "must be >= 0")
         check(v == 0 or k in self.targets, f"targets.{k}", None, "required (the term has a weight)")
       for k, v in self.scales.items():
         check(v > 0, f"scales.{k}", v, "must be > 0")
       return
     for k, v in self.weights.items():
-      check(k in SYMMETRY_TERMS, f"weights.{k}", v, f"allowed: {list(SYMMETRY_TERMS)}")
-      check(_is_number(v) and v > 0, f"weights.{k}", v, "must be a number > 0")
+      check(k in SYMMETRY_TERMS, f"target_weights.{k}", v, f"allowed: {list(SYMMETRY_TERMS)}")
+      check(_is_number(v) and v > 0, f"target_weights.{k}", v, "must be a number > 0")
 
   def target(self, term: str, speed_index: int):
     """The target of ``term`` at the belt speed ``speed_index`` (None when it has none)."""
@@ -338,15 +354,14 @@ class TuneSpec:
           "'float64' or 'float32'")
     s = self.sim
     if s.solver_iterations is not None:
-      check(self.method.mode == "forward" or s.solver_iterations == 1, "sim.solver_iterations",
+      check(self.method.mode == "forward" or s.solver_iterations == 1, KEYS["solver_iterations"],
             s.solver_iterations, "reverse mode needs 1 (lax.while_loop is not reverse-"
             "differentiable, mujoco issue #2259); use tune.mode = 'forward' for more")
     if self.objective.name == "symmetry":
-      check(s.speed_ratio > 1, "sim.speed_ratio", s.speed_ratio,
+      check(s.speed_ratio > 1, KEYS["speed_ratio"], s.speed_ratio,
             "the symmetry objective needs a split belt (> 1)")
-      check(s.speeds_key != "belt_speeds_m_per_min", "sim.belt_speeds_m_per_min",
-            list(s.speeds), "the symmetry objective takes one belt speed "
-            "(sim.belt_speed_m_per_min)")
+      check(s.speeds_key != SPEED_KEYS[1], SPEED_KEYS[1], list(s.speeds),
+            f"the symmetry objective takes one belt speed ({SPEED_KEYS[0]})")
     check(len(self.free) > 0, "free", {}, "at least one free parameter")
     self.objective.validate(len(s.speeds))
     if self.objective.name == "gait":
@@ -362,38 +377,52 @@ class TuneSpec:
     before the checks, which judge them as if they were in the file.
     Raises ConfigError (a cli.UsageError) naming the key, the value and what is allowed.
     """
-    raw, _ = read_toml(path)
+    raw, _ = schema.read_toml(path)
     for dotted, v in (overrides or {}).items():
       table, _, key = dotted.partition(".")
       check(bool(key), dotted, v, "an override names TABLE.KEY")
-      if table == "sim" and key.startswith("belt_speed"):  # one of the two speed keys at a time
-        for k in ("belt_speed_m_per_min", "belt_speeds_m_per_min"):
-          raw.get("sim", {}).pop(k, None)
+      if dotted in SPEED_KEYS:  # one of the two speed keys at a time
+        for k in SPEED_KEYS:
+          t, _, kk = k.partition(".")
+          raw.get(t, {}).pop(kk, None)
       raw.setdefault(table, {})[key] = v
-    for t in ("tune", "sim", "free"):
-      check(t in raw, t, None, "required table")
-    check_tables(raw, SCHEMA, optional=OPTIONAL)
+    schema.check_names(raw, path, {**schema.shared(USED), **OWN}, "tune")
+    try:
+      return cls._from_tables(raw, path)
+    except ConfigError as e:
+      text = str(e)
+      raise ConfigError(text if text.startswith(str(path)) else f"{path}: {text}") from None
+
+  @classmethod
+  def _from_tables(cls, raw: dict, path) -> "TuneSpec":
+    for t in ("tune", "protocol", "free"):
+      check(t in raw, f"[{t}]", None, "required table")
+    check("duration_s" in raw["protocol"], "protocol.duration_s", None, "required")
+    check_tables({t: v for t, v in raw.items() if t in OWN}, OWN,
+                 optional=OPTIONAL)
     t = {**DEFAULTS["tune"], **raw["tune"]}
-    s = {**DEFAULTS["sim"], **raw["sim"]}
-    objective = Objective(t["objective"], raw.get("targets", {}), raw.get("weights", {}),
+    p = {**DEFAULTS["protocol"], **raw["protocol"]}
+    objective = Objective(t["objective"], raw.get("targets", {}), raw.get("target_weights", {}),
                           raw.get("scales", {}))
     method = MethodSpec(**{f.name: t[{"name": "method"}.get(f.name, f.name)]
                            for f in dataclasses.fields(MethodSpec)})
-    speeds, speeds_key = _check_speeds(s)
-    sim = TuneSim(**{k: s[k] for k in ("duration_s", "settle_s", "speed_ratio", "fast_side",
-                                       "truncate_s", "checkpoint", "contact_temperature_m",
-                                       "order_temperature_m", "backend")},
-                  speeds=tuple(speeds), speeds_key=speeds_key,
-                  solver_iterations=s.get("solver_iterations"))
+    speeds, speeds_key = _check_speeds(raw["protocol"], t)
+    # the shared tables, each checked by its part of the run specification
+    split = _is_number(p["ratio"]) and p["ratio"] > 1 and _is_number(p["duration_s"])
+    run = schema.run_spec({**raw, "protocol": {**p, "base_speed_m_per_min": speeds[0],
+                                               "t_post_s": p["duration_s"] if split else 0.0}},
+                          path, defaults={k: DEFAULTS[k] for k in ("sim", "model")})
+    sim = TuneSim(duration_s=run.protocol.duration_s, settle_s=t["settle_s"],
+                  speeds=tuple(speeds), speeds_key=speeds_key, speed_ratio=run.protocol.ratio,
+                  fast_side=run.protocol.fast_side, truncate_s=run.sim.truncate_s,
+                  checkpoint=run.sim.checkpoint,
+                  contact_temperature_m=t["contact_temperature_m"],
+                  order_temperature_m=t["order_temperature_m"], backend=run.model.backend,
+                  solver_iterations=run.model.solver_iterations)
     if objective.name == "symmetry":
       for tab in ("targets", "scales", "success"):
         check(tab not in raw, tab, raw.get(tab), "not used by the symmetry objective")
-    controller = None
-    if "controller" in t:  # the start's controller file, relative to the config
-      f = (Path(path).parent / t["controller"]).resolve()
-      check(f.is_file(), "tune.controller", t["controller"],
-            f"a controller TOML relative to the config ({f} is not a file)")
-      controller = str(f)
+    controller = run.controller.file  # the start's controller file (absolute); None: default
     return cls(path=str(path), output=t["output"], objective=objective, method=method,
                sim=sim, free=_free(raw, param_shapes(controller)),
                success=raw.get("success", {}), starts=t["starts"],

@@ -88,8 +88,8 @@ def run_one(problem: str, method: str, args) -> dict:
   over = method_overrides(method, args.budget, args.samples, args.population)
   over["tune.starts"] = args.starts
   if args.duration:  # a shorter rollout keeps the problem's measured fraction
-    over["sim.duration_s"] = args.duration
-    over["sim.settle_s"] = round(args.duration / 3, 6)
+    over["protocol.duration_s"] = args.duration
+    over["tune.settle_s"] = round(args.duration / 3, 6)
   spec = tuning.TuneSpec.from_toml(path, over)
   out = Path(args.out) / problem / method
   t0 = time.time()
@@ -148,7 +148,7 @@ def main(argv=None) -> int:
   ap.add_argument("--samples", type=int, default=8, help="smoothed gradient: samples per step")
   ap.add_argument("--population", type=int, default=16, help="CMA-ES points per generation")
   ap.add_argument("--duration", type=float, default=None,
-                  help="override sim.duration_s, s (settle_s becomes a third of it)")
+                  help="override protocol.duration_s, s (settle_s becomes a third of it)")
   ap.add_argument("--out", default="runs/tuning_benchmark")
   ap.add_argument("--resume", action="store_true")
   ap.add_argument("--tables", nargs="+", metavar="DIR",

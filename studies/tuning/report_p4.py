@@ -29,10 +29,11 @@ def controller(d: Path) -> str:
 
 
 def start_file(s: dict) -> str:
-  """The controller file the problem started from (its [tune] controller, relative to the
+  """The controller file the problem started from (its [controller] file, relative to the
   problem file), as a path from the repository root."""
   cfg = ROOT / s["config"]
-  rel = tomllib.loads(cfg.read_text())["tune"].get("controller", "../../models/controller.toml")
+  rel = tomllib.loads(cfg.read_text()).get("controller", {}).get(
+      "file", "../../models/controller.toml")
   return str((cfg.parent / rel).resolve().relative_to(ROOT))
 
 
@@ -42,8 +43,9 @@ def section(d: Path) -> str:
   label = f"start ({Path(start).stem.removeprefix('controller_')})"
   speeds = s.get("belt_speeds_m_per_min")  # older summaries: the problem file's
   if speeds is None:
-    sim = tomllib.loads((ROOT / s["config"]).read_text())["sim"]
-    speeds = sim.get("belt_speeds_m_per_min", [sim.get("belt_speed_m_per_min")])
+    raw = tomllib.loads((ROOT / s["config"]).read_text())
+    speeds = raw["tune"].get("belt_speeds_m_per_min",
+                             [raw["protocol"].get("base_speed_m_per_min")])
   reached = s["success"]["starts_reached"]
   out = [f"`mjx-mouse tune` (`tune/summary.json`): {s['method']}, {len(reached)} starts, "
          f"{s['rollouts_per_start']} rollouts per start of {s['physics_steps_per_rollout']} "

@@ -21,8 +21,10 @@ from pathlib import Path
 import numpy as np
 
 import mjx_mouse
+from mjx_mouse import experiment as X, sweep as S
 from mjx_mouse.config import spec as SP
 from mjx_mouse.core import params as P
+from mjx_mouse.tuning import TuneSpec
 
 ROOT = Path(mjx_mouse.__file__).resolve().parent.parent
 SWEEPS = ["configs/alpha_scan.toml", "configs/cpg.toml", "configs/learning_fit_human.toml",
@@ -76,9 +78,23 @@ def sweep_entry(cfg) -> dict:
           "resolved": {str(i): resolved_sha(b.cell(i)) for i in cells}}
 
 
+def tune_entry(t) -> dict:
+  """A TuneSpec as plain data: its parts, and every belt speed's run spec and resolved sha."""
+  free = {n: {"lo": p.lo.tolist(), "hi": p.hi.tolist(), "x0": p.x0.tolist()}
+          for n, p in t.free.items()}
+  return rel({"output": t.output, "sim": dataclasses.asdict(t.sim),
+              "method": dataclasses.asdict(t.method),
+              "objective": {"name": t.objective.name, "targets": dict(t.objective.targets),
+                            "weights": dict(t.objective.weights),
+                            "scales": dict(t.objective.scales)},
+              "success": dict(t.success), "free": free, "starts": t.starts,
+              "start_spread": t.start_spread, "seed": t.seed, "precision": t.precision,
+              "controller": t.controller, "solver_iterations": t.solver_iterations,
+              "run_specs": [spec_dict(t.run_spec(speed=v)) for v in t.sim.speeds],
+              "resolved": [resolved_sha(t.run_spec(speed=v)) for v in t.sim.speeds]})
+
+
 def main():
-  from mjx_mouse import experiment as X, sweep as S
-  from mjx_mouse.tuning import TuneSpec
   out = {}
   for f in SWEEPS:
     out[f] = sweep_entry(S.load_config(ROOT / f))
@@ -87,19 +103,7 @@ def main():
       e = sweep_entry(X.sweep_config(X.load_config(ROOT / f), tmp))
     out[f] = {"resolved": e["resolved"], "axes": e["axes"], "n_cells": len(e["resolved"])}
   for f in TUNES:
-    t = TuneSpec.from_toml(ROOT / f)
-    free = {n: {"lo": p.lo.tolist(), "hi": p.hi.tolist(), "x0": p.x0.tolist()}
-            for n, p in t.free.items()}
-    out[f] = rel({"output": t.output, "sim": dataclasses.asdict(t.sim),
-                  "method": dataclasses.asdict(t.method),
-                  "objective": {"name": t.objective.name, "targets": dict(t.objective.targets),
-                                "weights": dict(t.objective.weights),
-                                "scales": dict(t.objective.scales)},
-                  "success": dict(t.success), "free": free, "starts": t.starts,
-                  "start_spread": t.start_spread, "seed": t.seed, "precision": t.precision,
-                  "controller": t.controller, "solver_iterations": t.solver_iterations,
-                  "run_specs": [spec_dict(t.run_spec(speed=v)) for v in t.sim.speeds],
-                  "resolved": [resolved_sha(t.run_spec(speed=v)) for v in t.sim.speeds]})
+    out[f] = tune_entry(TuneSpec.from_toml(ROOT / f))
   json.dump(out, sys.stdout, indent=1, sort_keys=True)
   print()
 
