@@ -47,7 +47,7 @@ CONTROLLER_CASES = [
     ("missing-key", "k_phi = 7.5\n", "",
      "cpg.k_phi: missing (required: a number >= 0 and <= 200 rad/s)"),
     ("nan", "omega = 18.5025", "omega = nan", "cpg.omega = nan: must be >= 0.001 and <= 200 rad/s"),
-    ("inf", "alpha = 0.4", "alpha = inf", "cerebellum.alpha = inf: must be >= 0 and <= 100 rad/s"),
+    ("inf", "alpha = 0.4", "alpha = inf", "learning.alpha = inf: must be >= 0 and <= 100 rad/s"),
     ("out-of-bounds", "omega = 18.5025", "omega = -5",
      "cpg.omega = -5: must be >= 0.001 and <= 200 rad/s"),
     ("out-of-bounds-list", "duration = [1.87172,", "duration = [-1.87172,",
@@ -57,7 +57,11 @@ CONTROLLER_CASES = [
     ("wrong-type", "omega = 18.5025", 'omega = "fast"',
      "cpg.omega = 'fast': must be a number >= 0.001 and <= 200 rad/s"),
     ("wrong-type-bool", "signed_ds = true", "signed_ds = 1",
-     "cerebellum.signed_ds = 1: must be true or false"),
+     "learning.signed_ds = 1: must be true or false"),
+    ("old-table", "[learning]", "[cerebellum]",
+     "cerebellum = '[table]': unknown table (did you mean 'learning'?); allowed: ["),
+    ("old-sim-key", "contact_threshold_m = ", "contact_threshold = ",
+     "sim.contact_threshold = 1e-05: unknown key (did you mean 'contact_threshold_m'?); allowed: ["),
     ("wrong-length", "onset = [0.168406, 1.52063, 3.06108, 4.24251]", "onset = [0.168406, 1.52063]",
      "cpg.onset = [0.168406, 1.52063]: must be a list of 4 numbers"),
     ("stance-hold-window", "stance_hold = false", "stance_hold = true",
@@ -193,8 +197,8 @@ def test_the_schema_repeats_the_core_names():
   """The names the JAX-free schema repeats from the core are the core's."""
   assert PF.JOINTS == muscles.JOINTS
   assert PF.KNOBS == cpg.LegOffsets._fields
-  cb = PF.CONTROLLER["cerebellum"]
-  # every [cerebellum] key load_controller reads, and every CerebellumParams leaf set by one
+  cb = PF.CONTROLLER["learning"]
+  # every [learning] key load_controller reads, and every CerebellumParams leaf set by one
   assert set(cb) == {"alpha", "enabled", "y_max", "signed_ds", "e_max", "y0", *P.RULE_NEUTRAL}
   leaves = set(cerebellum.CerebellumParams._fields)
   assert {"signed" if k == "signed_ds" else k for k in cb} == leaves
@@ -204,7 +208,7 @@ def test_the_schema_repeats_the_core_names():
 
 
 def test_every_bound_of_the_schema_is_in_the_bounds_table():
-  keys = [*PF.CONTROLLER["cpg"].values(), *PF.CONTROLLER["cerebellum"].values(),
+  keys = [*PF.CONTROLLER["cpg"].values(), *PF.CONTROLLER["learning"].values(),
           *PF.MUSCLE.values(), *PF.SHARED.values()]
   for k in keys:
     if k.bound is not None:

@@ -133,14 +133,14 @@ def test_saturating_teaching_signal():
 
 
 def test_initial_output_y0_from_the_controller_file(tmp_path):
-  """[cerebellum] y0 (e.g. tune's knob.y) is the initial y, clipped to y_max; absent -> 0."""
+  """[learning] y0 (e.g. tune's knob.y) is the initial y, clipped to y_max; absent -> 0."""
   from mjx_mouse.core import model, params as P
   import re
   src = re.sub(r"^y0 = .*\n", "", (model.MODELS_DIR / "controller.toml").read_text(), flags=re.M)
   base, _ = P.default_params()
   np.testing.assert_array_equal(cb.init(base.cerebellum).y, [0.0, 0.0])
   f = tmp_path / "c.toml"
-  f.write_text(src.replace("[cerebellum]\n", "[cerebellum]\ny0 = [-0.25, 1.5]\n"))
+  f.write_text(src.replace("[learning]\n", "[learning]\ny0 = [-0.25, 1.5]\n"))
   p, _ = P.default_params(controller_file=f)
   np.testing.assert_allclose(p.cerebellum.y0, [-0.25, 1.5])
   np.testing.assert_allclose(cb.init(p.cerebellum).y, [-0.25, 1.0])  # y_max = 1

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from mjx_mouse import experiment as X, sweep as S
-from mjx_mouse.config import schema
+from mjx_mouse.config import schema, spec as SP
 from mjx_mouse.config.errors import ConfigError
 from mjx_mouse.tuning import TuneSpec
 
@@ -51,3 +51,11 @@ def test_a_shipped_tune_problem_is_the_same(name):
   ref = json.loads(json.dumps(REFERENCE[name]))
   ref["sim"]["speeds_key"] = SPEEDS_KEY[ref["sim"]["speeds_key"]]
   assert got == ref
+
+
+@pytest.mark.parametrize("name", MAKE.CONTROLLERS)
+def test_a_shipped_controller_file_resolves_the_same(name):
+  """[learning] and the [sim] keys of SimSpec give the params and SimConfig that [cerebellum]
+  and the SimConfig names gave."""
+  spec = SP.RunSpec(controller=SP.ControllerSpec(file=str(ROOT / name)))
+  assert MAKE.resolved_sha(spec) == REFERENCE[name]["resolved"]

@@ -173,7 +173,7 @@ def test_online_ds_matches_appendix_a(short_experiment):
   The paper config uses the signed estimate; the clipped one is Appendix A clipped at 0.
   """
   res, _ = short_experiment
-  signed = res["config"]["cerebellum"]["signed_ds"]
+  signed = res["config"]["learning"]["signed_ds"]
   for s in res["strides"]:
     ds, online = s["double_support"], s["ds_online"]
     ok = np.isfinite(ds) & np.isfinite(online)

@@ -67,11 +67,11 @@ def test_a_stated_default_is_the_codes(command, option, stated):
   # None: the command fills it in; its help says with what
   said = action.help.split("default: ", 1)[1].rstrip(")")
   if command == "experiment" and option == "--seeds":
-    assert "[runs] seeds" in stated and stated.endswith(str(experiment.DEFAULT_SEEDS))
+    assert "[individuals] n" in stated and stated.endswith(str(experiment.DEFAULT_SEEDS))
   elif option == "--controller":  # the file the run specification reads by default
     assert SP.RunSpec().files()[1] == (REPO / stated).resolve()
   elif "controller.toml" in said:  # the default controller file's value
-    table = tomllib.loads((MODELS_DIR / "controller.toml").read_text())["cerebellum"]
+    table = tomllib.loads((MODELS_DIR / "controller.toml").read_text())["learning"]
     assert float(stated) == table[action.dest], (option, stated, table[action.dest])
   else:
     assert said == stated or _same(stated, float(said) if said[0].isdigit() else said), (

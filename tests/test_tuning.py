@@ -394,7 +394,7 @@ def test_experiment_config_takes_a_controller_file(tmp_path):
 
 
 def test_tuned_knobs_are_written_and_read_back(tmp_path):
-  """params.controller_text writes knob.y as [cerebellum] y0 and the per-leg offsets as [knobs]; the
+  """params.controller_text writes knob.y as [learning] y0 and the per-leg offsets as [knobs]; the
   loaders read back the same params."""
   import jax.numpy as jnp
   base, _ = P.default_params()

@@ -3,7 +3,8 @@
 A controller file (``models/controller.toml`` and the other ``models/controller_*.toml``, the
 files ``mjx-mouse tune`` writes) has the tables ``[cpg]`` and ``[weights]`` (one row of 4 pulse
 weights F, E1, E2, E3 per muscle of the muscle file's ``order``), and optionally
-``[cerebellum]``, ``[knobs]``, ``[sim]`` (checked by ``spec.SimSpec.from_file_table``) and
+``[learning]`` (the learning rule, with the keys of ``spec.LearningSpec``, and ``y0``),
+``[knobs]``, ``[sim]`` (the keys of ``spec.SimSpec``, checked by ``SimSpec.from_file_table``) and
 ``[tuned]`` (what the tuning recorded, free-form). A muscle file (``models/muscles.toml``) has
 ``order``, one table per muscle in it and ``[shared]``. Every key has a type, a shape and a
 bound (:mod:`mjx_mouse.config.bounds`; keys without one need only be finite): :data:`CONTROLLER`,
@@ -77,7 +78,7 @@ CONTROLLER: dict[str, dict[str, Key] | None] = {
             "edge_width": Key("number", bound="cpg.edge_width"),
             "stance_hold": Key("bool", required=False)},
     "weights": None,     # a row of 4 numbers per muscle (muscle_weights)
-    "cerebellum": {**_RULE, "y0": Key("per_leg", bound="cerebellum.y0", required=False)},
+    "learning": {**_RULE, "y0": Key("per_leg", bound="cerebellum.y0", required=False)},
     "knobs": {k: Key("per_leg", required=False) for k in KNOBS},
     "sim": None,         # spec.SimSpec.from_file_table
     "tuned": None,       # free-form: what `mjx-mouse tune` recorded
@@ -170,7 +171,7 @@ def _tables(where: str, raw: dict, allowed, required, what: str) -> None:
   for t, v in raw.items():
     if t not in allowed:
       table = isinstance(v, dict)
-      _fail(where, t, "[table]" if table else v, unknown("table" if table else "key", t, allowed))
+      _fail(where, t, "[table]" if table else v, unknown("table" if table else "key", t, allowed, old=t))
   for t in required:
     if t not in raw:
       raise ConfigError(f"{where}: [{t}]: missing table (required: {needed})")

@@ -16,7 +16,7 @@ A command adds its own tables (sweep ``[sweep] [fixed] [axes]``; experiment ``[r
 some keys of a shared table. File names (``model.file``, ``controller.file``,
 ``controller.muscles``) are relative to the config's folder. Every error is one
 :class:`ConfigError` line ``FILE: KEY = VALUE: what is allowed``; a name of an older schema
-gets its new name (:data:`RENAMED`).
+gets its new name (``errors.RENAMED``, shared with the controller files).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from pathlib import Path
 
 from mjx_mouse.config import bounds as B
 from mjx_mouse.config import spec as SP
-from mjx_mouse.config.errors import ConfigError, check_file, unknown
+from mjx_mouse.config.errors import RENAMED, ConfigError, check_file, unknown
 from mjx_mouse.config.tables import check, check_tables, read_toml
 
 # table -> the part of RunSpec it sets
@@ -37,31 +37,6 @@ INDIVIDUALS = {"n": "how many individuals: seeds 1..n",
                "sd": "relative SD of each individual's parameter jitter (RunSpec.individual_sd)"}
 SHARED = (*PARTS, "individuals")
 FILES = {"model": ("file",), "controller": ("file", "muscles")}  # relative to the config
-
-# Names of older schemas -> the name now: a table, or "table.key" (a hint only where the new
-# name is allowed in the file at hand).
-RENAMED = {
-    "cerebellum": "learning",
-    "weights": "target_weights",
-    "sim.timestep_s": "model.timestep_s",
-    "sim.x64": "model.x64",
-    "sim.backend": "model.backend",
-    "sim.solver_iterations": "model.solver_iterations",
-    "sim.ls_iterations": "model.ls_iterations",
-    "sim.duration_s": "protocol.duration_s",
-    "sim.belt_speed_m_per_min": "protocol.base_speed_m_per_min",
-    "sim.speed_ratio": "protocol.ratio",
-    "sim.fast_side": "protocol.fast_side",
-    "sim.settle_s": "tune.settle_s",
-    "sim.belt_speeds_m_per_min": "tune.belt_speeds_m_per_min",
-    "sim.contact_temperature_m": "tune.contact_temperature_m",
-    "sim.order_temperature_m": "tune.order_temperature_m",
-    "sim.contact_threshold": "sim.contact_threshold_m",
-    "tune.controller": "controller.file",
-    "runs.seeds": "individuals.n",
-    "learning.signed": "learning.signed_ds",
-}
-
 
 def fields(table: str) -> tuple[str, ...]:
   """The keys of a shared table, in their dataclass's order."""

@@ -128,7 +128,7 @@ class ModelSpec:
 
 @dataclasses.dataclass(frozen=True)
 class ControllerSpec:
-  """Parameter files of the muscles and the controller (CPG, weights, cerebellum, [sim])."""
+  """Parameter files of the muscles and the controller (CPG, weights, learning, [sim])."""
   file: str | None = None     # controller TOML; None = models/controller.toml
   muscles: str | None = None  # muscle TOML; None = models/muscles.toml
   reset_enabled: bool = True  # hip-reflex phase reset
@@ -265,24 +265,20 @@ class SimSpec:
     _flag("sim.checkpoint", self.checkpoint, optional=True)
     _number("sim.truncate_s", self.truncate_s, 0.0, optional=True)
 
-  # fields a controller file's [sim] table names differently (by their SimConfig name)
-  FILE_KEYS = {"contact_threshold_m": "contact_threshold"}
-
   @classmethod
   def from_file_table(cls, table: dict, where: str) -> "SimSpec":
     """The ``[sim]`` table of controller file ``where`` as a SimSpec: every field but the
-    record interval, by its ``SimConfig`` name; ConfigError ``"WHERE: sim.KEY = VALUE: ..."``."""
-    fields = {cls.FILE_KEYS.get(f.name, f.name): f.name for f in dataclasses.fields(cls)
-              if not f.name.startswith("record_every")}
+    record interval, by the same key as a config's ``[sim]``; ConfigError
+    ``"WHERE: sim.KEY = VALUE: ..."``."""
+    fields = [f.name for f in dataclasses.fields(cls) if not f.name.startswith("record_every")]
     for k, v in table.items():
       if k not in fields:
-        _fail(f"{where}: sim.{k}", v, unknown("key", k, fields))
+        _fail(f"{where}: sim.{k}", v, unknown("key", k, fields, old=f"sim.{k}"))
       try:
-        cls(**{fields[k]: v})
+        cls(**{k: v})
       except ConfigError as e:
-        own = f"sim.{fields[k]} = {v!r}: "
-        raise ConfigError(f"{where}: sim.{k} = {v!r}: " + str(e).removeprefix(own)) from None
-    return cls(**{fields[k]: v for k, v in table.items()})
+        raise ConfigError(f"{where}: {e}") from None
+    return cls(**table)
 
   @classmethod
   def differentiable(cls, **overrides) -> "SimSpec":
@@ -291,8 +287,7 @@ class SimSpec:
 
   def overrides(self) -> dict:
     """The set fields as ``SimConfig`` keyword overrides (record interval excluded)."""
-    names = {"contact_threshold_m": "contact_threshold"}
-    return {names.get(f.name, f.name): getattr(self, f.name) for f in dataclasses.fields(self)
+    return {P.SIM_KEYS.get(f.name, f.name): getattr(self, f.name) for f in dataclasses.fields(self)
             if f.name not in ("record_every_s", "record_every")
             and getattr(self, f.name) is not None}
 

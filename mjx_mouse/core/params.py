@@ -38,9 +38,15 @@ def _f32(x) -> jax.Array:
   return jnp.asarray(x, jnp.float32)
 
 
+# Keys of a ``[sim]`` table (SI suffixes, as in the config files) -> the SimConfig field, where
+# they differ.
+SIM_KEYS = {"contact_threshold_m": "contact_threshold"}
+
+
 def load_controller(path: str | Path, muscle_names: tuple[str, ...]
                     ) -> tuple[cpg.CpgParams, cerebellum.CerebellumParams, dict]:
-  """Reads ``controller.toml``; returns CPG and cerebellum params and the ``[sim]`` table.
+  """Reads ``controller.toml``; returns CPG and cerebellum params (``[learning]``) and the
+  ``[sim]`` table by ``SimConfig`` field names (:data:`SIM_KEYS`).
 
   The optional ``[knobs]`` table (per-leg ``flexion_duration`` / ``e1_onset`` offsets, rad,
   written by ``mjx-mouse tune``) is read by :func:`load_knobs`."""
@@ -67,7 +73,7 @@ def load_controller(path: str | Path, muscle_names: tuple[str, ...]
     raise ValueError(f"{path}: stance_hold needs 0 <= reset_window[0] < reset_window[1] < 2 pi "
                      f"and reset_phase outside the window; got reset_window = [{lo}, {hi}], "
                      f"reset_phase = {c['reset_phase']}")
-  cb = raw.get("cerebellum", {})
+  cb = raw.get("learning", {})
   cparams = cerebellum.CerebellumParams(alpha=_f32(cb.get("alpha", 0.0)),
                                         enabled=jnp.asarray(bool(cb.get("enabled", False))),
                                         y_max=_f32(cb.get("y_max", 1.0)),
@@ -75,17 +81,17 @@ def load_controller(path: str | Path, muscle_names: tuple[str, ...]
                                         e_max=_f32(cb.get("e_max", float("inf"))),
                                         y0=_f32(np.broadcast_to(cb.get("y0", 0.0), (2,))),
                                         **rule_leaves(cb))
-  return params, cparams, raw.get("sim", {})
+  return params, cparams, {SIM_KEYS.get(k, k): v for k, v in raw.get("sim", {}).items()}
 
 
-# The learning-rule leaves of ``[cerebellum]`` beyond the paper's (cerebellum.py, docs/learning.md)
+# The learning-rule leaves of ``[learning]`` beyond the paper's (cerebellum.py, docs/learning.md)
 # and their neutral values: absent keys give the paper's rule back exactly.
 RULE_NEUTRAL = {"retention": 1.0, "alpha_slow": 0.0, "retention_slow": 1.0, "normalise": False,
                 "t_ref": 1.0, "split_flexion": 1.0, "split_e1": 1.0, "once_per_stride": False}
 
 
 def rule_leaves(table: dict) -> dict:
-  """CerebellumParams leaves of the rule keys of a ``[cerebellum]`` table (neutral if absent)."""
+  """CerebellumParams leaves of the rule keys of a ``[learning]`` table (neutral if absent)."""
   return {k: (jnp.asarray(bool(table.get(k, v))) if isinstance(v, bool) else
               _f32(table.get(k, v))) for k, v in RULE_NEUTRAL.items()}
 
@@ -209,7 +215,7 @@ def controller_text(params, muscle_names, header: list[str], tuned: dict, sim) -
   lines += ["", "[weights]", "# muscle = [F, E1, E2, E3]"]
   for n, row in zip(muscle_names, np.asarray(c.weights)):
     lines.append(f"{n} = {format_numbers(row)}")
-  lines += ["", "[cerebellum]", f"enabled = {str(bool(cb.enabled)).lower()}",
+  lines += ["", "[learning]", f"enabled = {str(bool(cb.enabled)).lower()}",
             f"alpha = {format_numbers(cb.alpha)}", f"y_max = {format_numbers(cb.y_max)}",
             f"signed_ds = {str(bool(cb.signed)).lower()}"]
   if math.isfinite(float(getattr(cb, "e_max", math.inf))):
@@ -224,7 +230,7 @@ def controller_text(params, muscle_names, header: list[str], tuned: dict, sim) -
   lines += ["", "[knobs]", "# per-leg pattern offsets, rad (left, right)"]
   lines += [f"{k} = {format_numbers(getattr(params.knobs, k))}" for k in params.knobs._fields]
   lines += ["", "[sim]", f"muscle_substeps = {sim.muscle_substeps}",
-            f"contact_threshold = {sim.contact_threshold!r}",
+            f"contact_threshold_m = {sim.contact_threshold!r}",
             "smooth_pulses = true  # tuned with smooth pulses", "", "[tuned]"]
   for k, v in tuned.items():
     lines.append(f"{k} = {json.dumps(v) if isinstance(v, str) else format_numbers(v)}")

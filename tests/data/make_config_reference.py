@@ -1,14 +1,16 @@
 """Writes tests/data/config_reference.json: for every shipped config (configs/, configs/tuning/,
 benchmarks/), what its loader builds, as plain data: the base RunSpec (``to_dict`` without file
 hashes, paths relative to the repository), the axes, and a SHA-256 of the resolved params and
-SimConfig of cells (sweeps: the first and last cell; experiments: every cell; tune: every belt
-speed's run spec, with the TuneSpec's protocol, method, objective and free parameters).
+SimConfig of cells (sweeps: every cell, or the first and last of more than 64; experiments:
+every cell; tune: every belt speed's run spec, with the TuneSpec's protocol, method, objective
+and free parameters; controller files: the default run spec with that controller).
 tests/test_config_schema.py compares the loaders of today against it.
 
-Regenerate (from the commit whose loaders define the reference, here d6653fd, the schema
-before the one-schema change):
-  git worktree add /tmp/ref d6653fd && cd /tmp/ref && \\
-  PYTHONPATH=$PWD python /path/to/tests/data/make_config_reference.py > config_reference.json
+Regenerate (the reference is what the loaders of d6653fd, the commit before the one-schema
+change, build from the files of that commit; on a 2-core x86-64 CPU machine, ~30 s):
+  git worktree add --detach /tmp/ref d6653fd
+  cd /tmp/ref && PYTHONPATH=$PWD python /path/to/h8-schema/tests/data/make_config_reference.py \
+    > /path/to/h8-schema/tests/data/config_reference.json
 """
 
 import dataclasses
@@ -35,6 +37,9 @@ SWEEPS = ["configs/alpha_scan.toml", "configs/cpg.toml", "configs/learning_fit_h
           "configs/ratio_x_learning_rate_4096.toml", "configs/ratio_x_learning_rate_short.toml",
           "benchmarks/gpu_check.toml", "benchmarks/sweep_4096_5s.toml"]
 EXPERIMENTS = ["configs/paper.toml", "configs/paper_individuals.toml"]
+CONTROLLERS = ["models/controller.toml",
+               *sorted(f"models/controllers/{p.name}" for p in (ROOT / "models/controllers").glob("*.toml")),
+               "studies/controller_search/start_issue14.toml"]
 TUNES = ["configs/tune_gait.toml", "configs/tune_symmetry.toml",
          *sorted(f"configs/tuning/{p.name}" for p in (ROOT / "configs/tuning").glob("*.toml"))]
 
@@ -104,6 +109,8 @@ def main():
     out[f] = {"resolved": e["resolved"], "axes": e["axes"], "n_cells": len(e["resolved"])}
   for f in TUNES:
     out[f] = tune_entry(TuneSpec.from_toml(ROOT / f))
+  for f in CONTROLLERS:
+    out[f] = {"resolved": resolved_sha(SP.RunSpec(controller=SP.ControllerSpec(file=str(ROOT / f))))}
   json.dump(out, sys.stdout, indent=1, sort_keys=True)
   print()
 
