@@ -11,10 +11,12 @@ from pathlib import Path
 
 import pytest
 
-from mjx_mouse import experiment as X, sweep as S
+from mjx_mouse import cli, experiment as X, sweep as S
 from mjx_mouse.config import schema, spec as SP
 from mjx_mouse.config.errors import ConfigError
 from mjx_mouse.tuning import TuneSpec
+
+from conftest import SWEEP_CONFIG
 
 DATA = Path(__file__).parent / "data"
 REFERENCE = json.loads((DATA / "config_reference.json").read_text())
@@ -59,3 +61,69 @@ def test_a_shipped_controller_file_resolves_the_same(name):
   and the SimConfig names gave."""
   spec = SP.RunSpec(controller=SP.ControllerSpec(file=str(ROOT / name)))
   assert MAKE.resolved_sha(spec) == REFERENCE[name]["resolved"]
+
+
+def test_every_shared_key_is_documented_and_the_page_holds_the_tables():
+  """schema.DOCS names every field of every shared table, in the dataclass's order, and
+  docs/configs.md's "Shared tables" section is ``schema.markdown()`` verbatim (regenerate it
+  when a field changes)."""
+  assert tuple(schema.DOCS) == schema.SHARED
+  for table in schema.SHARED:
+    assert tuple(schema.DOCS[table]) == schema.fields(table), table
+  assert schema.markdown() in (ROOT / "docs" / "configs.md").read_text()
+
+
+def _kind_file(tmp_path, kind: str, old: str, new: str) -> list[str]:
+  """argv of mjx-mouse for a shipped file of ``kind`` with ``old`` replaced by ``new``."""
+  if kind == "sweep":
+    text = SWEEP_CONFIG.format(out=tmp_path / "out")
+  elif kind == "experiment":
+    text = (ROOT / "configs" / "paper.toml").read_text()
+  else:
+    text = (ROOT / "configs" / "tune_gait.toml").read_text().replace(
+        "../models/controllers/", f"{ROOT / 'models' / 'controllers'}/")
+  assert old in text, old
+  p = tmp_path / f"{kind}.toml"
+  p.write_text(text.replace(old, new, 1))
+  return {"sweep": ["sweep", "--dry-run", str(p)], "experiment": ["experiment", "--config", str(p)],
+          "tune": ["tune", str(p)]}[kind]
+
+
+# (kind, old, new, needle): an old table, a moved key, a wrong type and a bound, per file kind
+BAD = [
+    ("sweep", "[fixed]", "[cerebellum]\nalpha = 0.4\n[fixed]",
+     "[cerebellum]: unknown table (did you mean 'learning'?)"),
+    ("sweep", "[fixed]", "[sim]\nx64 = true\n[fixed]",
+     "sim.x64 = True: unknown key (did you mean 'model.x64'?)"),
+    ("sweep", "[fixed]", "[sim]\nmax_strides = \"many\"\n[fixed]",
+     "sim.max_strides = 'many': must be an integer"),
+    ("sweep", "[fixed]", "[learning]\ny_max = 20.0\n[fixed]",
+     "learning.y_max = 20.0: must be > 0 and <= 10 rad"),
+    ("experiment", "[learning]", "[cerebellum]",
+     "[cerebellum]: unknown table (did you mean 'learning'?)"),
+    ("experiment", "cerebellum = [false, true]", "cerebellum = [false, true]\nseeds = 3",
+     "runs.seeds = 3: unknown key (did you mean 'individuals.n'?)"),
+    ("experiment", "signed_ds = true", 'signed_ds = "yes"',
+     "learning.signed_ds = 'yes': must be true or false"),
+    ("experiment", "duration_s = 50.0", "duration_s = 5000.0",
+     "protocol.duration_s = 5000.0: must be > 0 and <= 1000 s"),
+    ("tune", "[target_weights]", "[weights]",
+     "[weights]: unknown table (did you mean 'target_weights'?)"),
+    ("tune", "checkpoint = true", "checkpoint = true\nduration_s = 2.0",
+     "sim.duration_s = 2.0: unknown key (did you mean 'protocol.duration_s'?)"),
+    ("tune", "checkpoint = true", 'checkpoint = "yes"', "sim.checkpoint = 'yes': must be true "
+     "or false"),
+    ("tune", "base_speed_m_per_min = 6.0", "base_speed_m_per_min = 600.0",
+     "protocol.base_speed_m_per_min = 600.0: must be > 0 and <= 120 m/min"),
+]
+
+
+@pytest.mark.parametrize("kind, old, new, needle", BAD, ids=[f"{b[0]}-{i}" for i, b in enumerate(BAD)])
+def test_bad_input_in_each_kind_of_file_is_one_line(tmp_path, capsys, kind, old, new, needle):
+  argv = _kind_file(tmp_path, kind, old, new)
+  assert cli.main(argv) == cli.EXIT_USAGE
+  err = capsys.readouterr().err
+  assert err.count("\n") == 1 and "Traceback" not in err, err
+  path = argv[-1] if kind != "experiment" else argv[2]
+  assert err.startswith(f"mjx-mouse {kind}: error: {path}: "), err
+  assert needle in err, err

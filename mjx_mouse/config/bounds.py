@@ -78,39 +78,39 @@ def _num(x: float) -> str:
 BOUNDS: dict[str, Bound] = {
     # times
     "duration_s": Bound(0, 1000, "s", "simulated length: run --duration, [protocol] "
-                        "duration_s, tune [sim] duration_s, bench --duration", lo_open=True),
+                        "duration_s, bench --duration", lo_open=True),
     "time_s": Bound(0, 1000, "s", "a time in the trial: run --settle, [protocol] t_split_s / "
-                    "t_post_s, tune [sim] settle_s / truncate_s, render --t-split / --t-post / "
-                    "--start / --end"),
-    "timestep_s": Bound(0, 2e-3, "s", "physics timestep: run --timestep, [sim] timestep_s, "
+                    "t_post_s, [tune] settle_s, [sim] truncate_s, render --t-split / "
+                    "--t-post / --start / --end"),
+    "timestep_s": Bound(0, 2e-3, "s", "physics timestep: run --timestep, [model] timestep_s, "
                         "bench --variant timestep=; above 2 ms contacts and muscles are not "
                         "resolved", lo_open=True),
     # belts
     "belt_speed_m_per_min": Bound(0, 120, "m/min", "(slow) belt speed: run / render "
-                                  "--belt-speed, [protocol] base_speed_m_per_min, tune [sim] "
-                                  "belt_speed_m_per_min", lo_open=True),
+                                  "--belt-speed, [protocol] base_speed_m_per_min, [tune] "
+                                  "belt_speeds_m_per_min", lo_open=True),
     "speed_ratio": Bound(1, 10, "", "fast / slow belt speed: render --ratio, [runs] ratio, "
-                         "tune [sim] speed_ratio"),
+                         "[protocol] ratio"),
     # learning rule
     "alpha_rad_per_s": Bound(0, 100, "rad/s", "learning rate alpha: render --alpha, "
-                             "[cerebellum] alpha / alpha_slow"),
-    "y_max_rad": Bound(0, 10, "rad", "bound of the cerebellar output y: [cerebellum] y_max",
+                             "[learning] alpha / alpha_slow"),
+    "y_max_rad": Bound(0, 10, "rad", "bound of the cerebellar output y: [learning] y_max",
                        lo_open=True),
-    "e_max_s": Bound(0, INF, "s", "bound of the teaching signal: [cerebellum] e_max (inf or "
+    "e_max_s": Bound(0, INF, "s", "bound of the teaching signal: [learning] e_max (inf or "
                      "omitted: the paper's linear rule)", lo_open=True),
     "retention": Bound(0, 1, "", "retention a of a learning process per update (1: no "
-                       "forgetting): [cerebellum] retention / retention_slow", lo_open=True),
+                       "forgetting): [learning] retention / retention_slow", lo_open=True),
     "t_ref_s": Bound(0, 10, "s", "reference stride period of the normalised error: "
-                     "[cerebellum] t_ref", lo_open=True),
+                     "[learning] t_ref", lo_open=True),
     "split_share": Bound(-2, 2, "", "share of the cerebellar output y added to the flexion "
-                         "duration / E1 onset: [cerebellum] split_flexion / split_e1"),
+                         "duration / E1 onset: [learning] split_flexion / split_e1"),
     # numerics
     "muscle_substeps": Bound(1, 64, "", "l_CE sub-steps per physics step: [sim] "
                              "muscle_substeps, bench --variant muscle_substeps=", integer=True),
     "scan_unroll": Bound(1, 256, "", "lax.scan unroll: [sim] scan_unroll, bench --variant "
                          "unroll=", integer=True),
-    "solver_iterations": Bound(1, 100, "", "constraint solver (line-search) iterations: tune "
-                               "[sim] solver_iterations, bench --variant iterations= / "
+    "solver_iterations": Bound(1, 100, "", "constraint solver (line-search) iterations: [model] "
+                               "solver_iterations / ls_iterations, bench --variant iterations= / "
                                "ls_iterations=", integer=True),
     "chunk_memory_mb": Bound(0, INF, "MiB", "memory budget per sweep chunk: [sweep] "
                              "chunk_memory_mb", lo_open=True, hi_open=True),
@@ -129,13 +129,14 @@ BOUNDS: dict[str, Bound] = {
     "starts": Bound(1, 64, "", "parallel starts: [tune] starts", integer=True),
     "start_spread": Bound(0, INF, "", "jitter of the starts in z: [tune] start_spread",
                           hi_open=True),
-    "seed": Bound(0, 2**32 - 1, "", "random seed: [tune] seed, the sweep axis seed",
+    "seed": Bound(0, 2**32 - 1, "", "random seed: [tune] seed, [individuals] seeds, the sweep "
+                  "axis seed",
                   integer=True),
     "seeds": Bound(1, 65536, "", "individuals (seeds) per condition: experiment --seeds, "
-                   "[runs] seeds", integer=True),
+                   "[individuals] n", integer=True),
     "individual_sd": Bound(0, 0.2, "", "relative SD of an individual's parameter jitter "
                            "(cpg.omega, cpg.onset, muscle.f_max scaled by N(1, sd)): "
-                           "[individuals] sd of experiment and sweep configs"),
+                           "[individuals] sd"),
     "learning_rate": Bound(0, INF, "", "[tune] learning_rate", lo_open=True, hi_open=True),
     "clip_norm": Bound(0, INF, "", "global gradient-norm clip: [tune] clip_norm",
                        lo_open=True, hi_open=True),
@@ -148,7 +149,7 @@ BOUNDS: dict[str, Bound] = {
                           "smooth_sigma", lo_open=True),
     "es_generations": Bound(1, 10**5, "", "CMA-ES generations before the gradient polish of "
                             "tune.method = 'hybrid': [tune] es_generations", integer=True),
-    "temperature_m": Bound(0, INF, "m", "soft contact / toe-order temperatures: tune [sim] "
+    "temperature_m": Bound(0, INF, "m", "soft contact / toe-order temperatures: [tune] "
                            "contact_temperature_m / order_temperature_m", lo_open=True,
                            hi_open=True),
 }

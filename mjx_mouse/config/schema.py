@@ -177,3 +177,129 @@ def table_of(spec: SP.RunSpec, table: str) -> dict:
   value, default = getattr(spec, table), PARTS[table]()
   return {f: getattr(value, f) for f in fields(table)
           if getattr(value, f) != getattr(default, f)}
+
+
+# What each key of the shared tables means: (allowed, default where the field's own default is
+# None, meaning); a bound's name (config/bounds.py) as allowed gives its text. The checks are
+# the parts' __post_init__; tests check that every field has an entry and that docs/configs.md
+# holds :func:`markdown`.
+DOCS = {
+    "model": {
+        "file": ("a file name", "models/hindlimb.xml", "the MJCF model"),
+        "timestep_s": ("timestep_s", "the model's (0.25 ms)", "physics timestep"),
+        "solver_iterations": ("solver_iterations", "the model's (4)", "MJX constraint-solver "
+                              "iterations"),
+        "ls_iterations": ("solver_iterations", "the model's (8)", "MJX line-search iterations"),
+        "x64": ("true or false", None, "float64 model and params (the reference mode; JAX "
+                "backend only)"),
+        "backend": ("`\"jax\"` or `\"warp\"`", None, "MJX's implementation (`warp`: `pip "
+                    "install -e \".[warp]\"`)"),
+    },
+    "protocol": {
+        "base_speed_m_per_min": ("belt_speed_m_per_min", None, "tied (slow) belt speed"),
+        "duration_s": ("duration_s", None, "protocol length"),
+        "ratio": ("speed_ratio", None, "fast / slow belt speed during the split"),
+        "t_split_s": ("time_s", None, "split onset"),
+        "t_post_s": ("time_s", None, "return to tied belts (a split needs t_split_s < "
+                     "t_post_s <= duration_s)"),
+        "fast_side": ("`\"left\"` or `\"right\"`", None, "the fast belt's side"),
+    },
+    "controller": {
+        "file": ("a file name", "models/controller.toml", "the controller file (CPG, weights, "
+                 "learning rule, [sim]; e.g. a tuned.toml)"),
+        "muscles": ("a file name", "models/muscles.toml", "the muscle file"),
+        "reset_enabled": ("true or false", None, "the hip-reflex phase reset"),
+    },
+    "learning": {
+        "enabled": ("true or false", "the controller's", "learning on"),
+        "alpha": ("alpha_rad_per_s", "the controller's", "learning rate alpha* (b of the first "
+                  "process)"),
+        "y_max": ("y_max_rad", "the controller's", "bound of the cerebellar output \\|y\\|"),
+        "signed_ds": ("true or false", "the controller's", "double support as in Appendix A "
+                      "(negative when both feet are up)"),
+        "e_max": ("e_max_s", "the controller's", "saturation of the teaching signal, e_max "
+                  "tanh(e_t / e_max); inf: the paper's linear rule"),
+        "rule": ("a rule of models/learning_rules.toml", "none", "a named rule, applied before "
+                 "the keys here (docs/learning.md)"),
+        "retention": ("retention", "the controller's", "a of the first process per update"),
+        "alpha_slow": ("alpha_rad_per_s", "the controller's", "b of the slow process (0: one "
+                       "state)"),
+        "retention_slow": ("retention", "the controller's", "a of the slow process"),
+        "normalise": ("true or false", "the controller's", "error as a fraction of the stride "
+                      "period"),
+        "t_ref": ("t_ref_s", "the controller's", "reference stride period of the normalised "
+                  "error"),
+        "split_flexion": ("split_share", "the controller's", "share of y added to the flexion "
+                          "duration"),
+        "split_e1": ("split_share", "the controller's", "share of y added to the E1 onset"),
+        "once_per_stride": ("true or false", "the controller's", "update only at the end of "
+                            "the fast leg's double support"),
+    },
+    "sim": {
+        "record_every_s": (">= 0 s", None, "trace record interval (0: no traces)"),
+        "record_every": ("an integer >= 0", "from record_every_s", "physics steps between "
+                         "records (instead of record_every_s)"),
+        "muscle_substeps": ("muscle_substeps", "the controller's (8)", "l_CE sub-steps per "
+                            "physics step"),
+        "scan_unroll": ("scan_unroll", "the controller's (1)", "`lax.scan` unroll (speed only)"),
+        "smooth_pulses": ("true or false", "the controller's", "smooth pulse edges"),
+        "contact_threshold_m": (">= 0 and <= 0.01 m", "the controller's", "toe-belt distance "
+                                "below which the toe is in contact"),
+        "debounce_s": (">= 0 and <= 0.1 s", "the controller's (0.01 s)", "time a contact "
+                       "change must persist to count as an event"),
+        "max_strides": ("an integer >= 1 and <= 100000", "the controller's (512)", "stride "
+                        "buffer per leg (status buffer_overflow beyond)"),
+        "segment_s": (">= 0 and <= 1000 s", "the controller's (0)", "long protocols: stream "
+                      "the strides out every segment (0: one scan)"),
+        "stream_strides": ("an integer >= 2 and <= 100000", "the controller's (256)",
+                           "per-leg device ring of strides while streaming"),
+        "reset": ("`\"hard\"` or `\"interpolated\"`", "the controller's (hard)", "phase reset "
+                  "(interpolated: dated inside the step, for gradients)"),
+        "events": ("true or false", "the controller's (true)", "event recorder and "
+                   "cerebellum (false: y held at y0)"),
+        "checkpoint": ("true or false", "the controller's (false)", "checkpoint every physics "
+                       "step (reverse-mode memory)"),
+        "truncate_s": (">= 0 s", "the controller's (0)", "`stop_gradient` windows (0: off)"),
+    },
+    "individuals": {
+        "n": ("seeds", "none", "how many individuals: seeds 1..n"),
+        "seeds": ("list:seed", "none", "the individuals' seeds "
+                  "(instead of n)"),
+        "sd": ("individual_sd", "0", "relative SD of each individual's jitter of cpg.omega, "
+               "cpg.onset, muscle.f_max (N(1, sd) per element)"),
+    },
+}
+
+
+def _allowed(text: str) -> str:
+  """A bound's text for its name (``list:NAME``: a list of distinct such integers)."""
+  name = text.removeprefix("list:")
+  if name not in B.BOUNDS:
+    return text
+  allowed = B.bound(name).allowed()
+  return allowed if name == text else "a list of " + allowed.replace("an integer", "distinct integers")
+
+
+def markdown() -> str:
+  """The shared tables as Markdown, one section each (docs/configs.md holds this text)."""
+  what = {"model": "the MJCF model and its solver (`ModelSpec`)",
+          "protocol": "belts over time (`ProtocolSpec`)",
+          "controller": "the parameter files (`ControllerSpec`)",
+          "learning": "the cerebellar learning rule (`LearningSpec`); the controller file's "
+                      "`[learning]` has the same keys",
+          "sim": "static simulation settings over the controller file's `[sim]` (`SimSpec`); "
+                 "the controller file's `[sim]` has the same keys",
+          "individuals": "the individuals of a sweep or an experiment (`RunSpec.individual_sd`)"}
+  lines = []
+  for table in SHARED:
+    lines += [f"### `[{table}]`: {what[table]}", "", "| key | allowed | default | meaning |",
+              "|---|---|---|---|"]
+    defaults = ({f.name: f.default for f in dataclasses.fields(PARTS[table])}
+                if table in PARTS else {})
+    for key, (allowed, default, meaning) in DOCS[table].items():
+      d = defaults.get(key)
+      shown = default if d is None else ("true" if d is True else "false" if d is False
+                                         else f'`"{d}"`' if isinstance(d, str) else f"{d:g}")
+      lines.append(f"| `{key}` | {_allowed(allowed)} | {shown} | {meaning} |")
+    lines.append("")
+  return "\n".join(lines).rstrip("\n")
