@@ -29,7 +29,7 @@ t_split_s = 0.5
 t_post_s = 1.5
 duration_s = 2.0
 fast_side = "right"
-[sim]
+[model]
 x64 = true
 [fixed]
 "cerebellum.enabled" = true
@@ -70,10 +70,10 @@ starts = 1
 precision = "float64"
 clip_norm = 1.0
 $extra
-[sim]
-duration_s = 0.4
 settle_s = 0.1
-belt_speed_m_per_min = 6.0
+[protocol]
+duration_s = 0.4
+base_speed_m_per_min = 6.0
 [free]
 "cpg.hip_threshold" = {lo = -0.2, hi = 0.5}
 "cpg.omega" = {lo = 10.0, hi = 30.0}
@@ -81,7 +81,7 @@ belt_speed_m_per_min = 6.0
 "cpg.omega" = {scale = 1.2}
 [targets]
 stride_frequency_hz = 3.0
-[weights]
+[target_weights]
 stride_frequency_hz = 1.0
 TOML
   $cli tune "$tmp/tune_$m.toml" --no-check > "$out/tune_$m.log" 2>&1

@@ -244,7 +244,7 @@ def reproducibility_section(d: Path, others: dict | None = None) -> list[str]:
                "that differs from the same cell in `batch6` by more than a timestep; the earliest "
                f"at t = {g(ev['earliest_s'], digits=4)} s, the median at "
                f"{g(ev['median_s'], digits=4)} s (split at {g(s['t_split_s'])} s)."
-               + (f" In float64 (`[sim] x64 = true`), batch 1 against batch 6: {x64['diverged']} "
+               + (f" In float64 (`[model] x64 = true`), batch 1 against batch 6: {x64['diverged']} "
                   f"of {x64['cells_compared']} cells differ." if x64 else ""))
     out.append("")
   return out

@@ -73,7 +73,7 @@ def run(sweep, resume: bool = False, progress: bool = True, stop_after: int | No
   the ``jax.distributed`` job, or (0, 1)): this process takes chunks k with
   k % count == index. Processes share nothing but the output directory (a shared file system
   past one host); whichever finishes last writes the final attributes. Runs inside the
-  sweep's precision (float64 with ``[sim] x64 = true``); ``pl``: a plan the caller printed.
+  sweep's precision (float64 with ``[model] x64 = true``); ``pl``: a plan the caller printed.
   """
   with precision(sweep.spec):
     return _SweepRun(sweep, resume, process, pl).run(progress, stop_after, log)

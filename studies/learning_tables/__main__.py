@@ -406,7 +406,7 @@ def document(rules: dict | None, sens: dict | None, docs: Path) -> str:
          "3. at every DS end, or with `once_per_stride` only at the end of the fast leg's DS;",
          "4. the flexion duration moves by `split_flexion` y, the E1 onset by `split_e1` y.", "",
          "Named rules (`models/learning_rules.toml`; select with `rule = \"NAME\"` in "
-         "`[learning]` of a run spec / `[cerebellum]` of an experiment config, or "
+         "`[learning]` of a run spec or a config, or "
          "`\"cerebellum.rule\"` in a sweep's `[fixed]` / `[axes]`):", "", _rules_file_table(), ""]
   if sens:
     rows = [r for r in sens["rows"] if math.isfinite(r["d_star_rad"])]

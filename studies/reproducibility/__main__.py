@@ -13,7 +13,7 @@ Compositions (every cell is one (ratio, cerebellum, seed) of the experiment; see
 - ``chunk<C>``: the sweep engine with chunks of C cells over seeds 1..``--chunk-seeds``;
 - ``experiment``: the experiment's own sweep (``--experiment DIR``, its ``sweep/results.zarr``;
   the sweep engine's memory-budget chunking, one chunk of all its cells), or the same run here.
-- with ``--x64``: ``x64_batch1`` and ``x64_batch6``, the seed-1 cells in float64 (``[sim] x64``).
+- with ``--x64``: ``x64_batch1`` and ``x64_batch6``, the seed-1 cells in float64 (``[model] x64``).
 
 Each composition is saved to ``OUT/compositions/NAME.npz`` when it is done; ``--resume`` reads
 those back instead of running them again. Writes ``OUT/reproducibility.csv`` (one row per composition and cell: every metric, status, the
