@@ -44,6 +44,8 @@ SYMMETRY_TERMS = ("e_t_s",)
 # (|v - target| <= r |target|) or {range = [lo, hi]}; stance toe speed as the ratio to the belt.
 SUCCESS_KINDS = ("abs", "rel", "range")
 MAX_SPEEDS = 16  # belt speeds one controller is tuned at, at most
+JAX_ONLY = ("gradient tuning runs on the JAX backend only ('jax'): gradients are taken through "
+            "MJX's JAX step, not Warp's")
 
 OWN = {
     "tune": {"objective": str, "output": str, "steps": int, "learning_rate": float,
@@ -74,9 +76,7 @@ DEFAULTS = {"tune": {"start_spread": 0.0, "seed": 0, "mode": "reverse", "precisi
             "sim": {"truncate_s": 0.0, "checkpoint": True},
             "model": {"backend": "jax"}}
 SPEED_KEYS = ("protocol.base_speed_m_per_min", "tune.belt_speeds_m_per_min")
-_T = DEFAULTS["tune"]
-_S = {**DEFAULTS["tune"], "speed_ratio": 1.0, "fast_side": "right", **DEFAULTS["sim"],
-      **DEFAULTS["model"]}
+_T, _P, _S, _M = (DEFAULTS[t] for t in ("tune", "protocol", "sim", "model"))
 
 
 def has_evosax() -> bool:
@@ -205,14 +205,14 @@ class TuneSim:
   duration_s: float
   settle_s: float
   speeds: tuple[float, ...]
-  speed_ratio: float = _S["speed_ratio"]
-  fast_side: str = _S["fast_side"]
+  speed_ratio: float = _P["ratio"]
+  fast_side: str = _P["fast_side"]
   truncate_s: float = _S["truncate_s"]  # gradient windows (0: the whole rollout)
   checkpoint: bool = _S["checkpoint"]
   solver_iterations: int | None = None  # None: 1 for reverse-mode gradients, else the file's
-  contact_temperature_m: float = _S["contact_temperature_m"]
-  order_temperature_m: float = _S["order_temperature_m"]
-  backend: str = _S["backend"]
+  contact_temperature_m: float = _T["contact_temperature_m"]
+  order_temperature_m: float = _T["order_temperature_m"]
+  backend: str = _M["backend"]
   speeds_key: str = SPEED_KEYS[0]  # which key gave the speeds (error messages)
 
   def __post_init__(self):
@@ -229,8 +229,7 @@ class TuneSim:
     if self.solver_iterations is not None:
       B.check("solver_iterations", self.solver_iterations, KEYS["solver_iterations"],
               ConfigError)
-    check(self.backend == "jax", KEYS["backend"], self.backend, "gradient tuning runs on the JAX "
-          "backend only ('jax'): gradients are taken through MJX's JAX step, not Warp's")
+    check(self.backend == "jax", KEYS["backend"], self.backend, JAX_ONLY)
 
   @property
   def fast(self) -> int:
@@ -398,8 +397,7 @@ class TuneSpec:
     for t in ("tune", "protocol", "free"):
       check(t in raw, f"[{t}]", None, "required table")
     check("duration_s" in raw["protocol"], "protocol.duration_s", None, "required")
-    check_tables({t: v for t, v in raw.items() if t in OWN}, OWN,
-                 optional=OPTIONAL)
+    check_tables({t: v for t, v in raw.items() if t in OWN}, OWN, optional=OPTIONAL)
     t = {**DEFAULTS["tune"], **raw["tune"]}
     p = {**DEFAULTS["protocol"], **raw["protocol"]}
     objective = Objective(t["objective"], raw.get("targets", {}), raw.get("target_weights", {}),
@@ -407,6 +405,8 @@ class TuneSpec:
     method = MethodSpec(**{f.name: t[{"name": "method"}.get(f.name, f.name)]
                            for f in dataclasses.fields(MethodSpec)})
     speeds, speeds_key = _check_speeds(raw["protocol"], t)
+    backend = raw.get("model", {}).get("backend", _M["backend"])  # before warp's own check
+    check(backend == "jax", KEYS["backend"], backend, JAX_ONLY)
     # the shared tables, each checked by its part of the run specification
     split = _is_number(p["ratio"]) and p["ratio"] > 1 and _is_number(p["duration_s"])
     run = schema.run_spec({**raw, "protocol": {**p, "base_speed_m_per_min": speeds[0],

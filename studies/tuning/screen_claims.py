@@ -52,7 +52,7 @@ def main(argv=None) -> int:
       pr[k] = v
   cfg["runs"]["seeds"] = a.seeds
   fast = X.FAST_SIDES.index(pr["fast_side"])
-  e_max = float(cfg["cerebellum"].get("e_max", float("inf")))
+  e_max = float(cfg["learning"].get("e_max", float("inf")))
   groups: dict = {}  # sim config -> [(file, sweep cfg, params batch)]
   with tempfile.TemporaryDirectory() as tmp:
     for i, f in enumerate(a.controllers):
