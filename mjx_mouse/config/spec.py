@@ -89,16 +89,6 @@ def check_backend(key: str, v) -> str:
   return v
 
 
-def check_sim_backend(sim: dict) -> None:
-  """``[sim] backend`` of a sweep or experiment TOML (mapped to :attr:`ModelSpec.backend`):
-  not "warp" with ``x64 = true``, then :func:`check_backend`; ConfigErrors name ``sim.*``."""
-  if "backend" in sim:
-    if sim.get("x64", False) and sim["backend"] != "jax":
-      _fail("sim.x64", sim["x64"], f"float64 runs on the JAX backend only (sim.backend = "
-            f"{sim['backend']!r})")
-    check_backend("sim.backend", sim["backend"])
-
-
 def _file(key: str, v):
   if v is not None:
     check_file(key, v, ConfigError)
