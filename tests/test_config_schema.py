@@ -127,3 +127,22 @@ def test_bad_input_in_each_kind_of_file_is_one_line(tmp_path, capsys, kind, old,
   path = argv[-1] if kind != "experiment" else argv[2]
   assert err.startswith(f"mjx-mouse {kind}: error: {path}: "), err
   assert needle in err, err
+
+
+def test_individuals_of_a_sweep_are_its_last_axis(tmp_path):
+  """``[individuals] n`` / ``seeds`` of a sweep is the axis ``seed`` (the last, fastest), with
+  its ``sd`` the jitter; given as well as an axis ``seed`` it is refused."""
+  p = tmp_path / "s.toml"
+  base = SWEEP_CONFIG.format(out=tmp_path / "out")
+  p.write_text(base + "\n[individuals]\nn = 2\nsd = 0.05\n")
+  cfg = S.load_config(p)
+  assert list(cfg.axes) == ["protocol.ratio", "cerebellum.alpha", "seed"]
+  assert cfg.axes["seed"] == (1, 2) and cfg.spec.individual_sd == 0.05
+  p.write_text(base + "\n[individuals]\nseeds = [3, 7]\n")
+  assert S.load_config(p).axes["seed"] == (3, 7)
+  p.write_text(base + "seed = { list = [1] }\n[individuals]\nn = 2\n")
+  with pytest.raises(ConfigError, match="the seeds are given twice"):
+    S.load_config(p)
+  p.write_text(base + "\n[individuals]\nn = 2\nseeds = [1, 2]\n")
+  with pytest.raises(ConfigError, match="give one of individuals.n"):
+    S.load_config(p)

@@ -232,8 +232,9 @@ t_split_s = 0.5
 t_post_s = 1.5
 duration_s = 2.0
 fast_side = "right"
-[sim]
+[model]
 timestep_s = 0.0005
+[sim]
 muscle_substeps = 4
 [controller]
 file = "{ctl}"
