@@ -32,16 +32,15 @@ from mjx_mouse.config.tables import check, check_tables, read_toml
 # table -> the part of RunSpec it sets
 PARTS = {"model": SP.ModelSpec, "protocol": SP.ProtocolSpec, "controller": SP.ControllerSpec,
          "learning": SP.LearningSpec, "sim": SP.SimSpec}
-INDIVIDUALS = {"n": "how many individuals: seeds 1..n",
-               "seeds": "the individuals' seeds, a list of integers",
-               "sd": "relative SD of each individual's parameter jitter (RunSpec.individual_sd)"}
+INDIVIDUALS = ("n", "seeds", "sd")  # how many (seeds 1..n) or which seeds; their jitter
 SHARED = (*PARTS, "individuals")
 FILES = {"model": ("file",), "controller": ("file", "muscles")}  # relative to the config
+
 
 def fields(table: str) -> tuple[str, ...]:
   """The keys of a shared table, in their dataclass's order."""
   if table == "individuals":
-    return tuple(INDIVIDUALS)
+    return INDIVIDUALS
   return tuple(f.name for f in dataclasses.fields(PARTS[table]))
 
 
@@ -77,9 +76,9 @@ def check_names(raw: dict, path, allowed: dict, kind: str) -> None:
       if k in keys:
         continue
       if table in SHARED and k in fields(table):
-        raise ConfigError(f"{path}: {table}.{k} = {v!r}: not used by {'an' if kind[0] in 'aeiou' else 'a'} "
-                          f"{kind} file; allowed "
-                          f"here: {sorted(keys)}")
+        article = "an" if kind[0] in "aeiou" else "a"
+        raise ConfigError(f"{path}: {table}.{k} = {v!r}: not used by {article} {kind} file; "
+                          f"allowed here: {sorted(keys)}")
       raise ConfigError(f"{path}: {table}.{k} = {v!r}: "
                         + _unknown("key", f"{table}.{k}", keys, allowed))
 
@@ -169,14 +168,6 @@ def check_split(p: SP.ProtocolSpec, path) -> None:
   check(0 <= p.t_split_s < p.t_post_s <= p.duration_s, f"{path}: protocol.t_split_s / t_post_s",
         (p.t_split_s, p.t_post_s), f"need 0 <= t_split_s < t_post_s <= duration_s = "
         f"{p.duration_s}")
-
-
-def table_of(spec: SP.RunSpec, table: str) -> dict:
-  """The keys of ``spec``'s part ``table`` that differ from the part's defaults, as a config
-  table (what :func:`part` reads back to the same part)."""
-  value, default = getattr(spec, table), PARTS[table]()
-  return {f: getattr(value, f) for f in fields(table)
-          if getattr(value, f) != getattr(default, f)}
 
 
 # What each key of the shared tables means: (allowed, default where the field's own default is
