@@ -14,6 +14,7 @@ import pytest
 from mjx_mouse import cli, experiment as X, sweep as S
 from mjx_mouse.config import schema, spec as SP
 from mjx_mouse.config.errors import ConfigError
+from mjx_mouse.config.sweep_file import axes_of
 from mjx_mouse.tuning import TuneSpec
 
 from conftest import SWEEP_CONFIG
@@ -146,3 +147,12 @@ def test_individuals_of_a_sweep_are_its_last_axis(tmp_path):
   p.write_text(base + "\n[individuals]\nn = 2\nseeds = [1, 2]\n")
   with pytest.raises(ConfigError, match="give one of individuals.n"):
     S.load_config(p)
+
+
+def test_the_axes_stored_with_a_sweep_are_its_grid(tmp_path):
+  """``axes_of`` the stored config text (what results.load and render read back) gives the
+  loaded grid, the [individuals] seed axis included (an experiment's out/sweep.toml)."""
+  cfg = X.sweep_config(X.load_config(ROOT / "configs" / "paper.toml"), tmp_path)
+  got = axes_of(cfg.text, list(cfg.axes))
+  assert {k: tuple(v) for k, v in got.items()} == dict(cfg.axes)
+  assert list(got) == ["protocol.ratio", "cerebellum.enabled", "seed"]

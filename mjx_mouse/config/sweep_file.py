@@ -81,10 +81,27 @@ def axis_values(name: str, spec) -> list:
   return list(np.linspace(a, b, n))
 
 
+def grid(raw: dict, path) -> dict[str, list]:
+  """The axes of a sweep config's tables: ``[axes]`` in their order, then the seeds of
+  ``[individuals]`` (``n`` / ``seeds``) as the axis ``seed``; the grid's size is checked from
+  the lengths first."""
+  check(len(raw["axes"]) > 0, "axes", raw["axes"], "at least one axis")
+  kinds = {k: _axis_kind(k, spec) for k, spec in raw["axes"].items()}
+  lengths = {k: len(v) if kind == "list" else v[2] for k, (kind, v) in kinds.items()}
+  seeds, _ = schema.individuals(raw, path)
+  if seeds is not None:
+    check(SEED not in lengths, f"{path}: individuals", raw["individuals"],
+          "the seeds are given twice: as [individuals] and as the axis seed")
+    lengths[SEED] = len(seeds)
+  check_grid(lengths)
+  axes = {k: axis_values(k, spec) for k, spec in raw["axes"].items()}
+  return axes if seeds is None else {**axes, SEED: seeds}
+
+
 def axes_of(config_text: str, names) -> dict[str, list]:
   """The values of the axes ``names`` of a sweep config's text (as stored with its results)."""
-  raw = tomllib.loads(config_text)
-  return {a: axis_values(a, raw["axes"][a]) for a in names}
+  axes = grid(tomllib.loads(config_text), "config")
+  return {a: axes[a] for a in names}
 
 
 def base_spec(raw: dict, path) -> SP.RunSpec:
@@ -112,16 +129,7 @@ def load_config(path: str | Path) -> SweepSpec:
   p = defaults(base)
   for k, v in raw.get("fixed", {}).items():
     check_value(k, v, p)
-  check(len(raw["axes"]) > 0, "axes", raw["axes"], "at least one axis")
-  kinds = {k: _axis_kind(k, spec) for k, spec in raw["axes"].items()}
-  check_grid({k: len(v) if kind == "list" else v[2] for k, (kind, v) in kinds.items()})
-  axes = {k: axis_values(k, spec) for k, spec in raw["axes"].items()}  # checked by BatchSpec
-  seeds, _ = schema.individuals(raw, path)
-  if seeds is not None:
-    check(SEED not in axes, f"{path}: individuals", raw["individuals"],
-          "the seeds are given twice: as [individuals] and as the axis seed")
-    check_grid({**{k: len(v) for k, v in axes.items()}, SEED: len(seeds)})
-    axes[SEED] = seeds
+  axes = grid(raw, path)  # its values are checked by BatchSpec
   return SweepSpec(name=sw["name"], output=sw["output"], batch=BatchSpec(base, axes), text=text,
                    path=str(path), chunk_memory_mb=sw.get("chunk_memory_mb"),
                    max_chunk_cells=sw.get("max_chunk_cells"))
