@@ -72,6 +72,8 @@ def experiment_section(d: Path) -> tuple[list[str], dict]:
   pr = cfg["protocol"]
   seeds = run.get("seeds", [])
   sd = cfg.get("individuals", {}).get("sd", 0.0)
+  # the learning rule: the config's [learning] ([cerebellum] in the runs archived in docs/results/)
+  rule = cfg["learning"] if "learning" in cfg else cfg["cerebellum"]
   out = [
       "## Split-belt experiment over seeds" + (f" (parameter jitter sd = {sd:g})" if sd else ""),
       "",
@@ -88,8 +90,8 @@ def experiment_section(d: Path) -> tuple[list[str], dict]:
       "",
       f"Protocol: tied {pr['base_speed_m_per_min']:g} m/min to {pr['t_split_s']:g} s, split "
       f"(fast {pr['fast_side']}) to {pr['t_post_s']:g} s, tied to {pr['duration_s']:g} s; "
-      f"learning rule alpha = {cfg['cerebellum']['alpha']:g} rad/s, e_max = "
-      f"{cfg['cerebellum'].get('e_max', math.inf):g} s. Seeds {seeds[0] if seeds else '?'}.."
+      f"learning rule alpha = {rule['alpha']:g} rad/s, e_max = "
+      f"{rule.get('e_max', math.inf):g} s. Seeds {seeds[0] if seeds else '?'}.."
       f"{seeds[-1] if seeds else '?'} ({len(seeds)} individuals per condition: initial CPG phases"
       + (f" and parameters jittered by N(1, {sd:g})" if sd else " jittered; parameters equal")
       + ").",
