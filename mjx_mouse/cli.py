@@ -86,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
                  help="experiment TOML (default: configs/paper.toml)")
   e.add_argument("--out", default="runs/experiment", help="output directory")
   e.add_argument("--seeds", type=int, default=None, help="individuals (seeds 1..N) per "
-                 "condition (default: the config's [runs] seeds, else 8)")
+                 "condition (default: the config's [individuals] n, else 8)")
   e.add_argument("--json", action="store_true", help="print the summary rows and the claim "
                  "tests as JSON")
   w = add("sweep", help="a batched parameter sweep from a TOML config")
@@ -110,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
   w.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
   u = add("tune", help="gradient-based tuning of controller parameters (optax) from a TOML "
           "config: tuned controller file and loss curves")
-  u.add_argument("config", help="tuning TOML ([tune], [sim], [free], ...; e.g. "
+  u.add_argument("config", help="tuning TOML ([tune], [protocol], [free], ...; e.g. "
                  "configs/tune_gait.toml)")
   u.add_argument("--out", default=None, help="output directory (default: the config's "
                  "tune.output)")

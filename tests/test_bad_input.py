@@ -1,6 +1,6 @@
 """The bad-input table of the controller and muscle files: for every way a user hands one in
 (``run --controller``, ``run --muscles``, a sweep's ``[controller] file``, a tune config's
-``[tune] controller``) an unknown key or table, an empty file, NaN, a value out of bounds and a
+``[controller] file``) an unknown key or table, an empty file, NaN, a value out of bounds and a
 wrong type are refused with exit status 2 and one line on stderr naming the file, the key, the
 value and what is allowed, before anything is compiled. And the schema
 (config/parameter_files.py) is the loaders' own: every shipped file passes it, and the names it
@@ -36,7 +36,7 @@ CONTROLLER_CASES = [
     ("missing-key", "k_phi = 7.5\n", "",
      "cpg.k_phi: missing (required: a number >= 0 and <= 200 rad/s)"),
     ("nan", "omega = 18.5025", "omega = nan", "cpg.omega = nan: must be >= 0.001 and <= 200 rad/s"),
-    ("inf", "alpha = 0.4", "alpha = inf", "cerebellum.alpha = inf: must be >= 0 and <= 100 rad/s"),
+    ("inf", "alpha = 0.4", "alpha = inf", "learning.alpha = inf: must be >= 0 and <= 100 rad/s"),
     ("out-of-bounds", "omega = 18.5025", "omega = -5",
      "cpg.omega = -5: must be >= 0.001 and <= 200 rad/s"),
     ("out-of-bounds-list", "duration = [1.87172,", "duration = [-1.87172,",
@@ -46,7 +46,11 @@ CONTROLLER_CASES = [
     ("wrong-type", "omega = 18.5025", 'omega = "fast"',
      "cpg.omega = 'fast': must be a number >= 0.001 and <= 200 rad/s"),
     ("wrong-type-bool", "signed_ds = true", "signed_ds = 1",
-     "cerebellum.signed_ds = 1: must be true or false"),
+     "learning.signed_ds = 1: must be true or false"),
+    ("old-table", "[learning]", "[cerebellum]",
+     "cerebellum = '[table]': unknown table (did you mean 'learning'?); allowed: ["),
+    ("old-sim-key", "contact_threshold_m = ", "contact_threshold = ",
+     "sim.contact_threshold = 1e-05: unknown key (did you mean 'contact_threshold_m'?); allowed: ["),
     ("wrong-length", "onset = [0.168406, 1.52063, 3.06108, 4.24251]", "onset = [0.168406, 1.52063]",
      "cpg.onset = [0.168406, 1.52063]: must be a list of 4 numbers"),
     ("stance-hold-window", "stance_hold = false", "stance_hold = true",
@@ -88,9 +92,9 @@ def _edit(text: str, old: str | None, new: str) -> str:
 
 
 def _tune_config(d, controller) -> str:
-  """configs/tune_gait.toml with its [tune] controller = ``controller`` (absolute)."""
+  """configs/tune_gait.toml with its [controller] file = ``controller`` (absolute)."""
   text = (CONFIGS_DIR / "tune_gait.toml").read_text()
-  text = re.sub(r'(?m)^controller = "[^"]*"', f'controller = "{controller}"', text)
+  text = re.sub(r'(?m)^file = "[^"]*"', f'file = "{controller}"', text)
   p = d / "tune.toml"
   p.write_text(text.replace('output = "runs/tune_gait"', f'output = "{d / "tune_out"}"'))
   return str(p)
@@ -166,8 +170,8 @@ def test_the_schema_repeats_the_core_names():
   """The names the JAX-free schema repeats from the core are the core's."""
   assert PF.JOINTS == muscles.JOINTS
   assert PF.KNOBS == cpg.LegOffsets._fields
-  cb = PF.CONTROLLER["cerebellum"]
-  # every [cerebellum] key load_controller reads, and every CerebellumParams leaf set by one
+  cb = PF.CONTROLLER["learning"]
+  # every [learning] key load_controller reads, and every CerebellumParams leaf set by one
   assert set(cb) == {"alpha", "enabled", "y_max", "signed_ds", "e_max", "y0", *P.RULE_NEUTRAL}
   leaves = set(cerebellum.CerebellumParams._fields)
   assert {"signed" if k == "signed_ds" else k for k in cb} == leaves
@@ -177,7 +181,7 @@ def test_the_schema_repeats_the_core_names():
 
 
 def test_every_bound_of_the_schema_is_in_the_bounds_table():
-  keys = [*PF.CONTROLLER["cpg"].values(), *PF.CONTROLLER["cerebellum"].values(),
+  keys = [*PF.CONTROLLER["cpg"].values(), *PF.CONTROLLER["learning"].values(),
           *PF.MUSCLE.values(), *PF.SHARED.values()]
   for k in keys:
     if k.bound is not None:

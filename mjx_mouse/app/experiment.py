@@ -8,8 +8,7 @@ import sys
 
 from mjx_mouse import experiment as X
 from mjx_mouse.analysis import claims as C, plots
-from mjx_mouse.app import ResultError
-from mjx_mouse.config import bounds as B
+from mjx_mouse.app import ResultError, options_named
 from mjx_mouse.config.output import check_dir
 from mjx_mouse.jaxsetup import enable_compilation_cache
 
@@ -17,7 +16,8 @@ from mjx_mouse.jaxsetup import enable_compilation_cache
 def main(args) -> int:
   cfg = X.load_config(args.config)  # ConfigError is a UsageError
   if args.seeds is not None:
-    cfg["runs"]["seeds"] = B.check("seeds", args.seeds, "--seeds")
+    with options_named({"individuals.n": "--seeds"}):
+      cfg = X.with_seeds(cfg, args.seeds)
   out = check_dir("--out", args.out)
   enable_compilation_cache()
   log = (lambda *a: print(*a, file=sys.stderr)) if args.json else print

@@ -13,7 +13,7 @@ Compositions (every cell is one (ratio, cerebellum, seed) of the experiment; see
 - ``chunk<C>``: the sweep engine with chunks of C cells over seeds 1..``--chunk-seeds``;
 - ``experiment``: the experiment's own sweep (``--experiment DIR``, its ``sweep/results.zarr``;
   the sweep engine's memory-budget chunking, one chunk of all its cells), or the same run here.
-- with ``--x64``: ``x64_batch1`` and ``x64_batch6``, the seed-1 cells in float64 (``[sim] x64``).
+- with ``--x64``: ``x64_batch1`` and ``x64_batch6``, the seed-1 cells in float64 (``[model] x64``).
 
 Each composition is saved to ``OUT/compositions/NAME.npz`` when it is done; ``--resume`` reads
 those back instead of running them again. Writes ``OUT/reproducibility.csv`` (one row per composition and cell: every metric, status, the
@@ -142,7 +142,7 @@ def main(argv=None) -> int:
   out.mkdir(parents=True, exist_ok=True)
   t_all = time.time()
   n_extra = a.batch - n_cond * a.seeds
-  cfg["runs"]["seeds"] = a.seeds + math.ceil(n_extra / n_cond)  # filler seeds for batch 64
+  cfg = X.with_seeds(cfg, a.seeds + math.ceil(n_extra / n_cond))  # filler seeds for batch 64
   scfg = X.sweep_config(cfg, out / "cells")
   pl = S.plan(scfg)
   hl, sim = pl["hindlimb"], pl["sim"]
@@ -200,7 +200,7 @@ def main(argv=None) -> int:
     r, w = run_batch(fn, [params[k] for k in keys], duration)
     record(f"batch{len(keys)}", keys, r, w)
   # the sweep engine, chunks of a.chunk cells, seeds 1..chunk_seeds
-  ccfg = dict(cfg, runs=dict(cfg["runs"], seeds=a.chunk_seeds))
+  ccfg = X.with_seeds(cfg, a.chunk_seeds)
   sc = X.sweep_config(ccfg, out / f"chunk{a.chunk}")
   import shutil
   ckeys = [(float(q), on, s_) for q, on in conds for s_ in range(1, a.chunk_seeds + 1)]
@@ -214,21 +214,21 @@ def main(argv=None) -> int:
   if a.experiment:
     p = Path(a.experiment) / "sweep"  # its results.zarr (or an older output's dataset.nc)
     exp_ds = S.load(p)
-    want = X.sweep_config(dict(cfg, runs=dict(cfg["runs"], seeds=a.seeds)), out / "experiment_check")
+    want = X.sweep_config(X.with_seeds(cfg, a.seeds), out / "experiment_check")
     if _cells_of(exp_ds.attrs["config"]) != _cells_of(want["text"]):
       print(f"reproducibility: error: --experiment = {a.experiment!r}: its sweep is not the "
             f"experiment of {a.config} with {a.seeds} seeds", file=sys.stderr)
       return 2
     record("experiment", *_from_dataset(exp_ds), float(exp_ds.attrs.get("wall_s", math.nan)))
   else:
-    ecfg = dict(cfg, runs=dict(cfg["runs"], seeds=a.seeds))
+    ecfg = X.with_seeds(cfg, a.seeds)
     shutil.rmtree(out / "experiment" / "sweep", ignore_errors=True)
     se = X.sweep_config(ecfg, out / "experiment")
     t0 = time.time()
     exp_ds = S.load(S.run(se, progress=False))
     record("experiment", *_from_dataset(exp_ds), time.time() - t0)
   if a.x64:
-    cfg64 = dict(cfg, sim={"x64": True}, runs=dict(cfg["runs"], seeds=1))
+    cfg64 = dict(X.with_seeds(cfg, 1), model={"x64": True})
     s64 = X.sweep_config(cfg64, out / "x64")
     pl64 = S.plan(s64)
     with BA.precision(s64.spec):

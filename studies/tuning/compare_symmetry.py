@@ -35,7 +35,7 @@ def main():
   cfg = X.load_config(CONFIGS_DIR / "paper.toml")
   cfg["runs"]["ratio"] = [1.5]
   cfg["runs"]["cerebellum"] = [False, True]
-  cfg["runs"]["seeds"] = 1  # one individual (seed 1), as the tuning compares one solution
+  cfg = X.with_seeds(cfg, 1)  # one individual (seed 1), as the tuning compares one solution
   res = X.run_experiment(cfg)
   if a.exp_out:
     X.write_results(res, Path(a.exp_out))

@@ -50,9 +50,9 @@ def main(argv=None) -> int:
   for k, v in (("t_split_s", a.t_split), ("t_post_s", a.t_post), ("duration_s", a.duration)):
     if v is not None:
       pr[k] = v
-  cfg["runs"]["seeds"] = a.seeds
+  cfg = X.with_seeds(cfg, a.seeds)
   fast = X.FAST_SIDES.index(pr["fast_side"])
-  e_max = float(cfg["cerebellum"].get("e_max", float("inf")))
+  e_max = float(cfg["learning"].get("e_max", float("inf")))
   groups: dict = {}  # sim config -> [(file, sweep cfg, params batch)]
   with tempfile.TemporaryDirectory() as tmp:
     for i, f in enumerate(a.controllers):
