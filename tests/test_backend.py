@@ -221,6 +221,7 @@ def test_missing_warp_is_one_line_before_compiling(monkeypatch, capsys, tmp_path
   assert "model.backend = 'warp': needs warp-lang" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_missing_warp_in_a_fresh_process(tmp_path):
   """As a user without the extra sees it: ``import warp`` fails, MJX reports it on stderr
   (not stdout), and ``run --backend warp`` exits 2 with one line."""

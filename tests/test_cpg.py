@@ -5,6 +5,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from mjx_mouse.core import cpg
 
@@ -21,6 +22,7 @@ def _run(params, phase0, t, dt=1e-3, hip=None, reset=False):
   return jax.lax.scan(body, state, hip)
 
 
+@pytest.mark.slow
 def test_uncoupled_oscillators_run_at_omega(default):
   p = default[0].cpg._replace(k_phi=jnp.float32(0.0))
   dt, n = 1e-3, 1000

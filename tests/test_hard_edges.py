@@ -191,6 +191,7 @@ def test_run_too_short_to_measure_exits_3_saying_what_to_do(tmp_path, capsys):
   assert (tmp_path / "r" / "summary.json").is_file()
 
 
+@pytest.mark.slow
 def test_warp_import_lines_are_silenced_and_nothing_else():
   code = ("import mjx_mouse.core.model as m, sys\n"
           "print('x', flush=True)\n"

@@ -118,6 +118,7 @@ def _run(p, contacts, dt=1e-3):
   return s, np.asarray(n)
 
 
+@pytest.mark.slow
 def test_once_per_stride_halves_the_updates_and_periods_are_measured():
   c = _strides(6)
   s2, _ = _run(_params(alpha=0.1), c)
@@ -169,6 +170,7 @@ def test_two_rate_step_response_matches_the_reference_computation():
   assert abs(e1[599]) > 0.3  # large residual error with forgetting and no slow process
 
 
+@pytest.mark.slow
 def test_retention_steady_state_and_time_constant():
   """Linear plant: e* = e0 (1 - a) / (1 - a + 2 alpha g), per-update factor a - 2 alpha g."""
   a, alpha, g = 0.98, 0.2, 0.05

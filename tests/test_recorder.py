@@ -5,6 +5,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from mjx_mouse.core import recorder
 
@@ -41,6 +42,7 @@ def test_debounced_events_are_back_dated():
   assert not bool(state.overflow)
 
 
+@pytest.mark.slow
 def test_online_events_match_offline_detection_and_ignore_the_debounce():
   """Bounces and scuffs of 0.25-4 ms around each event (0.25 ms steps); debounces of 5 to 20 ms
   date every event at its first contact change, as gait.detect_events does offline."""

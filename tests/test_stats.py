@@ -159,6 +159,7 @@ def test_claims_never_adapted_ranks_slowest_and_failed_runs_are_left_out():
   assert all(t["n"] == 7 for t in _by(tests, "falls_with_cerebellum"))
 
 
+@pytest.mark.slow
 def test_claims_files_round_trip(tmp_path):
   import csv
   import json

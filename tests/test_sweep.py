@@ -240,6 +240,7 @@ def test_four_cpu_devices_equal_one(tmp_path, full_run):
     np.testing.assert_allclose(ds[k].values, ds_full[k].values, atol=5e-4, err_msg=k)
 
 
+@pytest.mark.slow
 def test_individuals_and_x64_reach_every_cell(tmp_path):
   """[individuals] sd jitters each seed's parameters as spec.resolve does (resolve_batch ==
   resolve(cell), leaf by leaf and dtype by dtype); [model] x64 = true gives float64 params and
@@ -290,6 +291,7 @@ def test_sweep_plots(full_run, tmp_path):
   assert "tau_adapt_strides" in ds
 
 
+@pytest.mark.slow
 def test_controller_file_sets_the_base_parameters(tmp_path):
   """A [controller] file (e.g. tune's tuned.toml) replaces models/controller.toml for every
   cell; a missing or broken one is refused before anything is compiled."""

@@ -133,7 +133,8 @@ def test_x64_sweep_runs_its_chunks_in_float64(tmp_path):
 
 # --- chunk params as arrays -------------------------------------------------------------
 
-@pytest.mark.parametrize("extra", ["", "[individuals]\nsd = 0.05\n", "[model]\nx64 = true\n"])
+@pytest.mark.parametrize("extra", ["", pytest.param("[individuals]\nsd = 0.05\n", marks=pytest.mark.slow),
+                                   pytest.param("[model]\nx64 = true\n", marks=pytest.mark.slow)])
 def test_resolve_batch_equals_the_stacked_resolved_cells(tmp_path, extra):
   """``resolve_batch`` of a slice (padded with its last cell) equals ``spec.resolve`` of each
   ``BatchSpec.cell``, stacked, leaf by leaf and dtype by dtype."""

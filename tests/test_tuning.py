@@ -311,6 +311,7 @@ def test_driver_reports_nonfinite_gradient_and_keeps_best_on_disk(tmp_path, monk
   np.testing.assert_allclose(np.asarray(cb.y0), best["x"].get("knob.y", [0.0, 0.0]), atol=1e-5)
 
 
+@pytest.mark.slow
 def test_backtracking_undoes_a_nonfinite_step_instead_of_freezing(tmp_path, monkeypatch):
   """With backtracking, start 1's NaN gradient at step 2 is undone like a worse step; the start
   goes on descending and is not frozen."""

@@ -29,7 +29,7 @@ def _run(method, steps, key=jax.random.key(0)):
   return state, np.array(losses)
 
 
-@pytest.mark.parametrize("name", ["gradient", "smoothed", "cma_es"])
+@pytest.mark.parametrize("name", ["gradient", "smoothed", pytest.param("cma_es", marks=pytest.mark.slow)])
 def test_each_method_lowers_a_quadratic_from_both_starts(name):
   opt = optax.chain(optax.clip_by_global_norm(10.0), optax.sgd(0.2))
   method = {"gradient": lambda: M.gradient_descent(G.plain_value_and_grad(_quad, "reverse"), opt),
@@ -123,6 +123,7 @@ def test_without_backtracking_a_nonfinite_start_is_frozen_at_once():
   assert not state.evaluation.counts[0]  # a frozen start's evaluations no longer count
 
 
+@pytest.mark.slow
 def test_driver_records_every_phase_and_the_best_so_far():
   """Two phases (CMA-ES, then gradient descent from each start's best), as hybrid runs them."""
   bests = []
