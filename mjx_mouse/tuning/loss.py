@@ -39,17 +39,20 @@ def precision(spec: TuneSpec):
   return jax.enable_x64(spec.precision == "float64")
 
 
-def build(spec: TuneSpec) -> Problem:
+def build(spec: TuneSpec, duration_s: float | None = None,
+          settle_s: float | None = None) -> Problem:
   """Model, base params and the jittable loss(z) of a spec.
 
   Call inside :func:`precision` (``jax.enable_x64`` for float64). ``loss(z)`` maps the
   unbounded free values {name: array} to (loss, terms); a world that diverged gives NaN.
+  ``duration_s`` / ``settle_s`` replace the spec's rollout length and settle time (gradient
+  measurements at horizons shorter than a tune file's checks allow; default the spec's).
   """
   s, obj = spec.sim, spec.objective
   dtype = dtype_of(spec)
   iterations = spec.solver_iterations
   # the one closed loop with its differentiable switches (y held at cerebellum.y0 = knob.y)
-  hl, sim, base, _ = SP.resolve(spec.run_spec().replace(
+  hl, sim, base, _ = SP.resolve(spec.run_spec(duration=duration_s).replace(
       model=SP.ModelSpec(solver_iterations=iterations, x64=dtype == jnp.float64),
       sim=SP.SimSpec.differentiable(checkpoint=s.checkpoint, truncate_s=s.truncate_s)))
   fast = s.fast
@@ -59,7 +62,7 @@ def build(spec: TuneSpec) -> Problem:
   free = {n: {k: jnp.asarray(getattr(f, k), dtype) for k in ("lo", "hi", "x0")}
           for n, f in spec.free.items()}
   leaves = {n: f.leaf for n, f in spec.free.items()}
-  settle = s.settle_s
+  settle = s.settle_s if settle_s is None else settle_s
   speeds = s.speeds
   # one protocol per belt speed (leading axis K), the rollout vmapped over them
   prots = jax.tree.map(lambda *a: jnp.stack(a).astype(dtype),
