@@ -92,6 +92,58 @@ def test_reverse_gradient_matches_central_differences_float64(controller):
   assert jnp.zeros(1).dtype == jnp.float32  # x64 did not leak out of the context
 
 
+# The tuner's own loss at the default controller (the gait objective of configs/tune_gait.toml
+# over 0.15 s, settle 0.05 s, 6 m/min), in the unbounded z with bounds centred on the default
+# (z0 = 0, dx/dz = half-width / 2). Measured by studies/gradient_check
+# (docs/tuning/gradient_check.csv, float64, 0.15 s): central differences with h = 1e-5 ... 1e-7
+# agree with AD to <= 5e-4 absolute (<= 5e-6 of max|g| = 112); h >= 1e-4 steps over kinks of
+# the loss (errors up to 40x); h = 1e-8 is roundoff (up to 4e-2 absolute). Hence h = 1e-6 and
+# the tolerance 1e-4 max|g| (20x the largest error measured at h = 1e-6).
+DEFAULT_HALF_WIDTHS = {"cpg.onset": 1.0, "cpg.duration": 0.5, "cpg.weights": 0.5,
+                       "cpg.hip_threshold": 0.35, "cpg.omega": 5.0}
+DEFAULT_FD_STEP = 1e-6
+DEFAULT_GRAD_RTOL = 1e-4
+
+
+@pytest.mark.slow
+def test_tuning_gradient_at_the_default_controller_matches_central_differences():
+  """jax.grad of tuning.build's loss (reverse mode, 1 solver iteration, float64) at
+  models/controller.toml against central differences in z, for every free number, one
+  compile."""
+  shapes = tuning.spec.param_shapes()
+  free = {n: tuning.FreeParam(n, lo=shapes[n][1] - w, hi=shapes[n][1] + w, x0=shapes[n][1])
+          for n, w in DEFAULT_HALF_WIDTHS.items()}
+  targets = {"stride_frequency_hz": 3.0, "duty_factor": 0.54, "relative_phase_rad": math.pi,
+             "stance_toe_speed_ratio": 1.0, "step_length_m": 0.0177}
+  spec = tuning.TuneSpec(
+      path="<test>", output="unused", starts=1, free=free,
+      objective=tuning.Objective("gait", targets, dict.fromkeys(targets, 1.0)),
+      method=tuning.MethodSpec(steps=1, learning_rate=0.1, clip_norm=1.0, name="gradient"),
+      sim=tuning.TuneSim(duration_s=1.5, settle_s=0.5, speeds=(6.0,)))
+  with tuning.precision(spec):
+    prob = tuning.build(spec, duration_s=0.15, settle_s=0.05)
+    assert prob.iterations == 1
+    flat0, unravel = ravel_pytree(prob.z0)
+    np.testing.assert_allclose(np.asarray(flat0), 0.0, atol=1e-12)  # centred bounds
+    f = lambda flat: prob.loss(unravel(flat))[0]
+    steps = DEFAULT_FD_STEP * jnp.eye(flat0.size, dtype=flat0.dtype)
+
+    @jax.jit
+    def ad_and_points(x):
+      return jax.grad(f)(x), jax.vmap(f)(jnp.concatenate([x + steps, x - steps]))
+
+    g, vals = ad_and_points(flat0)
+  ad, vals = np.asarray(g), np.asarray(vals)
+  n = flat0.size
+  fd = (vals[:n] - vals[n:]) / (2 * DEFAULT_FD_STEP)
+  assert ad.dtype == np.float64 and np.all(np.isfinite(ad)) and np.all(np.isfinite(fd))
+  assert np.max(np.abs(ad)) > 1.0, "the loss must depend on the free parameters"
+  tol = DEFAULT_GRAD_RTOL * np.max(np.abs(ad))
+  names = [f"{k}[{i}]" for k in sorted(prob.z0) for i in range(np.size(prob.z0[k]))]
+  bad = [(names[i], ad[i], fd[i]) for i in np.flatnonzero(np.abs(ad - fd) > tol)]
+  assert not bad, f"gradient != central differences (tol {tol:.2e}): {bad[:5]}"
+
+
 def test_bounds_transform_round_trip():
   lo = np.array([-1.0, 0.0, 2.0])
   hi = np.array([1.0, 1e-3, 7.0])

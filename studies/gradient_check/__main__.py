@@ -12,10 +12,13 @@ the tuner's unbounded space z (bounds centred on the default, so z0 = 0 and dx/d
       the loss along one coordinate at steps 1e-9 ... 1e-1 (jumps or plateaus: roughness), and
       the first time the forward tangent of the trajectory and its central difference part
       (and what happens there: a toe crossing the contact threshold, a phase reset)
-  python -m studies.gradient_check smooth --horizon 0.5
-      the same check at other soft-contact temperatures, and the randomised-smoothing estimator
-      of tune.method = "smoothed" (bias and spread against a central difference, step 0.3, of
+  python -m studies.gradient_check smooth --horizon 0.15
+      the same check at another soft-contact temperature, and the randomised-smoothing estimator
+      of tune.method = "smoothed" (bias and spread against a central difference, step 0.05, of
       the Monte-Carlo smoothed loss)
+  python -m studies.gradient_check suite
+      the loss of the suite's older check (gait + symmetry terms, 1.5x split, knob.y = +-0.05,
+      bounded space) at the default controller: AD and FD at steps 1e-3 ... 1e-8
   python -m studies.gradient_check table [--doc docs/tuning.md]
       the Markdown tables of the CSVs (between <!-- gradient_check --> markers of --doc)
 """
@@ -37,7 +40,8 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from mjx_mouse import tuning
-from mjx_mouse.core import rollout as R
+from mjx_mouse.analysis import objectives as O
+from mjx_mouse.core import model, params as P, protocol, rollout as R
 from mjx_mouse.jaxsetup import enable_compilation_cache
 from mjx_mouse.paths import REPO
 from mjx_mouse.tuning import gradients as G
@@ -47,6 +51,7 @@ from studies.provenance import git_commit
 CSV = REPO / "docs" / "tuning" / "gradient_check.csv"
 LOCATE = REPO / "docs" / "tuning" / "gradient_locate.json"
 SMOOTH = REPO / "docs" / "tuning" / "gradient_smooth.csv"
+SUITE = REPO / "docs" / "tuning" / "gradient_check_suite_loss.json"
 # Half-widths of the bounds around the default's values: x = x0 + span tanh(z / 2), so
 # dx/dz = span / 2 at z0 = 0 and a step h in z moves x by about h span / 2.
 SPANS = {"cpg.onset": 1.0, "cpg.duration": 0.5, "cpg.weights": 0.5, "cpg.hip_threshold": 0.35,
@@ -55,6 +60,8 @@ SPANS = {"cpg.onset": 1.0, "cpg.duration": 0.5, "cpg.weights": 0.5, "cpg.hip_thr
 CHECKED = (["cpg.onset[%d]" % i for i in range(4)] + ["cpg.duration[%d]" % i for i in range(4)]
            + ["cpg.weights[0,0]", "cpg.weights[1,2]", "cpg.weights[6,3]", "cpg.hip_threshold",
               "cpg.omega"])
+# The coordinates of the smoothing comparison (a subset: each costs 2 n_ref rollouts).
+SMOOTHED = ("cpg.onset[1]", "cpg.duration[3]", "cpg.weights[0,0]", "cpg.omega")
 STEPS = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
 SETTLE = {0.15: 0.05, 0.5: 0.25, 1.5: 0.5}  # s before the measured window, per horizon
 FORWARD_UP_TO = 0.5  # s: forward mode (one tangent per checked coordinate) up to this horizon
@@ -105,12 +112,14 @@ def _timed(f, *args):
   return out, t1 - t0, time.perf_counter() - t1
 
 
-def check(horizon: float, precision: str, forward: bool) -> tuple[list[dict], dict]:
-  """Rows of :data:`FIELDS` for the checked coordinates at one horizon and precision, and the
-  timings."""
-  s = spec(precision)
+def check(horizon: float, precision: str, forward: bool,
+          contact_temperature_m: float | None = None) -> tuple[list[dict], dict]:
+  """Rows of :data:`FIELDS` for the checked coordinates at one horizon and precision (and soft
+  contact temperature, default the tuner's), and the timings."""
+  s = spec(precision, contact_temperature_m)
   with tuning.precision(s):
-    p, flat0, unravel, names = problem(horizon, precision)
+    p, flat0, unravel, names = problem(horizon, precision,
+                                       contact_temperature_m=contact_temperature_m)
     f = lambda flat: p.loss(unravel(flat))[0]
     idx = [names.index(n) for n in CHECKED]
     eye = jnp.eye(flat0.size, dtype=flat0.dtype)[jnp.asarray(idx)]
@@ -248,59 +257,49 @@ def cmd_locate(a) -> int:
 
 
 def smooth(horizon: float, temperatures: list[float], samples: int, sigma: float,
-           repeats: int, big_step: float) -> list[dict]:
-  """Rows: the plain check at each contact temperature (steps 1e-3 and 1e-6), and the smoothed
-  estimator's mean and SD over ``repeats`` keys against a central difference (``big_step``) of
-  the smoothed loss, Monte-Carlo with common random numbers."""
+           repeats: int, big_step: float, n_ref: int = 32) -> list[dict]:
+  """Rows: the plain check at each contact temperature (AD, FD at 1e-3 and 1e-6), and the
+  smoothed estimator's mean and SD over ``repeats`` keys against a central difference
+  (``big_step``) of the smoothed loss, a Monte-Carlo mean over ``n_ref`` common samples."""
   rows = []
   for temp in temperatures:
-    s = spec("float64", contact_temperature_m=temp)
-    with tuning.precision(s):
-      p, flat0, unravel, names = problem(horizon, contact_temperature_m=temp)
-      idx = [names.index(n) for n in CHECKED]
-      f = lambda flat: p.loss(unravel(flat))[0]
-      g = np.asarray(jax.jit(jax.grad(f))(flat0))
-      eye = jnp.eye(flat0.size, dtype=flat0.dtype)[jnp.asarray(idx)]
-      hs = jnp.asarray([1e-3, 1e-6])
-      pts = jnp.concatenate([(flat0 + hs[:, None, None] * eye[None]).reshape(-1, flat0.size),
-                             (flat0 - hs[:, None, None] * eye[None]).reshape(-1, flat0.size)])
-      v = np.asarray(jax.jit(jax.vmap(f))(pts)).reshape(2, 2, len(idx))
-      fd = (v[0] - v[1]) / (2 * np.asarray(hs)[:, None])
-      for j, n in enumerate(CHECKED):
-        rows.append({"parameter": n, "estimator": "plain", "contact_temperature_m": temp,
-                     "ad_mean": g[idx[j]], "ad_sd": 0.0, "fd_1e-3": fd[0, j],
-                     "fd_1e-6": fd[1, j], "reference": "", "bias": "", "rmse": ""})
+    plain, _ = check(horizon, "float64", forward=horizon <= FORWARD_UP_TO,
+                     contact_temperature_m=temp)
+    by = {(r["parameter"], r["step"]): r for r in plain}
+    for n in SMOOTHED:
+      rows.append({"parameter": n, "estimator": "plain", "contact_temperature_m": temp,
+                   "ad_mean": by[n, 1e-3]["ad_reverse"], "ad_sd": 0.0,
+                   "fd_1e-3": by[n, 1e-3]["fd"], "fd_1e-6": by[n, 1e-6]["fd"],
+                   "reference": "", "bias": "", "rmse": ""})
   # randomised smoothing at the default temperature: G.smoothed_value_and_grad, as the tuner
   s = spec("float64", method="smoothed")
   with tuning.precision(s):
     p, flat0, unravel, names = problem(horizon)
-    idx = [names.index(n) for n in CHECKED]
+    idx = [names.index(n) for n in SMOOTHED]
     vg = G.smoothed_value_and_grad(p.loss, samples, sigma)
     z1 = jax.tree.map(lambda a: a[None], p.z0)
     est = []
     for r in range(repeats):
       _, gz, _ = vg(z1, jax.random.PRNGKey(r))
-      est.append(np.asarray(ravel_pytree(jax.tree.map(lambda a: a[0], gz))[0]))
+      est.append(np.asarray(ravel_pytree(jax.tree.map(lambda a: a[0], gz))[0])[idx])
     est = np.stack(est)
-    # reference: d/dz_i of E[L(z + sigma eps)] by a central difference of step big_step, the
-    # expectation over n_ref common samples (antithetic)
-    n_ref = 64
+    # reference: d/dz_i E[L(z + sigma eps)] by a central difference of step big_step, the
+    # expectation over n_ref common (antithetic) samples, all points one batch
     eps = jax.random.normal(jax.random.PRNGKey(10_000), (n_ref // 2, flat0.size), flat0.dtype)
     eps = jnp.concatenate([eps, -eps])
-    f = lambda flat: p.loss(unravel(flat))[0]
-    mc = jax.jit(jax.vmap(f))
-    ref = []
-    for i in idx:
-      e = jnp.zeros_like(flat0).at[i].set(big_step)
-      vals = np.asarray(mc(jnp.concatenate([flat0 + e + sigma * eps, flat0 - e + sigma * eps])))
-      ok = np.isfinite(vals[:n_ref]) & np.isfinite(vals[n_ref:])
-      ref.append(np.mean((vals[:n_ref] - vals[n_ref:])[ok]) / (2 * big_step))
-  for j, n in enumerate(CHECKED):
-    e = est[:, idx[j]]
+    e = big_step * jnp.eye(flat0.size, dtype=flat0.dtype)[jnp.asarray(idx)]
+    pts = jnp.concatenate([(flat0 + e[:, None] + sigma * eps[None]).reshape(-1, flat0.size),
+                           (flat0 - e[:, None] + sigma * eps[None]).reshape(-1, flat0.size)])
+    vals = np.asarray(jax.jit(jax.vmap(lambda fl: p.loss(unravel(fl))[0]))(pts))
+  vals = vals.reshape(2, len(idx), n_ref)
+  for j, n in enumerate(SMOOTHED):
+    ok = np.isfinite(vals[0, j]) & np.isfinite(vals[1, j])
+    ref = np.mean((vals[0, j] - vals[1, j])[ok]) / (2 * big_step)
+    e = est[:, j]
     rows.append({"parameter": n, "estimator": f"smoothed sigma={sigma:g} samples={samples}",
                  "contact_temperature_m": s.sim.contact_temperature_m, "ad_mean": e.mean(),
-                 "ad_sd": e.std(ddof=1), "fd_1e-3": "", "fd_1e-6": "", "reference": ref[j],
-                 "bias": e.mean() - ref[j], "rmse": float(np.sqrt(np.mean((e - ref[j]) ** 2)))})
+                 "ad_sd": e.std(ddof=1), "fd_1e-3": "", "fd_1e-6": "", "reference": ref,
+                 "bias": e.mean() - ref, "rmse": float(np.sqrt(np.mean((e - ref) ** 2)))})
   return rows
 
 
@@ -321,6 +320,51 @@ def cmd_smooth(a) -> int:
       w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
   print(json.dumps({"wall_s": time.perf_counter() - t0, **_provenance()}))
   print(open(path).read())
+  return 0
+
+
+def suite_loss_check(steps=(1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)) -> dict:
+  """The loss of the suite's older gradient check (tests/test_tuning.py: the gait terms plus
+  1e-2 x the symmetry term over 0.15 s of a 1.5x split at 6 m/min, knob.y = (0.05, -0.05), in
+  the bounded space x) at the default controller: AD and central differences at ``steps``."""
+  names = ("cpg.omega", "cpg.onset", "cpg.duration", "cpg.weights", "cpg.hip_threshold",
+           "knob.y")
+  targets = {k: TARGETS[k] for k in ("stride_frequency_hz", "duty_factor", "relative_phase_rad",
+                                     "stance_toe_speed_ratio")}
+  with jax.enable_x64(True):
+    hl = model.load(iterations=1, x64=True)
+    base, _ = P.default_params()
+    base = P.cast(base._replace(protocol=protocol.split_belt(0.1, 1.5, 0.0, 1e9)), jnp.float64)
+    sim = R.SimConfig(duration=0.15).differentiable()
+
+    def loss(x):
+      p = base
+      for n, v in x.items():
+        p = P.replace(p, tuning.KNOBS.get(n, n), v)
+      _, out = R.rollout(hl, sim, p)
+      return (O.gait_loss(out, 0.05, targets, {k: 1.0 for k in targets})[0]
+              + 1e-2 * O.symmetry_loss(out, 0.05, 1)[0])
+
+    x0 = {n: (P.get(base, n) if n != "knob.y" else jnp.array([0.05, -0.05])) for n in names}
+    flat0, unravel = ravel_pytree(x0)
+    f = lambda flat: loss(unravel(flat))
+    g = np.asarray(jax.jit(jax.grad(f))(flat0))
+    n = flat0.size
+    eye = jnp.eye(n, dtype=flat0.dtype)
+    h = jnp.asarray(steps, flat0.dtype)[:, None, None]
+    pts = jnp.concatenate([(flat0 + h * eye).reshape(-1, n), (flat0 - h * eye).reshape(-1, n)])
+    vals = np.asarray(jax.jit(jax.vmap(f))(pts)).reshape(2, len(steps), n)
+  fd = (vals[0] - vals[1]) / (2 * np.asarray(steps)[:, None])
+  labels = [f"{k}[{i}]" for k in sorted(x0) for i in range(np.size(x0[k]))]
+  return {"names": labels, "ad": g.tolist(), "steps": list(steps), "fd": fd.tolist()}
+
+
+def cmd_suite(a) -> int:
+  out = suite_loss_check()
+  a.out.write_text(json.dumps({**out, **_provenance()}, indent=1))
+  print("coordinate AD | FD at " + " ".join(f"{h:.0e}" for h in out["steps"]))
+  for i, n in enumerate(out["names"]):
+    print(f"{n} {out['ad'][i]:.5g} | " + " ".join(f"{row[i]:.5g}" for row in out["fd"]))
   return 0
 
 
@@ -390,13 +434,15 @@ def main(argv=None) -> int:
   lc.add_argument("--fd-step", type=float, default=1e-6)
   lc.add_argument("--out", type=Path, default=LOCATE)
   sm = sub.add_parser("smooth", help="soft-contact temperatures and the smoothed estimator")
-  sm.add_argument("--horizon", type=float, default=0.5)
-  sm.add_argument("--temperatures", type=_floats, default=[2e-5, 1e-4, 5e-4])
+  sm.add_argument("--horizon", type=float, default=0.15)
+  sm.add_argument("--temperatures", type=_floats, default=[2e-5, 2e-4])
   sm.add_argument("--samples", type=int, default=8)
   sm.add_argument("--sigma", type=float, default=0.1)
-  sm.add_argument("--repeats", type=int, default=8)
-  sm.add_argument("--big-step", type=float, default=0.3)
+  sm.add_argument("--repeats", type=int, default=6)
+  sm.add_argument("--big-step", type=float, default=0.05)
   sm.add_argument("--out", type=Path, default=SMOOTH)
+  su = sub.add_parser("suite", help="the suite's older check loss at the default controller")
+  su.add_argument("--out", type=Path, default=SUITE)
   t = sub.add_parser("table", help="the Markdown table of --csv (into --doc's markers)")
   t.add_argument("--csv", type=Path, default=CSV)
   t.add_argument("--doc", default=None)
@@ -406,7 +452,7 @@ def main(argv=None) -> int:
       ap.error(f"horizon {h!r}: allowed {sorted(SETTLE)} (each has its settle time)")
   enable_compilation_cache()
   return {"check": cmd_check, "locate": cmd_locate, "smooth": cmd_smooth,
-          "table": cmd_table}[a.cmd](a)
+          "table": cmd_table, "suite": cmd_suite}[a.cmd](a)
 
 
 if __name__ == "__main__":
