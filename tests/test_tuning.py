@@ -54,10 +54,12 @@ def _gradcheck_loss(hl, sim, base):
   return loss
 
 
-# At random_search_6_12 (the default when this was written and the tuning problems' start). At the
-# default (problem 6b) AD and central differences differ beyond the tolerance (measured as a strict
-# xfail at 0fbe319, then dropped for the suite's time; docs/tuning.md); not investigated whether
-# the loss's roughness there or the AD is the cause.
+# At random_search_6_12 (the tuning problems' start). At the default controller this loss is not
+# smooth at the scale of FD_STEP: its central differences at 1e-7 differ from AD (e.g.
+# cpg.onset[0] -2149 vs -9083), while at 1e-8 30 of the 35 entries with |g| > 1e-3 max|g| agree
+# with AD to 1e-3 (docs/tuning/gradient_check_suite_loss.json, docs/tuning.md): a jump of the
+# loss within 1e-7 of that point, not an AD error. The default is checked on the tuner's own
+# loss below.
 @pytest.mark.slow
 @pytest.mark.parametrize("controller", ["controllers/random_search_6_12.toml"])
 def test_reverse_gradient_matches_central_differences_float64(controller):
