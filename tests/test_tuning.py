@@ -98,9 +98,10 @@ def test_reverse_gradient_matches_central_differences_float64(controller):
 # over 0.15 s, settle 0.05 s, 6 m/min), in the unbounded z with bounds centred on the default
 # (z0 = 0, dx/dz = half-width / 2). Measured by studies/gradient_check
 # (docs/tuning/gradient_check.csv, float64, 0.15 s): central differences with h = 1e-5 ... 1e-7
-# agree with AD to <= 5e-4 absolute (<= 5e-6 of max|g| = 112); h >= 1e-4 steps over kinks of
-# the loss (errors up to 40x); h = 1e-8 is roundoff (up to 4e-2 absolute). Hence h = 1e-6 and
-# the tolerance 1e-4 max|g| (20x the largest error measured at h = 1e-6).
+# agree with AD to <= 6e-4 absolute at h = 1e-6 (6e-6 of max|g| = 112); h >= 1e-4 steps over
+# kinks of the loss (FD up to 42x AD, or of the other sign); h = 1e-8 is roundoff (up to 5e-2
+# absolute). Hence h = 1e-6 and the tolerance 1e-4 max|g| (about 20x the largest error measured
+# at h = 1e-6).
 DEFAULT_HALF_WIDTHS = {"cpg.onset": 1.0, "cpg.duration": 0.5, "cpg.weights": 0.5,
                        "cpg.hip_threshold": 0.35, "cpg.omega": 5.0}
 DEFAULT_FD_STEP = 1e-6
