@@ -225,9 +225,11 @@ def locate(param: str, horizon: float, h: float) -> dict:
   # phase resets (a jump of the unwrapped phase beyond the steady advance)
   clear = np.asarray(out0.clearance)
   contact = clear < p.sim.contact_threshold
-  changes = [(float(time_s[j]), leg) for j, leg in zip(*np.nonzero(np.diff(contact, axis=0)))]
+  changes = [(float(time_s[j + 1]), int(leg))
+             for j, leg in zip(*np.nonzero(np.diff(contact, axis=0)))]
   resets = np.asarray(out0.n_resets)
-  reset_t = [(float(time_s[j + 1]), leg) for j, leg in zip(*np.nonzero(np.diff(resets, axis=0)))]
+  reset_t = [(float(time_s[j + 1]), int(leg))
+             for j, leg in zip(*np.nonzero(np.diff(resets, axis=0)))]
   t_first = min((v["first_t_s"] for v in first.values() if v["first_t_s"] is not None),
                 default=None)
   near = lambda ev: [x for x in ev if t_first is not None and abs(x[0] - t_first) <= 0.005]
@@ -244,10 +246,10 @@ def cmd_locate(a) -> int:
   out = locate(a.param, a.horizon, a.fd_step)
   old = json.loads(a.out.read_text()) if a.out.is_file() else {}
   old[f"{a.param}@{a.horizon}"] = {**out, **_provenance()}
-  a.out.write_text(json.dumps(old, indent=1))
+  a.out.write_text(json.dumps(old, indent=1, default=float))
   summary = {k: out[k] for k in ("param", "horizon_s", "fd_step", "diverge", "first_t_s",
                                  "events_within_5ms")}
-  print(json.dumps(summary, indent=1))
+  print(json.dumps(summary, indent=1, default=float))
   line = out["loss_line"]
   print("offset        loss - loss(0)")
   l0 = line["loss"][len(line["loss"]) // 2]
