@@ -204,7 +204,7 @@ def locate(param: str, horizon: float, h: float) -> dict:
 
     def traj(flat):
       _, out = R.rollout(p.hl, p.sim, p.assemble(p.bounded(unravel(flat))))
-      return {"qpos": out.toe, "clearance": out.clearance, "phase": out.cycles,
+      return {"toe": out.toe, "clearance": out.clearance, "phase": out.cycles,
               "act": out.act}, out
 
     (x0, out0), (dx, _) = jax.jit(lambda fl: jax.jvp(traj, (fl,), (e,)))(flat0)
@@ -238,6 +238,7 @@ def locate(param: str, horizon: float, h: float) -> dict:
       "diverge": first, "first_t_s": t_first,
       "contact_changes": changes, "resets": reset_t,
       "events_within_5ms": {"contact_changes": near(changes), "resets": near(reset_t)},
+      "clearance_m": clear.tolist(),
       "record_dt_s": float(time_s[1] - time_s[0]),
       "error_by_time": {k: v.tolist() for k, v in per_record.items()}, "time_s": time_s.tolist()}
 
