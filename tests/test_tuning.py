@@ -101,7 +101,8 @@ def test_reverse_gradient_matches_central_differences_float64(controller):
 # agree with AD to <= 6e-4 absolute at h = 1e-6 (6e-6 of max|g| = 112); h >= 1e-4 steps over
 # kinks of the loss (FD up to 42x AD, or of the other sign); h = 1e-8 is roundoff (up to 5e-2
 # absolute). Hence h = 1e-6 and the tolerance 1e-4 max|g| (about 20x the largest error measured
-# at h = 1e-6).
+# at h = 1e-6). Cost on the 2-core CPU: 145 s with a warm compilation cache (load 2-4), 478 s
+# cold (load 9), mostly tracing and lowering the reverse-mode graph.
 DEFAULT_HALF_WIDTHS = {"cpg.onset": 1.0, "cpg.duration": 0.5, "cpg.weights": 0.5,
                        "cpg.hip_threshold": 0.35, "cpg.omega": 5.0}
 DEFAULT_FD_STEP = 1e-6
