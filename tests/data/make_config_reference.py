@@ -39,7 +39,7 @@ SWEEPS = ["configs/alpha_scan.toml", "configs/cpg.toml", "configs/learning_fit_h
 EXPERIMENTS = ["configs/paper.toml", "configs/paper_individuals.toml"]
 CONTROLLERS = ["models/controller.toml",
                *sorted(f"models/controllers/{p.name}" for p in (ROOT / "models/controllers").glob("*.toml")),
-               "studies/controller_search/start_issue14.toml"]
+               "studies/controller_search/start_search.toml"]
 TUNES = ["configs/tune_gait.toml", "configs/tune_symmetry.toml",
          *sorted(f"configs/tuning/{p.name}" for p in (ROOT / "configs/tuning").glob("*.toml"))]
 
