@@ -49,7 +49,7 @@ import numpy as np
 
 from mjx_mouse.analysis import gait
 from mjx_mouse.analysis.claims import mean_checks
-from mjx_mouse.core import model, muscles, params as P, protocol, rollout as R
+from mjx_mouse.core import model, muscles, params as P, rollout as R
 from mjx_mouse.paths import CONFIGS_DIR
 from studies.controller_search import search_range as S
 from studies.controller_search.search import PULSE
