@@ -79,11 +79,9 @@ def load_config(path: str | Path) -> dict:
   raises ConfigError naming the file, key, value and what is allowed."""
   raw, _ = schema.read(path, OWN, USED, kind="experiment",
                        required=("protocol", "runs", "learning"))
-  for k in USED["protocol"]:
-    check(k in raw["protocol"], f"{path}: protocol.{k}", None, "required")
+  schema.require(raw, path, "protocol", USED["protocol"])
   lr = raw["learning"]
-  for k in ("y_max", "signed_ds"):
-    check(k in lr, f"{path}: learning.{k}", None, "required")
+  schema.require(raw, path, "learning", ("y_max", "signed_ds"))
   check("alpha" in lr or "rule" in lr, f"{path}: learning.alpha", None,
         "required (unless learning.rule names a rule)")
   spec = schema.run_spec({**raw, "learning": learning_table(raw)}, path)
@@ -93,8 +91,7 @@ def load_config(path: str | Path) -> dict:
       if k in raw.get(t, {}):
         raw[t][k] = getattr(getattr(spec, t), k)
   r = raw["runs"]
-  for k in ("ratio", "cerebellum"):
-    check(k in r, f"{path}: runs.{k}", None, "required")
+  schema.require(raw, path, "runs", ("ratio", "cerebellum"))
   check(len(r["ratio"]) > 0, f"{path}: runs.ratio", r["ratio"], "must be a non-empty list")
   for q in r["ratio"]:
     B.check("speed_ratio", q, f"{path}: runs.ratio", ConfigError)

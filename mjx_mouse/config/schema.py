@@ -163,6 +163,12 @@ def run_spec(raw: dict, path, defaults: dict | None = None, **rest) -> SP.RunSpe
   return SP.RunSpec(**parts, individual_sd=sd, **rest)
 
 
+def require(raw: dict, path, table: str, keys) -> None:
+  """Each of ``keys`` is given in the table ``table`` of the config ``path``."""
+  for k in keys:
+    check(k in raw[table], f"{path}: {table}.{k}", None, "required")
+
+
 def check_split(p: SP.ProtocolSpec, path) -> None:
   """A protocol with a split window: ``0 <= t_split_s < t_post_s <= duration_s``."""
   check(0 <= p.t_split_s < p.t_post_s <= p.duration_s, f"{path}: protocol.t_split_s / t_post_s",

@@ -109,8 +109,7 @@ def base_spec(raw: dict, path) -> SP.RunSpec:
   (``schema.run_spec``: ``[protocol]`` with ratio 1 until an axis or ``[fixed]`` sets it,
   ``[model]``, ``[controller]``, ``[learning]``, ``[sim]``, ``[individuals] sd``) and
   ``[fixed]``."""
-  for k in PROTOCOL_REQUIRED:
-    check(k in raw["protocol"], f"{path}: protocol.{k}", None, "required")
+  schema.require(raw, path, "protocol", PROTOCOL_REQUIRED)
   spec = schema.run_spec(raw, path, fixed=tuple(raw.get("fixed", {}).items()))
   schema.check_split(spec.protocol, path)
   return spec

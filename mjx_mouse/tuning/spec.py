@@ -396,7 +396,7 @@ class TuneSpec:
   def _from_tables(cls, raw: dict, path) -> "TuneSpec":
     for t in ("tune", "protocol", "free"):
       check(t in raw, f"[{t}]", None, "required table")
-    check("duration_s" in raw["protocol"], "protocol.duration_s", None, "required")
+    schema.require(raw, path, "protocol", ("duration_s",))
     check_tables({t: v for t, v in raw.items() if t in OWN}, OWN, optional=OPTIONAL)
     t = {**DEFAULTS["tune"], **raw["tune"]}
     p = {**DEFAULTS["protocol"], **raw["protocol"]}
