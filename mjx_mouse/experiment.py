@@ -99,7 +99,6 @@ def load_config(path: str | Path) -> dict:
         "must be a non-empty list")
   for b in r["cerebellum"]:
     check(isinstance(b, bool), f"{path}: runs.cerebellum", b, "each entry must be true or false")
-  schema.individuals(raw, path)
   return raw
 
 
