@@ -9,17 +9,17 @@
 # rich markdown-it-py mdurl pygments pyyaml (35 MB); carry .whlg (git-excluded). WHL names the
 # wheel folder (default .whl).
 # Usage on the device machine: bash benchmarks/gpu_run.sh STAGE...
-#   issue 16: bench16 (closed loop at the 4096 sweep's batch, 2048), sweep4096s (its grid and
+#   bench16 (closed loop at the 4096 sweep's batch, 2048), sweep4096s (its grid and
 #   chunks with a 5 s protocol, benchmarks/sweep_4096_5s.toml: the timeline at a tenth of the
 #   device time), sweep4096 (the shipped configs/ratio_x_learning_rate_4096.toml: two chunks of
 #   2048, its per-chunk timeline),
 #   bench100k (closed loop at the 100k sweep's chunk, 12500, with MuJoCo C), sweep100k
 #   (CHUNKS_100K chunks of configs/ratio_x_learning_rate_100k.toml, --resume; PROCESS=I/N takes
 #   chunk share I of N, so a fresh machine can compute a chunk that another call did not);
-#   issue 15: learning (configs/learning_rules.toml, its dataset and tables);
-#   issue 17: tuning (studies/tuning/benchmark.py, TUNE_PROBLEMS x TUNE_METHODS);
-#   issue 18: backends (JAX vs Warp at 16384 and 65536 worlds);
-#   issue 5: bench, check, sweep512, variants, ab.
+#   learning (configs/learning_rules.toml, its dataset and tables);
+#   tuning (studies/tuning/benchmark.py, TUNE_PROBLEMS x TUNE_METHODS, OUT/tuning.tgz);
+#   backends (JAX vs Warp at 16384 and 65536 worlds);
+#   bench, check, sweep512, variants, ab.
 # Output under $OUT (or runs/gpu when unset); each sweep stage leaves OUT/NAME_meta.tgz (its
 # chunk markers = the timeline, timing/*.json, config). LIMIT_S (default 570): the script's own
 # deadline, stages after it are skipped and a running sweep is killed at it.
@@ -57,7 +57,7 @@ for stage in "$@"; do
         configs/ratio_x_learning_rate_100k.toml --resume --max-chunks "${CHUNKS_100K:-1}" \
         ${PROCESS:+--process "$PROCESS"}
       rc=$?; meta ratio_x_learning_rate_100k ;;
-    learning) # issue 15: configs/learning_rules.toml (9 rules x 7 ratios x 6 seeds, 40 s), its
+    learning) # configs/learning_rules.toml (9 rules x 7 ratios x 6 seeds, 40 s), its
         # netCDF export gzipped to OUT and its tables (studies/learning_tables) under OUT, then
         # configs/learning_sensitivity_gpu.toml
         rm -rf runs/learning_rules
@@ -71,13 +71,20 @@ for stage in "$@"; do
           --no-progress --netcdf \
           && gzip -c runs/learning_sensitivity_gpu/dataset.nc > "$OUT/learning_sensitivity_gpu.nc.gz"
         rc=$((rc + $?)) ;;
-    tuning) # issue 17: the tuning benchmark (16 starts, budget 161) on TUNE_PROBLEMS (default
-        # p1 p2 p3) x TUNE_METHODS (default all four); a finished (problem, method) is kept
-        # in OUT/tuning, so a later call with the rest of the pairs adds to the table
-        timeout -s KILL "$(left)" python -m studies.tuning.benchmark --problems ${TUNE_PROBLEMS:-p1 p2 p3} \
-          --methods ${TUNE_METHODS:-gradient smoothed cma_es hybrid} --starts 16 --budget 161 \
-          --out "$OUT/tuning" --resume; rc=$? ;;
-    backends) # issue 18: the closed loop with MJX's JAX and then its Warp backend, same device
+    tuning) # the tuning benchmark (16 starts, TUNE_BUDGET rollouts per start, default 161) on
+        # TUNE_PROBLEMS (default p1 p2 p3) x TUNE_METHODS, one method at a time over every
+        # problem, in TUNE_METHODS' order (default: CMA-ES first); a finished (problem, method)
+        # is kept (--resume); the rows, histories and summaries go to OUT/tuning.tgz
+        for m in ${TUNE_METHODS:-cma_es gradient smoothed hybrid}; do
+          t_left=$(($(left) - 20))
+          if [ "$t_left" -lt 30 ]; then echo "tuning $m: skipped, $(left) s left"; continue; fi
+          timeout -s KILL "$t_left" python -m studies.tuning.benchmark \
+            --problems ${TUNE_PROBLEMS:-p1 p2 p3} --methods "$m" --starts 16 \
+            --budget "${TUNE_BUDGET:-161}" --out runs/tuning_benchmark_gpu --resume
+          rc=$((rc + $?))
+        done
+        tar czf "$OUT/tuning.tgz" runs/tuning_benchmark_gpu ;;
+    backends) # the closed loop with MJX's JAX and then its Warp backend, same device
         # (two processes: a Warp failure leaves the JAX table); needs the mujoco 4.1 wheels and
         # warp-lang 1.19.0 in WHL (docs/performance.md "MuJoCo 4.1 and the Warp backend")
         mm bench --kinds closed --batches 16384 65536 --duration 0.25 --backend jax --out "$OUT/jax"

@@ -32,7 +32,10 @@ import numpy as np
 from mjx_mouse import tuning
 from mjx_mouse.paths import CONFIGS_DIR, REPO as ROOT
 
-PROBLEMS = {"p1": "p1_recover_6.toml", "p2": "p2_recover_speeds.toml", "p3": "p3_mouse_duty.toml"}
+# The benchmark's problems, all from the default controller (models/controller.toml); the
+# earlier problems from random_search_6_12.toml are in configs/tuning/archive/.
+PROBLEMS = {"p1": "p1_default_recover_6.toml", "p2": "p2_default_recover_6_12.toml",
+            "p3": "p3_default_mouse_duty.toml"}
 METHODS = ("gradient", "smoothed", "cma_es", "hybrid")
 
 
@@ -59,7 +62,11 @@ def soft_check(terms: dict, i: int, n_speeds: int) -> dict:
             "duty_factor_left": float(d[0]), "duty_factor_right": float(d[1]),
             "relative_phase_rad": float(t["relative_phase_rad"]),
             "stance_toe_speed_ratio_left": float(r[0]), "stance_toe_speed_ratio_right": float(r[1]),
-            "step_length_m": float(np.mean(t["step_length_m"]))}
+            "step_length_m": float(np.mean(t["step_length_m"])),
+            # the hard check's counts are one number: the worse leg's brief contacts, the
+            # resets per stride of both legs
+            "flickers_per_stride": float(np.max(t["flickers_per_stride"])),
+            "resets_per_stride": float(np.mean(t["resets_per_stride"]))}
   ti = {k: np.asarray(v)[i] for k, v in terms.items()}
   if n_speeds == 1:
     return one(ti)
