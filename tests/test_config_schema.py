@@ -48,7 +48,8 @@ SPEEDS_KEY = {"belt_speed_m_per_min": "protocol.base_speed_m_per_min",
               "belt_speeds_m_per_min": "tune.belt_speeds_m_per_min"}
 
 
-@pytest.mark.parametrize("name", MAKE.TUNES)
+# the tune files that existed when the reference was written (the later ones have no "before")
+@pytest.mark.parametrize("name", [n for n in MAKE.TUNES if n in REFERENCE])
 def test_a_shipped_tune_problem_is_the_same(name):
   got = MAKE.tune_entry(TuneSpec.from_toml(ROOT / name))
   ref = json.loads(json.dumps(REFERENCE[name]))

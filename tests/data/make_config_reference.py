@@ -41,7 +41,7 @@ CONTROLLERS = ["models/controller.toml",
                *sorted(f"models/controllers/{p.name}" for p in (ROOT / "models/controllers").glob("*.toml")),
                "studies/controller_search/start_search.toml"]
 TUNES = ["configs/tune_gait.toml", "configs/tune_symmetry.toml",
-         *sorted(f"configs/tuning/{p.name}" for p in (ROOT / "configs/tuning").glob("*.toml"))]
+         *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "configs/tuning").glob("**/*.toml"))]
 
 
 def rel(v):
