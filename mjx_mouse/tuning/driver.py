@@ -29,7 +29,8 @@ def starts(z0: dict, n: int, spread: float, seed: int) -> dict:
 
 class Record:
   """Host-side bookkeeping of a tuning run: the loss and terms of every start per iteration,
-  the rollouts spent, non-finite events, every start's best point so far and the overall best.
+  the rollouts spent and the wall time (compilation included) so far, non-finite events, every
+  start's best point so far and the overall best.
 
   Args:
     n: starts.
@@ -46,6 +47,8 @@ class Record:
     self.own_x: list = [None] * n               # per start: its point (bounded values)
     self.own_step = [-1] * n                    # per start: the iteration of that point
     self.hist, self.terms, self.rollouts, self.phase, self.events = [], [], [], [], []
+    self.t0 = time.time()
+    self.wall = []                              # s since this record was made, per iteration
     self.spent = 0                              # rollouts per start so far
     self.backtracks = 0                         # steps undone (tune.backtrack)
 
@@ -65,6 +68,7 @@ class Record:
     self.terms.append({n: np.asarray(v).tolist() for n, v in e.terms.items()})
     self.rollouts.append(self.spent)
     self.phase.append(phase)
+    self.wall.append(time.time() - self.t0)
     ok = np.where(np.isfinite(loss), loss, np.inf)
     ok = np.where(e.counts, ok, np.inf)
     improved = ok < self.own_best

@@ -52,11 +52,12 @@ def write_best(spec: TuneSpec, problem, best: dict, names, out: Path,
 
 def write_history(out: Path, record) -> None:
   """``history.json`` of a :class:`~mjx_mouse.tuning.driver.Record`: per iteration the loss of
-  every start (null where not finite), the terms, the rollouts spent so far and the phase, and
-  the non-finite events."""
+  every start (null where not finite), the terms, the rollouts spent and the wall time (s,
+  compilation included) so far and the phase, and the non-finite events."""
   (out / "history.json").write_text(json.dumps(
       {"loss": [[None if not np.isfinite(v) else float(v) for v in row] for row in record.hist],
-       "terms": record.terms, "rollouts": record.rollouts, "phase": record.phase,
+       "terms": record.terms, "rollouts": record.rollouts, "wall_s": record.wall,
+       "phase": record.phase,
        "nonfinite_events": record.events}))
 
 

@@ -74,19 +74,20 @@ def soft_check(terms: dict, i: int, n_speeds: int) -> dict:
                                         for j in range(n_speeds)]}
 
 
-def budget_to_success(spec: tuning.TuneSpec, out: Path) -> list:
-  """Per start: rollouts spent until its evaluated point first met the criteria on the soft
-  terms, or None."""
+def budget_to_success(spec: tuning.TuneSpec, out: Path) -> tuple[list, list]:
+  """Per start: the rollouts spent and the wall time (s, compilation included) until its
+  evaluated point first met the criteria on the soft terms, or None."""
   hist = json.loads((out / "history.json").read_text())
   n = spec.starts
   k = len(spec.sim.speeds)
-  first = [None] * n
-  for row, (terms, spent) in enumerate(zip(hist["terms"], hist["rollouts"])):
+  first, wall = [None] * n, [None] * n
+  walls = hist.get("wall_s") or [None] * len(hist["rollouts"])
+  for row, (terms, spent, t) in enumerate(zip(hist["terms"], hist["rollouts"], walls)):
     for i in range(n):
       if first[i] is None and hist["loss"][row][i] is not None:
         if tuning.success(spec, soft_check(terms, i, k))["reached"]:
-          first[i] = spent
-  return first
+          first[i], wall[i] = spent, t
+  return first, wall
 
 
 def run_one(problem: str, method: str, args) -> dict:
@@ -102,19 +103,22 @@ def run_one(problem: str, method: str, args) -> dict:
   summary = tuning.tune(spec, out_dir=out, progress=lambda m: print(f"[{problem} {method}] {m}",
                                                               flush=True))
   wall = time.time() - t0
-  first = budget_to_success(spec, out)
+  first, first_wall = budget_to_success(spec, out)
   reached = summary["success"]["starts_reached"]
   hits = [b for b, r in zip(first, reached) if r and b is not None]
+  hit_walls = [w for b, w, r in zip(first, first_wall, reached) if r and w is not None]
   row = {"problem": problem, "method": method, "starts": args.starts,
          "budget_rollouts": summary["rollouts_per_start"],
          "physics_steps_per_rollout": summary["physics_steps_per_rollout"],
          "success_rate": summary["success"]["rate"], "n_reached": int(sum(map(bool, reached))),
          "median_rollouts_to_success": float(np.median(hits)) if hits else None,
+         "median_wall_s_to_success": float(np.median(hit_walls)) if hit_walls else None,
          "median_best_loss": float(np.nanmedian([v if v is not None else np.nan
                                                  for v in summary["start_best_loss"]])),
          "best_loss": summary["best"]["loss"], "wall_s": wall, "tune_wall_s": summary["wall_s"],
          "device": summary["device"], "overrides": over,
-         "soft_first_success": first, "reached": reached}
+         "soft_first_success": first, "soft_first_success_wall_s": first_wall,
+         "reached": reached}
   (out / "benchmark_row.json").write_text(json.dumps(row, indent=1, default=float))
   return row
 
