@@ -46,7 +46,8 @@ def test_combined_table_keeps_every_row_and_names_each_source(tmp_path):
   text = B.combined([str(tmp_path / "run0"), str(tmp_path / "run1")])
   body = [ln for ln in text.splitlines() if ln.startswith("| p") and "problem" not in ln]
   assert [ln.split(" | ")[0] for ln in body] == ["| p1", "| p2"]
-  assert "| 3 / 4 = 0.75 | 25 | 0.662 | 104 |" in body[0]
+  # a row without a stored interval gets its exact 95 % interval; no wall time: "-"
+  assert "| 3 / 4 = 0.75 (0.19-0.99) | 25 | - | 0.662 | 104 |" in body[0]
   assert "`aaaaaaa`" in text and "`bbbbbbb`" in text and "--problems p2" in text
 
 
@@ -57,6 +58,26 @@ def test_the_budget_model_matches_what_tune_counted(method):
     row = json.loads((ROOT / "docs" / "tuning" / d / f"{d.split('_')[2]}_{method}"
                       / "benchmark_row.json").read_text())
     assert _spent(method, row["overrides"]) == row["budget_rollouts"]
+
+
+def test_clopper_pearson_interval_against_hand_values():
+  """Exact binomial limits: 0 / 16 gives [0, 1 - 0.025^(1/16)], 16 / 16 its mirror, and
+  12 / 16 the beta quantiles (R's binom.test(12, 16): 0.4762 - 0.9273)."""
+  lo, hi = B.clopper_pearson(0, 16)
+  assert lo == 0.0 and hi == pytest.approx(1 - 0.025 ** (1 / 16), rel=1e-9)
+  lo, hi = B.clopper_pearson(16, 16)
+  assert hi == 1.0 and lo == pytest.approx(0.025 ** (1 / 16), rel=1e-9)
+  lo, hi = B.clopper_pearson(12, 16)
+  assert (round(lo, 4), round(hi, 4)) == (0.4762, 0.9273)
+
+
+def test_a_start_is_scored_at_the_iteration_of_its_best_loss(tmp_path):
+  """found_at: per start, the rollouts and wall time of the row holding its lowest loss (a
+  non-finite loss never counts)."""
+  hist = {"loss": [[5.0, 4.0], [3.0, None], [4.0, 1.0], [3.5, 2.0]], "rollouts": [1, 17, 33, 49],
+          "wall_s": [10.0, 20.0, 30.0, 40.0]}
+  (tmp_path / "history.json").write_text(json.dumps(hist))
+  assert B.found_at(tmp_path, 2) == ([17, 33], [20.0, 30.0])
 
 
 def test_tables_of_a_directory_without_results_is_one_line(tmp_path, capsys):

@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy import stats
 
 from mjx_mouse import tuning
 from mjx_mouse.paths import CONFIGS_DIR, REPO as ROOT
@@ -54,40 +55,45 @@ def method_overrides(method: str, budget: int, samples: int, population: int) ->
           "tune.steps": max(1, budget - 1 - gens * population - 1)}
 
 
-def soft_check(terms: dict, i: int, n_speeds: int) -> dict:
-  """A hard-check-like dict of start i's soft terms at one iteration (for ``tuning.success``)."""
-  def one(t):
-    d, r = np.asarray(t["duty_factor"]), np.asarray(t["stance_toe_speed_ratio"])
-    return {"finite": True, "stride_frequency_hz": float(t["stride_frequency_hz"]),
-            "duty_factor_left": float(d[0]), "duty_factor_right": float(d[1]),
-            "relative_phase_rad": float(t["relative_phase_rad"]),
-            "stance_toe_speed_ratio_left": float(r[0]), "stance_toe_speed_ratio_right": float(r[1]),
-            "step_length_m": float(np.mean(t["step_length_m"])),
-            # the hard check's counts are one number: the worse leg's brief contacts, the
-            # resets per stride of both legs
-            "flickers_per_stride": float(np.max(t["flickers_per_stride"])),
-            "resets_per_stride": float(np.mean(t["resets_per_stride"]))}
-  ti = {k: np.asarray(v)[i] for k, v in terms.items()}
-  if n_speeds == 1:
-    return one(ti)
-  return {"finite": True, "per_speed": [one({k: v[j] for k, v in ti.items()})
-                                        for j in range(n_speeds)]}
-
-
-def budget_to_success(spec: tuning.TuneSpec, out: Path) -> tuple[list, list]:
-  """Per start: the rollouts spent and the wall time (s, compilation included) until its
-  evaluated point first met the criteria on the soft terms, or None."""
+def found_at(out: Path, starts: int) -> tuple[list, list]:
+  """Per start: the rollouts spent and the wall time (s, compilation included; None where the
+  history has no times) at the iteration that first reached the start's best loss, the point
+  the ordinary rollout then judged."""
   hist = json.loads((out / "history.json").read_text())
-  n = spec.starts
-  k = len(spec.sim.speeds)
-  first, wall = [None] * n, [None] * n
+  loss = np.array([[np.inf if v is None else v for v in row] for row in hist["loss"]], float)
   walls = hist.get("wall_s") or [None] * len(hist["rollouts"])
-  for row, (terms, spent, t) in enumerate(zip(hist["terms"], hist["rollouts"], walls)):
-    for i in range(n):
-      if first[i] is None and hist["loss"][row][i] is not None:
-        if tuning.success(spec, soft_check(terms, i, k))["reached"]:
-          first[i], wall[i] = spent, t
-  return first, wall
+  rows = [int(np.argmin(loss[:, i])) for i in range(starts)]
+  return [hist["rollouts"][k] for k in rows], [walls[k] for k in rows]
+
+
+def clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
+  """Exact (Clopper-Pearson) interval of a success rate k / n."""
+  a = 1.0 - level
+  lo = 0.0 if k == 0 else float(stats.beta.ppf(a / 2, k, n - k + 1))
+  hi = 1.0 if k == n else float(stats.beta.ppf(1 - a / 2, k + 1, n - k))
+  return lo, hi
+
+
+def score(problem: str, method: str, out: Path, wall: float, over: dict) -> dict:
+  """The benchmark row of a finished ``tune`` output directory (summary.json, history.json)."""
+  summary = json.loads((out / "summary.json").read_text())
+  reached = summary["success"]["starts_reached"]
+  n = len(reached)
+  at, at_wall = found_at(out, n)
+  hits = [b for b, r in zip(at, reached) if r]
+  hit_walls = [w for w, r in zip(at_wall, reached) if r and w is not None]
+  k = int(sum(map(bool, reached)))
+  return {"problem": problem, "method": method, "starts": n,
+          "budget_rollouts": summary["rollouts_per_start"],
+          "physics_steps_per_rollout": summary["physics_steps_per_rollout"],
+          "success_rate": k / n, "n_reached": k, "success_ci95": clopper_pearson(k, n),
+          "median_rollouts_to_success": float(np.median(hits)) if hits else None,
+          "median_wall_s_to_success": float(np.median(hit_walls)) if hit_walls else None,
+          "median_best_loss": float(np.nanmedian([v if v is not None else np.nan
+                                                  for v in summary["start_best_loss"]])),
+          "best_loss": summary["best"]["loss"], "wall_s": wall,
+          "tune_wall_s": summary["wall_s"], "device": summary["device"], "overrides": over,
+          "rollouts_to_best": at, "wall_s_to_best": at_wall, "reached": reached}
 
 
 def run_one(problem: str, method: str, args) -> dict:
@@ -100,40 +106,81 @@ def run_one(problem: str, method: str, args) -> dict:
   spec = tuning.TuneSpec.from_toml(path, over)
   out = Path(args.out) / problem / method
   t0 = time.time()
-  summary = tuning.tune(spec, out_dir=out, progress=lambda m: print(f"[{problem} {method}] {m}",
-                                                              flush=True))
-  wall = time.time() - t0
-  first, first_wall = budget_to_success(spec, out)
-  reached = summary["success"]["starts_reached"]
-  hits = [b for b, r in zip(first, reached) if r and b is not None]
-  hit_walls = [w for b, w, r in zip(first, first_wall, reached) if r and w is not None]
-  row = {"problem": problem, "method": method, "starts": args.starts,
-         "budget_rollouts": summary["rollouts_per_start"],
-         "physics_steps_per_rollout": summary["physics_steps_per_rollout"],
-         "success_rate": summary["success"]["rate"], "n_reached": int(sum(map(bool, reached))),
-         "median_rollouts_to_success": float(np.median(hits)) if hits else None,
-         "median_wall_s_to_success": float(np.median(hit_walls)) if hit_walls else None,
-         "median_best_loss": float(np.nanmedian([v if v is not None else np.nan
-                                                 for v in summary["start_best_loss"]])),
-         "best_loss": summary["best"]["loss"], "wall_s": wall, "tune_wall_s": summary["wall_s"],
-         "device": summary["device"], "overrides": over,
-         "soft_first_success": first, "soft_first_success_wall_s": first_wall,
-         "reached": reached}
+  tuning.tune(spec, out_dir=out, progress=lambda m: print(f"[{problem} {method}] {m}",
+                                                          flush=True))
+  row = score(problem, method, out, time.time() - t0, over)
   (out / "benchmark_row.json").write_text(json.dumps(row, indent=1, default=float))
   return row
 
 
+def rescore(d: Path) -> list:
+  """Every finished (problem, method) of a benchmark directory scored again from its files
+  (its rows rewritten; the benchmark's wall time and overrides kept)."""
+  rows = []
+  for f in sorted(d.glob("*/*/benchmark_row.json")):
+    old = json.loads(f.read_text())
+    row = score(old["problem"], old["method"], f.parent, old["wall_s"], old["overrides"])
+    f.write_text(json.dumps(row, indent=1, default=float))
+    rows.append(row)
+  return rows
+
+
 def table(rows: list) -> str:
   lines = ["| problem | method | starts | rollouts per start (x physics steps) | success rate "
-           "(ordinary rollout) | median rollouts to success | median best loss | wall s |",
-           "|---|---|---|---|---|---|---|---|"]
+           "(ordinary rollout), 95 % CI | median rollouts to success | median wall s to success "
+           "| median best loss | wall s |",
+           "|---|---|---|---|---|---|---|---|---|"]
   for r in rows:
-    med = r["median_rollouts_to_success"]
+    med, medw = r["median_rollouts_to_success"], r.get("median_wall_s_to_success")
+    ci = r.get("success_ci95") or clopper_pearson(r["n_reached"], r["starts"])
     lines.append(f"| {r['problem']} | {r['method']} | {r['starts']} | {r['budget_rollouts']} "
                  f"(x {r['physics_steps_per_rollout']}) | {r['n_reached']} / {r['starts']} = "
-                 f"{r['success_rate']:.2f} | {'-' if med is None else f'{med:.0f}'} | "
+                 f"{r['success_rate']:.2f} ({ci[0]:.2f}-{ci[1]:.2f}) | "
+                 f"{'-' if med is None else f'{med:.0f}'} | "
+                 f"{'-' if medw is None else f'{medw:.0f}'} | "
                  f"{r['median_best_loss']:.3g} | {r['wall_s']:.0f} |")
   return "\n".join(lines)
+
+
+def curves(d: Path, problem: str, method: str) -> tuple | None:
+  """(rollouts (K,), best-so-far loss (K, starts)) of a finished pair, or None."""
+  f = d / problem / method / "history.json"
+  if not f.is_file():
+    return None
+  hist = json.loads(f.read_text())
+  loss = np.array([[np.inf if v is None else v for v in row] for row in hist["loss"]], float)
+  return np.asarray(hist["rollouts"]), np.minimum.accumulate(loss, axis=0)
+
+
+def figure(dirs: list, path: Path) -> list:
+  """Loss curves: per problem, each method's median over starts of the best loss so far
+  against the rollouts per start (band: the quartiles), from every DIR with that pair; the
+  files written (PNG and PDF)."""
+  import matplotlib
+  matplotlib.use("Agg")
+  from matplotlib import pyplot as plt
+  fig, axes = plt.subplots(1, len(PROBLEMS), figsize=(4.2 * len(PROBLEMS), 3.4), sharey=False)
+  for ax, problem in zip(np.atleast_1d(axes), PROBLEMS):
+    for color, method in zip(("C0", "C1", "C2", "C3"), METHODS):
+      for d in map(Path, dirs):
+        c = curves(d, problem, method)
+        if c is None:
+          continue
+        x, best = c
+        q = np.nanpercentile(np.where(np.isfinite(best), best, np.nan), [25, 50, 75], axis=1)
+        ax.plot(x, q[1], color=color, label=method)
+        ax.fill_between(x, q[0], q[2], color=color, alpha=0.2, lw=0)
+        break
+    ax.set(title=problem, xlabel="rollouts per start", yscale="log")
+  np.atleast_1d(axes)[0].set_ylabel("best loss so far (median, quartiles)")
+  np.atleast_1d(axes)[0].legend(frameon=False)
+  fig.tight_layout()
+  path.parent.mkdir(parents=True, exist_ok=True)
+  files = [path.with_suffix(".png"), path.with_suffix(".pdf")]
+  for f in files:
+    fig.savefig(f, dpi=150)
+  plt.close(fig)
+  return files
 
 
 def combined(dirs: list) -> str:
@@ -164,7 +211,21 @@ def main(argv=None) -> int:
   ap.add_argument("--tables", nargs="+", metavar="DIR",
                   help="print one table of the rows of each DIR/benchmark.json (earlier runs), "
                        "with the command and commit of each, and run nothing")
+  ap.add_argument("--figure", metavar="PATH",
+                  help="with --tables: also draw the loss curves of those runs to PATH.png/.pdf")
+  ap.add_argument("--rescore", metavar="DIR",
+                  help="score the finished pairs of DIR again from their tune files (rows, "
+                       "benchmark.json, benchmark.md), and run nothing")
   args = ap.parse_args(argv)
+  if args.rescore:
+    d = Path(args.rescore)
+    b = json.loads((d / "benchmark.json").read_text()) if (d / "benchmark.json").is_file() else {}
+    rows = rescore(d)
+    meta = b.get("meta", {})
+    (d / "benchmark.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1,
+                                                 default=float))
+    print(table(rows))
+    return 0
   if args.tables:
     missing = [d for d in args.tables if not (Path(d) / "benchmark.json").is_file()]
     if missing:
@@ -172,6 +233,8 @@ def main(argv=None) -> int:
             "benchmark's --out directory)", file=sys.stderr)
       return 2
     print(combined(args.tables))
+    if args.figure:
+      print("wrote " + ", ".join(map(str, figure(args.tables, Path(args.figure)))))
     return 0
   out = Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
