@@ -4,17 +4,19 @@ rollout (hard contacts, the file's solver).
 
     python -m studies.tuning.benchmark [--problems p1 p2 p3] [--methods gradient smoothed cma_es hybrid]
         [--budget 161] [--starts 16] [--duration S] [--out runs/tuning_benchmark] [--resume]
-    python -m studies.tuning.benchmark --tables DIR [DIR ...]   # one table of finished runs
+    python -m studies.tuning.benchmark --tables DIR [DIR ...] [--figure PATH]  # finished runs
+    python -m studies.tuning.benchmark --rescore DIR   # score a finished run again from its files
 
 Problems: ``configs/tuning/*.toml`` (ordinary tune configs, method-agnostic). The budget
 B is rollouts per start (a reverse-mode gradient counts as one rollout, although it costs about
 3-5x its wall time: the wall time is reported beside): gradient B - 1 steps; smoothed
 B / samples - 1 steps; CMA-ES (B - 1) / population generations; hybrid half the budget in
-CMA-ES generations, the rest in gradient steps. Budget to success: rollouts until a start's
-evaluated point first met the criteria on the soft terms of the tuning loss (the ordinary-rollout
-check is made once, on each start's best). Writes OUT/PROBLEM/METHOD/ (the tune files),
-OUT/benchmark.json and OUT/benchmark.md (the table); a finished (problem, method) is kept with
-``--resume``.
+CMA-ES generations, the rest in gradient steps. A start that succeeds is scored at the
+iteration that found its best point (the one the ordinary rollout judged): the rollouts and
+the wall time (compilation included) spent until then. Success rates come with their exact
+(Clopper-Pearson) 95 % interval. Writes OUT/PROBLEM/METHOD/ (the tune files,
+``benchmark_row.json`` and ``loss.csv``: every start's loss per iteration), OUT/benchmark.json
+and OUT/benchmark.md (the table); a finished (problem, method) is kept with ``--resume``.
 """
 
 from __future__ import annotations
@@ -110,6 +112,7 @@ def run_one(problem: str, method: str, args) -> dict:
                                                           flush=True))
   row = score(problem, method, out, time.time() - t0, over)
   (out / "benchmark_row.json").write_text(json.dumps(row, indent=1, default=float))
+  write_curves(out)
   return row
 
 
@@ -121,6 +124,7 @@ def rescore(d: Path) -> list:
     old = json.loads(f.read_text())
     row = score(old["problem"], old["method"], f.parent, old["wall_s"], old["overrides"])
     f.write_text(json.dumps(row, indent=1, default=float))
+    write_curves(f.parent)
     rows.append(row)
   return rows
 
@@ -142,14 +146,28 @@ def table(rows: list) -> str:
   return "\n".join(lines)
 
 
+def write_curves(out: Path) -> Path:
+  """``loss.csv`` of a finished pair: per iteration the rollouts and wall time spent so far and
+  every start's loss (empty where not finite), the loss curves' small source."""
+  hist = json.loads((out / "history.json").read_text())
+  walls = hist.get("wall_s") or [None] * len(hist["rollouts"])
+  n = len(hist["loss"][0])
+  lines = [",".join(["rollouts", "wall_s"] + [f"loss_start_{i}" for i in range(n)])]
+  for spent, t, row in zip(hist["rollouts"], walls, hist["loss"]):
+    lines.append(",".join([str(spent), "" if t is None else f"{t:.2f}"] +
+                          ["" if v is None else f"{v:.6g}" for v in row]))
+  (out / "loss.csv").write_text("\n".join(lines) + "\n")
+  return out / "loss.csv"
+
+
 def curves(d: Path, problem: str, method: str) -> tuple | None:
-  """(rollouts (K,), best-so-far loss (K, starts)) of a finished pair, or None."""
-  f = d / problem / method / "history.json"
+  """(rollouts (K,), best-so-far loss (K, starts)) of a pair's ``loss.csv``, or None."""
+  f = d / problem / method / "loss.csv"
   if not f.is_file():
     return None
-  hist = json.loads(f.read_text())
-  loss = np.array([[np.inf if v is None else v for v in row] for row in hist["loss"]], float)
-  return np.asarray(hist["rollouts"]), np.minimum.accumulate(loss, axis=0)
+  a = np.genfromtxt(f, delimiter=",", skip_header=1, ndmin=2)
+  loss = np.where(np.isfinite(a[:, 2:]), a[:, 2:], np.inf)
+  return a[:, 0], np.minimum.accumulate(loss, axis=0)
 
 
 def figure(dirs: list, path: Path) -> list:
