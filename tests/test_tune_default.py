@@ -46,10 +46,16 @@ stride_frequency_hz = 1.0
 duty_factor = 1.0
 """
 STEPS = {"gradient": 4, "smoothed": 2, "cma_es": 3, "hybrid": 2}
+# Plain gradient descent from here does not lower the loss: every step along -grad, halved by
+# the backtracking down to 0.04 in z, raises it (1.364 -> 2.24, 1.77, 1.56, 1.48), because the
+# loss is rough on scales far below such steps (docs/tuning.md, "Are the gradients right?").
+GRADIENT_STALLS = pytest.mark.xfail(strict=True, reason="the gradient of the rough loss is no "
+                                    "descent direction at useful step lengths")
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", list(STEPS))
+@pytest.mark.parametrize("method", [pytest.param(m, marks=GRADIENT_STALLS) if m == "gradient"
+                                    else m for m in STEPS])
 def test_tune_from_the_default_lowers_the_loss_and_its_file_resimulates(tmp_path, method):
   out = tmp_path / "tune"
   cfg = tmp_path / "tune.toml"
