@@ -48,7 +48,8 @@ SPEEDS_KEY = {"belt_speed_m_per_min": "protocol.base_speed_m_per_min",
               "belt_speeds_m_per_min": "tune.belt_speeds_m_per_min"}
 
 
-# the tune files that existed when the reference was written (the later ones have no "before")
+# the tune files as the schema change converted them (files written or changed in content later
+# have no "before": the problems from the default controller, the two demonstrations)
 @pytest.mark.parametrize("name", [n for n in MAKE.TUNES if n in REFERENCE])
 def test_a_shipped_tune_problem_is_the_same(name):
   got = MAKE.tune_entry(TuneSpec.from_toml(ROOT / name))

@@ -27,8 +27,8 @@ seed = 0
 settle_s = 0.2
 population = 6
 sigma = 0.5
-smooth_samples = 4
-smooth_sigma = 0.05
+smooth_samples = 8
+smooth_sigma = 0.3
 es_generations = 1
 [protocol]
 duration_s = 0.6
@@ -46,16 +46,18 @@ stride_frequency_hz = 1.0
 duty_factor = 1.0
 """
 STEPS = {"gradient": 4, "smoothed": 2, "cma_es": 3, "hybrid": 2}
-# Plain gradient descent from here does not lower the loss: every step along -grad, halved by
-# the backtracking down to 0.04 in z, raises it (1.364 -> 2.24, 1.77, 1.56, 1.48), because the
-# loss is rough on scales far below such steps (docs/tuning.md, "Are the gradients right?").
+# The gradient methods do not lower the loss from here (measured): every plain gradient step,
+# halved by the backtracking down to 0.04 in z, raises it (1.364 -> 2.24, 1.77, 1.56, 1.48), and
+# so does each smoothed step (8 samples at sigma 0.3: 0.295 -> 0.452, 0.412; at sigma 0.05 with
+# 4 samples likewise), because the loss is rough on scales far below such steps (docs/tuning.md,
+# "Are the gradients right?"). Strict: a gradient method that starts to work here fails them.
 GRADIENT_STALLS = pytest.mark.xfail(strict=True, reason="the gradient of the rough loss is no "
                                     "descent direction at useful step lengths")
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", [pytest.param(m, marks=GRADIENT_STALLS) if m == "gradient"
-                                    else m for m in STEPS])
+@pytest.mark.parametrize("method", [pytest.param(m, marks=GRADIENT_STALLS)
+                                    if m in ("gradient", "smoothed") else m for m in STEPS])
 def test_tune_from_the_default_lowers_the_loss_and_its_file_resimulates(tmp_path, method):
   out = tmp_path / "tune"
   cfg = tmp_path / "tune.toml"

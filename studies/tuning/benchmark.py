@@ -161,42 +161,44 @@ def write_curves(out: Path) -> Path:
 
 
 def curves(d: Path, problem: str, method: str) -> tuple | None:
-  """(rollouts (K,), best-so-far loss (K, starts)) of a pair's ``loss.csv``, or None."""
+  """(rollouts (K,), wall s (K,), best-so-far loss (K, starts)) of a pair's ``loss.csv``, or
+  None."""
   f = d / problem / method / "loss.csv"
   if not f.is_file():
     return None
   a = np.genfromtxt(f, delimiter=",", skip_header=1, ndmin=2)
   loss = np.where(np.isfinite(a[:, 2:]), a[:, 2:], np.inf)
-  return a[:, 0], np.minimum.accumulate(loss, axis=0)
+  return a[:, 0], a[:, 1], np.minimum.accumulate(loss, axis=0)
 
 
 def figure(dirs: list, path: Path) -> list:
   """Loss curves: per problem, each method's median over starts of the best loss so far
-  against the rollouts per start (band: the quartiles), from every DIR with that pair; the
-  files written (PNG and PDF)."""
+  (band: the quartiles) against the rollouts per start (top) and the wall time, compilation
+  included (bottom), from the first DIR holding that pair; the files written (PNG and PDF)."""
   import matplotlib
   matplotlib.use("Agg")
   from matplotlib import pyplot as plt
-  fig, axes = plt.subplots(1, len(PROBLEMS), figsize=(4.2 * len(PROBLEMS), 3.4), sharey=False)
-  for ax, problem in zip(np.atleast_1d(axes), PROBLEMS):
+  fig, axes = plt.subplots(2, len(PROBLEMS), figsize=(4.2 * len(PROBLEMS), 6.4), squeeze=False)
+  for col, problem in enumerate(PROBLEMS):
     for color, method in zip(("C0", "C1", "C2", "C3"), METHODS):
-      for d in map(Path, dirs):
-        c = curves(d, problem, method)
-        if c is None:
-          continue
-        x, best = c
-        q = np.nanpercentile(np.where(np.isfinite(best), best, np.nan), [25, 50, 75], axis=1)
-        ax.plot(x, q[1], color=color, label=method)
-        ax.fill_between(x, q[0], q[2], color=color, alpha=0.2, lw=0)
-        break
-    ax.set(title=problem, xlabel="rollouts per start", yscale="log")
-  np.atleast_1d(axes)[0].set_ylabel("best loss so far (median, quartiles)")
-  np.atleast_1d(axes)[0].legend(frameon=False)
+      c = next((c for c in (curves(Path(d), problem, method) for d in dirs) if c), None)
+      if c is None:
+        continue
+      x, wall, best = c
+      q = np.nanpercentile(np.where(np.isfinite(best), best, np.nan), [25, 50, 75], axis=1)
+      for ax, t in zip(axes[:, col], (x, wall)):
+        ax.plot(t, q[1], color=color, label=method)
+        ax.fill_between(t, q[0], q[2], color=color, alpha=0.2, lw=0)
+    axes[0, col].set(title=problem, xlabel="rollouts per start", yscale="log")
+    axes[1, col].set(xlabel="wall time, s (compilation included)", yscale="log")
+  for ax in axes[:, 0]:
+    ax.set_ylabel("best loss so far (median, quartiles)")
+  axes[0, 0].legend(frameon=False)
   fig.tight_layout()
   path.parent.mkdir(parents=True, exist_ok=True)
   files = [path.with_suffix(".png"), path.with_suffix(".pdf")]
   for f in files:
-    fig.savefig(f, dpi=150)
+    fig.savefig(f, dpi=120)
   plt.close(fig)
   return files
 
