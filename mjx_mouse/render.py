@@ -38,7 +38,7 @@ from mjx_mouse.analysis.cells import STATUS
 from mjx_mouse.config import spec as SP
 from mjx_mouse.config.batch import BatchSpec
 from mjx_mouse.config.sweep_file import axes_of
-from mjx_mouse.core import model, rollout as R
+from mjx_mouse.core import model, protocol, rollout as R
 
 BACKENDS = ("egl", "osmesa", "glfw")
 CAMERA = "render_side"  # added by render_model: side view of both legs and both belt tops
@@ -160,11 +160,12 @@ def belt_displacement(prot, t) -> np.ndarray:
   Exact for the piecewise-constant protocol of :func:`protocol.belt_speed` (left, right).
   """
   t = np.asarray(t, float)[..., None]
-  base, ratio = float(prot.base_speed), float(prot.ratio)
+  base = float(prot.base_speed)
+  slow, fast = (float(v) for v in protocol.speeds_in_split(prot))
   t_split, t_post = float(prot.t_split), float(prot.t_post)
   in_split = np.clip(t, t_split, max(t_split, t_post)) - t_split
-  fast = np.arange(2) == int(prot.fast_side)
-  return base * t + np.where(fast, (ratio - 1.0) * base * in_split, 0.0)
+  is_fast = np.arange(2) == int(prot.fast_side)
+  return base * t + (np.where(is_fast, fast, slow) - base) * in_split
 
 
 def checker_period(max_speed: float, frame_dt: float) -> float:

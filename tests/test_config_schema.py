@@ -84,7 +84,7 @@ def _kind_file(tmp_path, kind: str, old: str, new: str) -> list[str]:
     text = (ROOT / "configs" / "paper.toml").read_text()
   else:
     text = (ROOT / "configs" / "tune_gait.toml").read_text().replace(
-        "../models/controllers/", f"{ROOT / 'models' / 'controllers'}/")
+        "../models/", f"{ROOT / 'models'}/")
   assert old in text, old
   p = tmp_path / f"{kind}.toml"
   p.write_text(text.replace(old, new, 1))
@@ -109,7 +109,7 @@ BAD = [
     ("experiment", "signed_ds = true", 'signed_ds = "yes"',
      "learning.signed_ds = 'yes': must be true or false"),
     ("experiment", "duration_s = 50.0", "duration_s = 5000.0",
-     "protocol.duration_s = 5000.0: must be > 0 and <= 1000 s"),
+     "protocol.duration_s = 5000.0: must be > 0 and <= 3600 s"),
     ("tune", "[target_weights]", "[weights]",
      "[weights]: unknown table (did you mean 'target_weights'?)"),
     ("tune", "checkpoint = true", "checkpoint = true\nduration_s = 2.0",

@@ -76,17 +76,17 @@ def _num(x: float) -> str:
 
 
 BOUNDS: dict[str, Bound] = {
-    # times
-    "duration_s": Bound(0, 1000, "s", "simulated length: run --duration, [protocol] "
+    # times: up to an hour, so that a mouse split-belt session (25 min: configs/carey.toml) fits
+    "duration_s": Bound(0, 3600, "s", "simulated length: run --duration, [protocol] "
                         "duration_s, bench --duration", lo_open=True),
-    "time_s": Bound(0, 1000, "s", "a time in the trial: run --settle, [protocol] t_split_s / "
+    "time_s": Bound(0, 3600, "s", "a time in the trial: run --settle, [protocol] t_split_s / "
                     "t_post_s, [tune] settle_s, [sim] truncate_s, render --t-split / "
                     "--t-post / --start / --end"),
     "timestep_s": Bound(0, 2e-3, "s", "physics timestep: run --timestep, [model] timestep_s, "
                         "bench --variant timestep=; above 2 ms contacts and muscles are not "
                         "resolved", lo_open=True),
     # belts
-    "belt_speed_m_per_min": Bound(0, 120, "m/min", "(slow) belt speed: run / render "
+    "belt_speed_m_per_min": Bound(0, 120, "m/min", "tied belt speed: run / render "
                                   "--belt-speed, [protocol] base_speed_m_per_min, [tune] "
                                   "belt_speeds_m_per_min", lo_open=True),
     "speed_ratio": Bound(1, 10, "", "fast / slow belt speed: render --ratio, [runs] ratio, "
@@ -161,6 +161,8 @@ PARAMS: dict[str, Bound] = {
     "protocol.t_split": BOUNDS["time_s"],
     "protocol.t_post": BOUNDS["time_s"],
     "protocol.fast_side": Bound(0, 1, "", "0 = left, 1 = right", integer=True),
+    "protocol.split_speeds": Bound(0, 1, "", "0 = slow belt at the base speed, 1 = the belts' "
+                                   "mean at it", integer=True),
     "cerebellum.alpha": BOUNDS["alpha_rad_per_s"],
     "cerebellum.y_max": BOUNDS["y_max_rad"],
     "cerebellum.e_max": BOUNDS["e_max_s"],

@@ -193,13 +193,18 @@ DOCS = {
                     "install -e \".[warp]\"`)"),
     },
     "protocol": {
-        "base_speed_m_per_min": ("belt_speed_m_per_min", None, "tied (slow) belt speed"),
+        "base_speed_m_per_min": ("belt_speed_m_per_min", None, "tied belt speed (with "
+                                 "`slow_at_base` also the slow belt's in the split)"),
         "duration_s": ("duration_s", None, "protocol length"),
         "ratio": ("speed_ratio", None, "fast / slow belt speed during the split"),
         "t_split_s": ("time_s", None, "split onset"),
         "t_post_s": ("time_s", None, "return to tied belts (a split needs t_split_s < "
                      "t_post_s <= duration_s)"),
         "fast_side": ("`\"left\"` or `\"right\"`", None, "the fast belt's side"),
+        "split_speeds": ("`\"slow_at_base\"` or `\"mean_at_base\"`", None, "the split belts "
+                         "against the tied speed: the slow belt at it (fast = ratio x base), or "
+                         "the two belts' mean at it (slow = 2 base / (1 + ratio); the Carey "
+                         "lab's mouse protocol)"),
     },
     "controller": {
         "file": ("a file name", "models/controller.toml", "the controller file (CPG, weights, "

@@ -32,6 +32,9 @@ from mjx_mouse.core.rollout import DIFFERENTIABLE
 from mjx_mouse.paths import MODELS_DIR
 
 FAST_SIDES = ("left", "right")
+# How the split belts relate to the tied speed (index = core.protocol's SLOW_AT_BASE /
+# MEAN_AT_BASE): the slow belt at it, or the two belts' mean at it (the Carey lab's protocol)
+SPLIT_SPEEDS = ("slow_at_base", "mean_at_base")
 # MJX's implementations (= core.model.BACKENDS): "jax" (default, float32 or x64) or "warp"
 # (MJX's Warp backend, float32; needs the optional extra, ``pip install 'mjx-mouse[warp]'``)
 BACKENDS = ("jax", "warp")
@@ -150,14 +153,18 @@ def _checked(controller: tuple, muscles: tuple) -> None:
 
 @dataclasses.dataclass(frozen=True)
 class ProtocolSpec:
-  """Belts over time: tied at ``base_speed`` until ``t_split_s``, the ``fast_side`` belt at
-  ``ratio x base_speed`` until ``t_post_s``, tied again to ``duration_s`` (tied: ratio 1)."""
+  """Belts over time: tied at ``base_speed`` until ``t_split_s``, split until ``t_post_s``,
+  tied again to ``duration_s`` (tied: ratio 1). In the split the ``fast_side`` belt runs
+  ``ratio`` times as fast as the other; ``split_speeds`` ``"slow_at_base"``: the slow belt at
+  ``base_speed``, the fast at ``ratio x base_speed``; ``"mean_at_base"``: their mean at
+  ``base_speed`` (slow ``2 base_speed / (1 + ratio)``)."""
   base_speed_m_per_min: float = 6.0
   duration_s: float = 10.0
   ratio: float = 1.0
   t_split_s: float = 0.0
   t_post_s: float = 0.0
   fast_side: str = "right"
+  split_speeds: str = "slow_at_base"
 
   def __post_init__(self):
     _bound("belt_speed_m_per_min", "protocol.base_speed_m_per_min", self.base_speed_m_per_min)
@@ -169,6 +176,7 @@ class ProtocolSpec:
       _fail("protocol.t_split_s / t_post_s", (self.t_split_s, self.t_post_s),
             f"a split needs t_split_s < t_post_s <= duration_s = {self.duration_s}")
     _choice("protocol.fast_side", self.fast_side, FAST_SIDES)
+    _choice("protocol.split_speeds", self.split_speeds, SPLIT_SPEEDS)
 
   @classmethod
   def tied(cls, speed_m_per_min: float, duration_s: float) -> "ProtocolSpec":
@@ -178,6 +186,11 @@ class ProtocolSpec:
   def fast_index(self) -> int:
     """0 = left belt fast, 1 = right."""
     return FAST_SIDES.index(self.fast_side)
+
+  @property
+  def split_index(self) -> int:
+    """0 = slow belt at the base speed, 1 = the belts' mean at it (``core.protocol``)."""
+    return SPLIT_SPEEDS.index(self.split_speeds)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -445,6 +458,8 @@ def resolve(spec: RunSpec) -> Resolved:
   v = pr.base_speed_m_per_min * P.M_PER_MIN
   prot = (protocol.tied(v) if pr.ratio == 1.0 and pr.t_split_s == pr.t_post_s == 0.0 else
           protocol.split_belt(v, pr.ratio, pr.t_split_s, pr.t_post_s, pr.fast_index))
+  # kept in a tied trial too: a batch axis may set the ratio and the split window
+  prot = prot._replace(split_speeds=jnp.int32(pr.split_index))
   if spec.learning.rule is not None:
     params = L.apply_rule(params, spec.learning.rule)
   cb = params.cerebellum

@@ -60,15 +60,29 @@ def rel(v):
 def spec_dict(spec) -> dict:
   d = spec.to_dict()
   d.pop("files_sha256")
+  for name, v in NEWER_FIELDS.items():
+    part, key = name.split(".")
+    if d[part].get(key) == v:
+      del d[part][key]
   return rel(d)
 
 
+# Spec fields (RunSpec.to_dict) and params leaves the reference's commit lacks, each with the
+# value that reproduces its behaviour: left out at that value (any other value stays in, so a
+# changed run still differs from the reference).
+NEWER_FIELDS = {"protocol.split_speeds": "slow_at_base"}
+NEWER_LEAVES = {"protocol.split_speeds": 0}  # 0: the slow belt at the base speed
+
+
 def resolved_sha(spec) -> str:
-  """SHA-256 of a RunSpec's resolved params (every leaf's dtype, shape, bytes) and SimConfig."""
+  """SHA-256 of a RunSpec's resolved params (every leaf's dtype, shape, bytes; the
+  :data:`NEWER_LEAVES` at their old behaviour's value excepted) and SimConfig."""
   r = SP.resolve(spec)
   h = hashlib.sha256()
   for n in P.leaf_names(r.params):
     a = np.asarray(P.get(r.params, n))
+    if n in NEWER_LEAVES and np.array_equal(a, NEWER_LEAVES[n]):
+      continue
     h.update(f"{n}:{a.dtype}:{a.shape}:".encode() + a.tobytes())
   h.update(repr(r.sim).encode())
   return h.hexdigest()
