@@ -42,15 +42,18 @@ def replay():
   return RD.simulate(_params(), T_START, T_END, FRAME_DT)
 
 
-def test_belt_displacement_integrates_the_protocol():
-  p = protocol.split_belt(0.1, 1.5, 1.0, 2.0, fast_side=protocol.LEFT)
+@pytest.mark.parametrize("mode, at_3s", [(protocol.SLOW_AT_BASE, [0.1 * 3 + 0.05, 0.3]),
+                                         (protocol.MEAN_AT_BASE, [0.1 * 2 + 0.12, 0.1 * 2 + 0.08])])
+def test_belt_displacement_integrates_the_protocol(mode, at_3s):
+  """Split 1 to 2 s: 0.15 / 0.1 m/s (slow at base) or 0.12 / 0.08 m/s (mean at base)."""
+  p = protocol.split_belt(0.1, 1.5, 1.0, 2.0, fast_side=protocol.LEFT, split_speeds=mode)
   dt = 1e-4
   t = np.arange(0, 3.0, dt)
   v = np.array([np.asarray(protocol.belt_speed(p, np.float32(x))) for x in t[::100]])
   numeric = np.cumsum(np.repeat(v, 100, axis=0), axis=0) * dt  # speeds piecewise constant
   exact = RD.belt_displacement(p, t + dt)
   np.testing.assert_allclose(exact, numeric, atol=0.15 * 100 * dt)
-  np.testing.assert_allclose(RD.belt_displacement(p, 3.0), [0.1 * 3 + 0.05, 0.3])
+  np.testing.assert_allclose(RD.belt_displacement(p, 3.0), at_3s, rtol=1e-6)
 
 
 def test_parse_and_select_cell():
