@@ -113,7 +113,7 @@ BAD = [
     ("experiment", "signed_ds = true", 'signed_ds = "yes"',
      "learning.signed_ds = 'yes': must be true or false"),
     ("experiment", "duration_s = 50.0", "duration_s = 5000.0",
-     "protocol.duration_s = 5000.0: must be > 0 and <= 3600 s"),
+     "protocol.duration_s = 5000.0: must be > 0 and <= 1800 s"),
     ("tune", "[target_weights]", "[weights]",
      "[weights]: unknown table (did you mean 'target_weights'?)"),
     ("tune", "checkpoint = true", "checkpoint = true\nduration_s = 2.0",

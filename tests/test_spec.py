@@ -14,7 +14,7 @@ from mjx_mouse.core import params as P, protocol
 
 @pytest.mark.parametrize("make, message", [
     (lambda: SP.ProtocolSpec(base_speed_m_per_min=-1.0), "protocol.base_speed_m_per_min = -1.0: must be > 0"),
-    (lambda: SP.ProtocolSpec(duration_s=math.nan), "protocol.duration_s = nan: must be > 0 and <= 3600 s"),
+    (lambda: SP.ProtocolSpec(duration_s=math.nan), "protocol.duration_s = nan: must be > 0 and <= 1800 s"),
     (lambda: SP.ProtocolSpec(duration_s=0.0), "protocol.duration_s = 0.0: must be > 0"),
     (lambda: SP.ProtocolSpec(ratio=0.5), "protocol.ratio = 0.5: must be >= 1"),
     (lambda: SP.ProtocolSpec(ratio=1.5, t_split_s=3.0, t_post_s=2.0),

@@ -76,10 +76,11 @@ def _num(x: float) -> str:
 
 
 BOUNDS: dict[str, Bound] = {
-    # times: up to an hour, so that a mouse split-belt session (25 min: configs/carey.toml) fits
-    "duration_s": Bound(0, 3600, "s", "simulated length: run --duration, [protocol] "
+    # times: up to 30 min, so that a mouse split-belt session (25 min: configs/carey.toml) fits;
+    # below 2048 s a float32 time resolves 0.12 ms, half the model's 0.25 ms timestep
+    "duration_s": Bound(0, 1800, "s", "simulated length: run --duration, [protocol] "
                         "duration_s, bench --duration", lo_open=True),
-    "time_s": Bound(0, 3600, "s", "a time in the trial: run --settle, [protocol] t_split_s / "
+    "time_s": Bound(0, 1800, "s", "a time in the trial: run --settle, [protocol] t_split_s / "
                     "t_post_s, [tune] settle_s, [sim] truncate_s, render --t-split / "
                     "--t-post / --start / --end"),
     "timestep_s": Bound(0, 2e-3, "s", "physics timestep: run --timestep, [model] timestep_s, "
