@@ -66,6 +66,16 @@ def test_a_shipped_controller_file_resolves_the_same(name):
   assert MAKE.resolved_sha(spec) == REFERENCE[name]["resolved"]
 
 
+def test_the_reference_sees_a_newer_field_away_from_its_old_value():
+  """make_config_reference leaves out spec fields and leaves the reference's commit lacks only at
+  the value that reproduces it (protocol.split_speeds: the slow belt at the base speed)."""
+  base = SP.RunSpec(protocol=SP.ProtocolSpec(ratio=2.0, t_split_s=1.0, t_post_s=2.0))
+  mean = base.replace(protocol__split_speeds="mean_at_base")
+  assert MAKE.resolved_sha(mean) != MAKE.resolved_sha(base)
+  assert MAKE.spec_dict(mean)["protocol"]["split_speeds"] == "mean_at_base"
+  assert "split_speeds" not in MAKE.spec_dict(base)["protocol"]
+
+
 def test_every_shared_key_is_documented_and_the_page_holds_the_tables():
   """schema.DOCS names every field of every shared table, in the dataclass's order, and
   docs/configs.md's "Shared tables" section is ``schema.markdown()`` verbatim (regenerate it

@@ -57,6 +57,13 @@ def rel(v):
   return v
 
 
+# Spec fields (RunSpec.to_dict) and params leaves the reference's commit lacks, each with the
+# value that reproduces its behaviour: left out at that value (any other value stays in, so a
+# changed run still differs from the reference).
+NEWER_FIELDS = {"protocol.split_speeds": "slow_at_base"}
+NEWER_LEAVES = {"protocol.split_speeds": 0}  # 0: the slow belt at the base speed
+
+
 def spec_dict(spec) -> dict:
   d = spec.to_dict()
   d.pop("files_sha256")
@@ -65,13 +72,6 @@ def spec_dict(spec) -> dict:
     if d[part].get(key) == v:
       del d[part][key]
   return rel(d)
-
-
-# Spec fields (RunSpec.to_dict) and params leaves the reference's commit lacks, each with the
-# value that reproduces its behaviour: left out at that value (any other value stays in, so a
-# changed run still differs from the reference).
-NEWER_FIELDS = {"protocol.split_speeds": "slow_at_base"}
-NEWER_LEAVES = {"protocol.split_speeds": 0}  # 0: the slow belt at the base speed
 
 
 def resolved_sha(spec) -> str:
