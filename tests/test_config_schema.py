@@ -66,6 +66,16 @@ def test_a_shipped_controller_file_resolves_the_same(name):
   assert MAKE.resolved_sha(spec) == REFERENCE[name]["resolved"]
 
 
+def test_the_reference_sees_a_newer_field_away_from_its_old_value():
+  """make_config_reference leaves out spec fields and leaves the reference's commit lacks only at
+  the value that reproduces it (protocol.split_speeds: the slow belt at the base speed)."""
+  base = SP.RunSpec(protocol=SP.ProtocolSpec(ratio=2.0, t_split_s=1.0, t_post_s=2.0))
+  mean = base.replace(protocol__split_speeds="mean_at_base")
+  assert MAKE.resolved_sha(mean) != MAKE.resolved_sha(base)
+  assert MAKE.spec_dict(mean)["protocol"]["split_speeds"] == "mean_at_base"
+  assert "split_speeds" not in MAKE.spec_dict(base)["protocol"]
+
+
 def test_every_shared_key_is_documented_and_the_page_holds_the_tables():
   """schema.DOCS names every field of every shared table, in the dataclass's order, and
   docs/configs.md's "Shared tables" section is ``schema.markdown()`` verbatim (regenerate it
@@ -84,7 +94,7 @@ def _kind_file(tmp_path, kind: str, old: str, new: str) -> list[str]:
     text = (ROOT / "configs" / "paper.toml").read_text()
   else:
     text = (ROOT / "configs" / "tune_gait.toml").read_text().replace(
-        "../models/controllers/", f"{ROOT / 'models' / 'controllers'}/")
+        "../models/", f"{ROOT / 'models'}/")
   assert old in text, old
   p = tmp_path / f"{kind}.toml"
   p.write_text(text.replace(old, new, 1))
@@ -102,6 +112,10 @@ BAD = [
      "sim.max_strides = 'many': must be an integer"),
     ("sweep", "[fixed]", "[learning]\ny_max = 20.0\n[fixed]",
      "learning.y_max = 20.0: must be > 0 and <= 10 rad"),
+    ("sweep", 'fast_side = "right"', 'fast_side = "right"\nsplit_speeds = "mean"',
+     "protocol.split_speeds = 'mean': one of ['slow_at_base', 'mean_at_base']"),
+    ("experiment", 'fast_side = "right"', 'fast_side = "right"\nsplit_speeds = "mean_at_base"',
+     "protocol.split_speeds = 'mean_at_base': not used by an experiment file"),
     ("experiment", "[learning]", "[cerebellum]",
      "[cerebellum]: unknown table (did you mean 'learning'?)"),
     ("experiment", "cerebellum = [false, true]", "cerebellum = [false, true]\nseeds = 3",
@@ -109,7 +123,7 @@ BAD = [
     ("experiment", "signed_ds = true", 'signed_ds = "yes"',
      "learning.signed_ds = 'yes': must be true or false"),
     ("experiment", "duration_s = 50.0", "duration_s = 5000.0",
-     "protocol.duration_s = 5000.0: must be > 0 and <= 1000 s"),
+     "protocol.duration_s = 5000.0: must be > 0 and <= 1800 s"),
     ("tune", "[target_weights]", "[weights]",
      "[weights]: unknown table (did you mean 'target_weights'?)"),
     ("tune", "checkpoint = true", "checkpoint = true\nduration_s = 2.0",
