@@ -71,9 +71,9 @@ def f(tmp_path_factory):
   ns.paper = lambda old, new: edited(paper, old, new)
   # its [controller] file is relative to configs/: the copy under d names the same file
   tune = (CONFIGS_DIR / "tune_gait.toml").read_text()
-  rel = 'file = "../models/controllers/random_search_6_12.toml"'
+  rel = 'file = "../models/controller.toml"'
   assert rel in tune
-  tune = tune.replace(rel, f'file = "{(CONFIGS_DIR / ".." / "models" / "controllers" / "random_search_6_12.toml").resolve()}"')
+  tune = tune.replace(rel, f'file = "{(CONFIGS_DIR / ".." / "models" / "controller.toml").resolve()}"')
   ns.tune = lambda old="", new="": edited(tune, old, new)
   return ns
 

@@ -213,8 +213,8 @@ def test_shipped_configs_validate():
   g = tuning.TuneSpec.from_toml(ROOT / "configs" / "tune_gait.toml")
   s = tuning.TuneSpec.from_toml(ROOT / "configs" / "tune_symmetry.toml")
   assert g.objective.name == "gait" and s.objective.name == "symmetry"
-  # the gait start is perturbed away from the values of its controller file (random_search_6_12)
-  assert g.controller.endswith("controllers/random_search_6_12.toml")
+  # the gait start is perturbed away from the values of its controller file (the default)
+  assert Path(g.controller).resolve() == (ROOT / "models" / "controller.toml").resolve()
   base, _ = P.default_params(controller_file=g.controller)
   assert not np.allclose(g.free["cpg.weights"].x0, np.asarray(base.cpg.weights))
   assert list(s.free) == ["knob.y"]
