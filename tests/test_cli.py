@@ -178,7 +178,7 @@ def _cases():
   # tune
   add("tune", "missing", lambda f: ["tune", f.missing], "config = '")
   add("tune", "invalid-toml", lambda f: ["tune", str(f.invalid)], "not valid TOML")
-  add("tune", "unknown-key", lambda f: ["tune", f.tune("steps = 25", "steps = 25\nsteps_max = 4")],
+  add("tune", "unknown-key", lambda f: ["tune", f.tune("steps = 8", "steps = 8\nsteps_max = 4")],
       "tune.steps_max = 4: unknown key (did you mean 'steps'?); allowed: [")
   add("tune", "negative", lambda f: ["tune", f.tune(), "--steps", "-1"], "--steps = -1: must be")
   add("tune", "zero", lambda f: ["tune", f.tune("clip_norm = 1.0", "clip_norm = 0.0")],
