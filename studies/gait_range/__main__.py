@@ -28,8 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-M_PER_MIN = 1.0 / 60.0
 from mjx_mouse.paths import REPO as ROOT
+
+M_PER_MIN = 1.0 / 60.0
 
 
 def label(cond) -> str:
