@@ -100,9 +100,13 @@ BOUNDS: dict[str, Bound] = {
     "e_max_s": Bound(0, INF, "s", "bound of the teaching signal: [learning] e_max (inf or "
                      "omitted: the paper's linear rule)", lo_open=True),
     "retention": Bound(0, 1, "", "retention a of a learning process per update (1: no "
-                       "forgetting): [learning] retention / retention_slow", lo_open=True),
+                       "forgetting): [learning] retention / retention_slow / "
+                       "spatial_retention", lo_open=True),
     "t_ref_s": Bound(0, 10, "s", "reference stride period of the normalised error: "
                      "[learning] t_ref", lo_open=True),
+    "spatial_alpha_rad_per_m": Bound(0, 1000, "rad/m", "rate of the spatial channel: hip-"
+                                     "threshold shift per m of step-length asymmetry per "
+                                     "stride: [learning] spatial_alpha"),
     "split_share": Bound(-2, 2, "", "share of the cerebellar output y added to the flexion "
                          "duration / E1 onset: [learning] split_flexion / split_e1"),
     # numerics
@@ -171,6 +175,8 @@ PARAMS: dict[str, Bound] = {
     "cerebellum.retention_slow": BOUNDS["retention"],
     "cerebellum.alpha_slow": BOUNDS["alpha_rad_per_s"],
     "cerebellum.t_ref": BOUNDS["t_ref_s"],
+    "cerebellum.spatial_alpha": BOUNDS["spatial_alpha_rad_per_m"],
+    "cerebellum.spatial_retention": BOUNDS["retention"],
     "cerebellum.split_flexion": BOUNDS["split_share"],
     "cerebellum.split_e1": BOUNDS["split_share"],
     "cerebellum.y0": Bound(-10, 10, "rad", "initial cerebellar output"),

@@ -2,8 +2,9 @@
 
 A rule is a set of ``CerebellumParams`` leaf values (``core/cerebellum.py``): the rule-shape
 keys (:data:`SHAPE_KEYS`) it omits take their neutral values, so that every rule is complete
-and the order of rules never matters; ``alpha``, ``y_max``, ``signed_ds`` and ``enabled`` are
-the controller file's unless the rule sets them. The rule is applied after the controller
+and the order of rules never matters; ``alpha``, ``y_max``, ``signed_ds``, ``enabled`` and the
+spatial channel's ``spatial_alpha``, ``spatial_retention`` are the controller file's unless the
+rule sets them. The rule is applied after the controller
 file and before any explicit key (``spec.resolve``, ``batch.resolve_batch``).
 """
 
@@ -33,8 +34,11 @@ SHAPE_KEYS = {
     "split_e1": ("split_e1", "split_share", 1.0),
     "once_per_stride": ("once_per_stride", "bool", False),
 }
+# the controller file's unless set: a named (temporal) rule leaves the spatial channel as it is
 OTHER_KEYS = {"alpha": ("alpha", "alpha_rad_per_s"), "y_max": ("y_max", "y_max_rad"),
-              "signed_ds": ("signed", "bool"), "enabled": ("enabled", "bool")}
+              "signed_ds": ("signed", "bool"), "enabled": ("enabled", "bool"),
+              "spatial_alpha": ("spatial_alpha", "spatial_alpha_rad_per_m"),
+              "spatial_retention": ("spatial_retention", "retention")}
 
 
 def check_key(key: str, value, where: str) -> None:

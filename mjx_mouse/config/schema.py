@@ -236,6 +236,12 @@ DOCS = {
         "split_e1": ("split_share", "the controller's", "share of y added to the E1 onset"),
         "once_per_stride": ("true or false", "the controller's", "update only at the end of "
                             "the fast leg's double support"),
+        "spatial_alpha": ("spatial_alpha_rad_per_m", "the controller's (0: off)", "rate of the "
+                          "spatial channel: per stride, the fast leg's hip-reflex threshold "
+                          "rises and the slow leg's falls by spatial_alpha e_s, e_s the step-"
+                          "length asymmetry SL_slow - SL_fast (m; docs/learning.md)"),
+        "spatial_retention": ("retention", "the controller's (1)", "a_s of the spatial channel "
+                              "per stride (1: no forgetting)"),
     },
     "sim": {
         "record_every_s": (">= 0 s", None, "trace record interval (0: no traces)"),

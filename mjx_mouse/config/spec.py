@@ -212,6 +212,8 @@ class LearningSpec:
   split_flexion: float | None = None  # share of y added to the flexion duration
   split_e1: float | None = None   # share of y added to the E1 onset
   once_per_stride: bool | None = None  # update only at the end of the fast leg's DS
+  spatial_alpha: float | None = None  # rad/m per stride, rate of the spatial channel; 0 = off
+  spatial_retention: float | None = None  # a_s of the spatial channel per stride, (0, 1]
 
   def __post_init__(self):
     _flag("learning.enabled", self.enabled, optional=True)
@@ -224,6 +226,8 @@ class LearningSpec:
     for key in L.SHAPE_KEYS:
       if key != "e_max" and getattr(self, key) is not None:
         L.check_key(key, getattr(self, key), "learning")
+    _bound("spatial_alpha_rad_per_m", "learning.spatial_alpha", self.spatial_alpha)
+    _bound("retention", "learning.spatial_retention", self.spatial_retention)
 
   def leaves(self) -> dict:
     """{CerebellumParams leaf: value} of the set fields (the rule excluded)."""

@@ -31,6 +31,28 @@ rule runs in the same compiled sweep; each neutral value gives the paper's rule 
    leg's DS (one update per stride);
 4. where: the flexion duration moves by ``split_flexion`` y and the E1 onset by ``split_e1`` y
    (the paper: 1 and 1, keeping the F -> E1 spacing): :func:`pattern_shift`.
+
+A second, spatial channel (not in the paper; split-belt adaptation has a temporal and a spatial
+part that adapt at different rates and dissociate: Darmohray et al. 2019, Malone & Bastian
+2010; reference file §8), independent of the first (its own error, state and rate; off with
+``spatial_alpha`` = 0):
+
+- error: the step length of leg i, measured at its touchdown, is SL_i = x_i - x_o, its toe's x
+  minus the other toe's x at that touchdown (m, world frame, forward +; the recorder's dated
+  event positions, the ``step_length`` of ``analysis.gait.stride_parameters``); the spatial
+  error is e_s = SL_s - SL_f (slow minus fast, m), from the latest step of each leg;
+- rule, once per stride at the fast leg's touchdown once both legs have a step:
+  y_s,slow <- a_s y_s,slow - alpha_s e_s, y_s,fast <- a_s y_s,fast + alpha_s e_s, with
+  alpha_s = ``spatial_alpha`` (rad of hip angle per m of asymmetry, per stride) and
+  a_s = ``spatial_retention``, clipped to +/- y_max;
+- where: y_s is added to that leg's hip-reflex threshold (:func:`threshold_shift`,
+  ``cpg.step``). In this CPG the stance ends, and the swing starts, when the extending hip
+  crosses that threshold: it sets how far back the foot goes (the posterior extreme position),
+  and with it the placement of one foot relative to the other at the next touchdown, while the
+  pulse timing (F duration, E1 onset) is the temporal channel's. Early in a split the fast foot
+  is carried further back during the slow leg's step, so SL_s > SL_f (e_s > 0, as in humans);
+  raising the fast leg's threshold (less extension before its swing) and lowering the slow
+  leg's moves the feet toward symmetric steps.
 """
 
 from __future__ import annotations
@@ -56,6 +78,8 @@ class CerebellumParams(NamedTuple):
   split_flexion: jax.Array = 1.0    # () share of y added to the flexion (F) duration
   split_e1: jax.Array = 1.0         # () share of y added to the E1 onset
   once_per_stride: jax.Array = False  # () bool, update only at the end of the fast leg's DS
+  spatial_alpha: jax.Array = 0.0      # () rad/m per stride, rate alpha_s of the spatial channel
+  spatial_retention: jax.Array = 1.0  # () a_s per stride of the spatial channel, in (0, 1]
 
 
 class CerebellumState(NamedTuple):
@@ -68,6 +92,11 @@ class CerebellumState(NamedTuple):
   x: jax.Array             # (2, 2) rad, processes (x_1, x_2) x leg; y = clip(y0 + x_1 + x_2)
   td_prev: jax.Array       # (2,) s, each leg's latest touchdown (-inf before any)
   period: jax.Array        # (2,) s, each leg's latest stride period (0 = none yet)
+  step_length: jax.Array   # (2,) m, each leg's latest step length SL_i (spatial channel)
+  have_step: jax.Array     # (2,) bool, a step length of that leg has been measured
+  e_s: jax.Array           # () m, latest spatial error SL_s - SL_f
+  y_spatial: jax.Array     # (2,) rad, per-leg spatial output (hip-threshold shift)
+  n_spatial: jax.Array     # () int32, spatial updates
 
 
 def _y0(params: CerebellumParams, dtype) -> jax.Array:
@@ -83,7 +112,10 @@ def init(params: CerebellumParams) -> CerebellumState:
   return CerebellumState(ds=jnp.zeros(2, dtype), have_ds=jnp.zeros(2, bool),
                          pending=jnp.zeros(2, bool), e_t=jnp.zeros((), dtype), y=y,
                          n_updates=jnp.int32(0), x=jnp.zeros((2, 2), dtype),
-                         td_prev=jnp.full(2, -jnp.inf, dtype), period=jnp.zeros(2, dtype))
+                         td_prev=jnp.full(2, -jnp.inf, dtype), period=jnp.zeros(2, dtype),
+                         step_length=jnp.zeros(2, dtype), have_step=jnp.zeros(2, bool),
+                         e_s=jnp.zeros((), dtype), y_spatial=jnp.zeros(2, dtype),
+                         n_spatial=jnp.int32(0))
 
 
 def double_support(liftoff: jax.Array, last_td: jax.Array, last_lo: jax.Array,
@@ -190,9 +222,47 @@ def step(params: CerebellumParams, state: CerebellumState, liftoff: jax.Array,
   when = jnp.where(jnp.asarray(params.once_per_stride), ended[fast], True)
   learn = ready & params.enabled & when
   x_new, y_new = update_states(params, state.x, signal(params, e_t, period), slow, fast)
-  new = CerebellumState(ds=ds, have_ds=have, pending=pending,
-                        e_t=jnp.where(ready, e_t, state.e_t),
-                        y=jnp.where(learn, y_new, state.y),
-                        n_updates=state.n_updates + learn.astype(jnp.int32),
-                        x=jnp.where(learn, x_new, state.x), td_prev=td_prev, period=period)
+  new = state._replace(ds=ds, have_ds=have, pending=pending,
+                       e_t=jnp.where(ready, e_t, state.e_t),
+                       y=jnp.where(learn, y_new, state.y),
+                       n_updates=state.n_updates + learn.astype(jnp.int32),
+                       x=jnp.where(learn, x_new, state.x), td_prev=td_prev, period=period)
   return new, ended
+
+
+def step_lengths(touchdown_x: jax.Array) -> jax.Array:
+  """SL (2,) m of each leg at its touchdown: own toe x minus the other toe's x, from the toe x
+  (own, other) (2, 2) at that touchdown (forward +)."""
+  return touchdown_x[:, 0] - touchdown_x[:, 1]
+
+
+def spatial_update(params: CerebellumParams, y_s: jax.Array, e_s: jax.Array, slow: jax.Array,
+                   fast: jax.Array) -> jax.Array:
+  """One spatial update of y_s (2,) rad with error e_s (m): y_s <- a_s y_s - alpha_s e_s (slow
+  leg), a_s y_s + alpha_s e_s (fast leg), clipped to +/- y_max."""
+  sign = jnp.zeros(2, y_s.dtype).at[slow].set(-1.0).at[fast].set(1.0)
+  y = params.spatial_retention * y_s + sign * params.spatial_alpha * e_s
+  return jnp.clip(y, -params.y_max, params.y_max)
+
+
+def spatial_step(params: CerebellumParams, state: CerebellumState, touchdown: jax.Array,
+                 touchdown_x: jax.Array, slow: jax.Array, fast: jax.Array) -> CerebellumState:
+  """The spatial channel at this step's confirmed touchdowns (2,) bool, with the toe x (own,
+  other) (2, 2) m at each (``recorder.event_toe_x``): the step lengths, e_s and, if learning is
+  enabled and ``spatial_alpha`` > 0, one update of y_s at the fast leg's touchdown once both legs
+  have a step. With ``spatial_alpha`` = 0, y_s stays exactly 0."""
+  sl = jnp.where(touchdown, step_lengths(touchdown_x), state.step_length)
+  have = state.have_step | touchdown
+  ready = touchdown[fast] & have[0] & have[1]
+  e_s = sl[slow] - sl[fast]
+  learn = ready & params.enabled & (params.spatial_alpha > 0)
+  y_s = spatial_update(params, state.y_spatial, e_s, slow, fast)
+  return state._replace(step_length=sl, have_step=have,
+                        e_s=jnp.where(ready, e_s, state.e_s),
+                        y_spatial=jnp.where(learn, y_s, state.y_spatial),
+                        n_spatial=state.n_spatial + learn.astype(jnp.int32))
+
+
+def threshold_shift(state: CerebellumState) -> jax.Array:
+  """Per-leg shift (2,) rad of the hip-reflex threshold: the spatial output y_s."""
+  return state.y_spatial

@@ -35,7 +35,7 @@ class CpgParams(NamedTuple):
   onset: jax.Array          # (4,) rad, pulse onsets, order F, E1, E2, E3
   duration: jax.Array       # (4,) rad, pulse durations
   weights: jax.Array        # (M, 4) muscle x pulse weights
-  hip_threshold: jax.Array  # () rad, hip angle whose downward crossing resets the phase
+  hip_threshold: jax.Array  # () or (2,) rad, hip angle whose downward crossing resets the phase
   reset_phase: jax.Array    # () rad, phase after a reset (flexion onset)
   reset_window: jax.Array   # (2,) rad, [lo, hi): phases in which a reset may fire
   edge_width: jax.Array     # () rad, sigmoid edge width of the smooth pulses (0 = rectangular)

@@ -84,10 +84,12 @@ def load_controller(path: str | Path, muscle_names: tuple[str, ...]
   return params, cparams, {SIM_KEYS.get(k, k): v for k, v in raw.get("sim", {}).items()}
 
 
-# The learning-rule leaves of ``[learning]`` beyond the paper's (cerebellum.py, docs/learning.md)
-# and their neutral values: absent keys give the paper's rule back exactly.
+# The learning-rule leaves of ``[learning]`` beyond the paper's (cerebellum.py, docs/learning.md),
+# the spatial channel's included, and their neutral values: absent keys give the paper's rule
+# back exactly (spatial_alpha 0: the spatial channel off).
 RULE_NEUTRAL = {"retention": 1.0, "alpha_slow": 0.0, "retention_slow": 1.0, "normalise": False,
-                "t_ref": 1.0, "split_flexion": 1.0, "split_e1": 1.0, "once_per_stride": False}
+                "t_ref": 1.0, "split_flexion": 1.0, "split_e1": 1.0, "once_per_stride": False,
+                "spatial_alpha": 0.0, "spatial_retention": 1.0}
 
 
 def rule_leaves(table: dict) -> dict:

@@ -137,6 +137,13 @@ def step(state: RecorderState, raw_contact: jax.Array, t: jax.Array, toe_x: jax.
   return s, td, lo_ok
 
 
+def event_toe_x(state: RecorderState) -> jax.Array:
+  """Toe x (own, other) (2, 2) m at the dated time of each leg's latest transition: for a leg
+  whose touchdown or liftoff :func:`step` confirmed at this step, the positions it wrote for
+  that event (``td_x``, ``td_x_other`` / ``lo_x``)."""
+  return state.pending_x
+
+
 def record_learning(state: RecorderState, ended: jax.Array, ds: jax.Array, e_t: jax.Array,
                     y: jax.Array) -> RecorderState:
   """Stores the cerebellum's DS (2,), e_t () and y (2,) with the latest stance of each leg whose

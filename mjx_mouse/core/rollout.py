@@ -188,8 +188,13 @@ def step(hl: Hindlimb, cfg: SimConfig, params: Params, state: State) -> tuple[St
     slow, fast = protocol.slow_fast(params.protocol)
     cb, ended = cerebellum.step(params.cerebellum, state.cerebellum, liftoff, touchdown,
                                 rec.last_td, rec.last_lo, slow, fast)
+    cb = cerebellum.spatial_step(params.cerebellum, cb, touchdown, recorder.event_toe_x(rec),
+                                 slow, fast)
     rec = recorder.record_learning(rec, ended, cb.ds, cb.e_t, cb.y)
-  cs = cpg.step(params.cpg, state.cpg, ang[:, 0], dt, params.reset_enabled,
+  # the spatial output moves each leg's hip-reflex threshold (cerebellum.threshold_shift)
+  cpg_p = params.cpg._replace(
+      hip_threshold=params.cpg.hip_threshold + cerebellum.threshold_shift(cb))
+  cs = cpg.step(cpg_p, state.cpg, ang[:, 0], dt, params.reset_enabled,
                 interpolate=cfg.reset == "interpolated")
   # the cerebellar output moves the F duration and the E1 onset (cerebellum.pattern_shift)
   shift_f, shift_e1 = cerebellum.pattern_shift(params.cerebellum, cb.y)

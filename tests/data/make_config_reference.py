@@ -60,8 +60,11 @@ def rel(v):
 # Spec fields (RunSpec.to_dict) and params leaves the reference's commit lacks, each with the
 # value that reproduces its behaviour: left out at that value (any other value stays in, so a
 # changed run still differs from the reference).
-NEWER_FIELDS = {"protocol.split_speeds": "slow_at_base"}
-NEWER_LEAVES = {"protocol.split_speeds": 0}  # 0: the slow belt at the base speed
+NEWER_FIELDS = {"protocol.split_speeds": "slow_at_base", "learning.spatial_alpha": None,
+                "learning.spatial_retention": None}
+NEWER_LEAVES = {"protocol.split_speeds": 0,  # 0: the slow belt at the base speed
+                "cerebellum.spatial_alpha": 0.0,  # the spatial channel off
+                "cerebellum.spatial_retention": 1.0}
 
 
 def spec_dict(spec) -> dict:
@@ -69,7 +72,7 @@ def spec_dict(spec) -> dict:
   d.pop("files_sha256")
   for name, v in NEWER_FIELDS.items():
     part, key = name.split(".")
-    if d[part].get(key) == v:
+    if key in d[part] and d[part][key] == v:
       del d[part][key]
   return rel(d)
 
