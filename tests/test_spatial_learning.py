@@ -2,6 +2,9 @@
 contact and toe sequences, the update rule against hand values and its signs, retention, its
 independence from the temporal channel (also under vmap), and its config keys."""
 
+import importlib.util
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -174,3 +177,17 @@ def test_bad_controller_file_value_is_one_line(tmp_path):
     PF.check_controller(f, names)
   assert "learning.spatial_alpha = -2: must be >= 0 and <= 1000 rad/m" in str(e.value)
   assert "\n" not in str(e.value)
+
+
+def test_the_config_reference_sees_the_channel_switched_on():
+  """tests/data/make_config_reference.py leaves the spatial leaves and fields out only at the
+  channel's off values: a config that switches it on differs from the reference."""
+  path = Path(__file__).parent / "data" / "make_config_reference.py"
+  spec = importlib.util.spec_from_file_location("make_config_reference", path)
+  make = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(make)
+  base = SP.RunSpec()
+  on = SP.RunSpec(learning=SP.LearningSpec(spatial_alpha=2.0))
+  assert make.resolved_sha(on) != make.resolved_sha(base)
+  assert make.spec_dict(on)["learning"]["spatial_alpha"] == 2.0
+  assert "spatial_alpha" not in make.spec_dict(base)["learning"]
