@@ -2,6 +2,7 @@
 contact and toe sequences, the update rule against hand values and its signs, retention, its
 independence from the temporal channel (also under vmap), and its config keys."""
 
+import functools
 import importlib.util
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from mjx_mouse.config.errors import ConfigError
 from mjx_mouse.core import cerebellum as cb
 from mjx_mouse.core import params as P
 from mjx_mouse.core import recorder
+from mjx_mouse.core import rollout as R
 from mjx_mouse.paths import MODELS_DIR
 
 DT = 1e-3
@@ -191,3 +193,26 @@ def test_the_config_reference_sees_the_channel_switched_on():
   assert make.resolved_sha(on) != make.resolved_sha(base)
   assert make.spec_dict(on)["learning"]["spatial_alpha"] == 2.0
   assert "spatial_alpha" not in make.spec_dict(base)["learning"]
+
+
+@pytest.mark.slow
+def test_in_the_closed_loop_the_channel_moves_the_thresholds_and_evens_the_steps():
+  """A 1.5x split (1-4 s, default controller, learning on), vmapped over spatial_alpha 0 and
+  5 rad/m: without the channel y_s stays exactly 0 and the steps stay uneven (the slow leg's
+  longer); with it the fast leg's threshold rises, the slow leg's falls and the step-length
+  asymmetry is smaller."""
+  base = SP.RunSpec(protocol=SP.ProtocolSpec(duration_s=4.0, ratio=1.5, t_split_s=1.0,
+                                             t_post_s=4.0),
+                    learning=SP.LearningSpec(enabled=True), sim=SP.SimSpec(max_strides=32))
+  batch = BA.BatchSpec(base=base, axes={"cerebellum.spatial_alpha": (0.0, 5.0)})
+  params = BA.resolve_batch(batch).params
+  r = SP.resolve(base)
+  s, _ = jax.jit(jax.vmap(functools.partial(R.rollout, r.hindlimb, r.sim)))(params)
+  c = s.cerebellum
+  slow, fast = 0, 1  # fast_side right
+  assert bool(np.all(np.asarray(s.finite)))
+  np.testing.assert_array_equal(np.asarray(c.y_spatial[0]), [0.0, 0.0])
+  assert int(c.n_spatial[0]) == 0 and int(c.n_spatial[1]) > 5
+  assert float(c.y_spatial[1, fast]) > 0 > float(c.y_spatial[1, slow])
+  assert float(c.e_s[0]) > 0.005  # m: uneven steps without the channel
+  assert abs(float(c.e_s[1])) < 0.2 * float(c.e_s[0])
