@@ -4,8 +4,8 @@ A rule is a set of ``CerebellumParams`` leaf values (``core/cerebellum.py``): th
 keys (:data:`SHAPE_KEYS`) it omits take their neutral values, so that every rule is complete
 and the order of rules never matters; ``alpha``, ``y_max``, ``signed_ds``, ``enabled`` and the
 spatial channel's ``spatial_alpha``, ``spatial_retention`` are the controller file's unless the
-rule sets them. The rule is applied after the controller
-file and before any explicit key (``spec.resolve``, ``batch.resolve_batch``).
+rule sets them. The rule is applied after the controller file and before any explicit key
+(``spec.resolve``, ``batch.resolve_batch``).
 """
 
 from __future__ import annotations
