@@ -74,13 +74,15 @@ for stage in "$@"; do
     tuning) # the tuning benchmark (16 starts, TUNE_BUDGET rollouts per start, default 161) on
         # TUNE_PROBLEMS (default p1 p2 p3) x TUNE_METHODS, one method at a time over every
         # problem, in TUNE_METHODS' order (default: CMA-ES first); a finished (problem, method)
-        # is kept (--resume); the rows, histories and summaries go to OUT/tuning.tgz
+        # is kept (--resume); TUNE_CANDIDATES=K judges each start's K lowest-loss points
+        # (--candidates); the rows, histories and summaries go to OUT/tuning.tgz
         for m in ${TUNE_METHODS:-cma_es gradient smoothed hybrid}; do
           t_left=$(($(left) - 20))
           if [ "$t_left" -lt 30 ]; then echo "tuning $m: skipped, $(left) s left"; continue; fi
           timeout -s KILL "$t_left" python -m studies.tuning.benchmark \
             --problems ${TUNE_PROBLEMS:-p1 p2 p3} --methods "$m" --starts 16 \
-            --budget "${TUNE_BUDGET:-161}" --out runs/tuning_benchmark_gpu --resume
+            --budget "${TUNE_BUDGET:-161}" ${TUNE_CANDIDATES:+--candidates "$TUNE_CANDIDATES"} \
+            --out runs/tuning_benchmark_gpu --resume
           rc=$((rc + $?))
         done
         tar czf "$OUT/tuning.tgz" runs/tuning_benchmark_gpu ;;

@@ -191,6 +191,12 @@ def _speeds(text: str, speeds: str) -> str:
      "range must be [lo, hi] with lo < hi"),
     ("[target_weights]", "[success]\nstride_frequency_hz = {rel = -1}\n[target_weights]",
      "rel must be a number > 0"),
+    # candidates judged in the ordinary rollout: an integer >= 1, > 1 only with [success]
+    ("steps = 3", "steps = 3\ncheck_candidates = 0",
+     "tune.check_candidates = 0: must be an integer >= 1 and <= 64"),
+    ("steps = 3", "steps = 3\ncheck_candidates = 2.0", "tune.check_candidates = 2.0: must be an int"),
+    ("steps = 3", "steps = 3\ncheck_candidates = 3",
+     "tune.check_candidates = 3: must be 1 without [success] criteria"),
 ])
 def test_config_errors_name_key_value_and_allowed(tmp_path, old, new, expect):
   assert old in GOOD

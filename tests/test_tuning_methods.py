@@ -140,3 +140,36 @@ def test_driver_records_every_phase_and_the_best_so_far():
   assert rec.best["loss"] == pytest.approx(np.nanmin(hist))
   # the gradient phase starts at each start's best of the generations
   np.testing.assert_allclose(hist[4], np.nanmin(hist[1:4], axis=0), rtol=1e-6)
+
+
+def _evaluation(loss, x, counts=None):
+  """One iteration's evaluation of one start per entry of ``loss`` at the points ``x`` (S, D)."""
+  n = len(loss)
+  return M.Evaluation(np.asarray(loss, float), {"v": np.asarray(loss, float)},
+                      {"x": np.asarray(x, float)}, 1,
+                      np.ones(n, bool) if counts is None else np.asarray(counts),
+                      np.ones(n, bool), np.zeros(n, bool), np.zeros(n, bool))
+
+
+# start 0's evaluations, one per iteration: (loss, point); its points a, b come back
+A_, B_, C_, D_, E_ = ([v, 0.0] for v in (1.0, 2.0, 3.0, 4.0, 5.0))
+SEQUENCE = [(5.0, A_), (3.0, B_), (5.0, A_), (4.0, C_), (1.0, D_), (2.5, B_), (np.nan, E_),
+            (6.0, E_), (0.5, E_)]
+
+
+@pytest.mark.parametrize("keep", [1, 3])
+def test_record_keeps_each_starts_lowest_loss_distinct_points(keep):
+  """Per start the ``keep`` lowest losses, each point once (evaluated again: its lower loss and
+  that iteration), a non-finite or non-counting evaluation never; the first is its best."""
+  rec = D.Record(2, lambda z: z, lambda best: None, lambda *a: None, keep=keep)
+  for k, (v, x) in enumerate(SEQUENCE):
+    # start 1: a constant point, counting only from iteration 4
+    rec.add(_evaluation([v, 10.0 - k], [x, [9.0, 9.0]], counts=[True, k >= 4]), "step", k)
+  got = [(c["loss"], c["step"], c["x"]["x"].tolist(), c["terms"]["v"]) for c in rec.candidates[0]]
+  want = [(0.5, 8, E_, 0.5), (1.0, 4, D_, 1.0), (2.5, 5, B_, 2.5)][:keep]
+  assert got == want
+  assert rec.own_best[0] == 0.5 and rec.own_step[0] == 8 and rec.own_x[0]["x"].tolist() == E_
+  # start 1 evaluates one point again and again, its loss falling: one candidate, the last
+  assert [(c["loss"], c["step"]) for c in rec.candidates[1]] == [(2.0, 8)]
+  assert rec.best == {"loss": 0.5, "step": 8, "start": 0, "x": rec.own_x[0],
+                      "terms": {"v": 0.5}}

@@ -150,6 +150,9 @@ BOUNDS: dict[str, Bound] = {
                           "smooth_sigma", lo_open=True),
     "es_generations": Bound(1, 10**5, "", "CMA-ES generations before the gradient polish of "
                             "tune.method = 'hybrid': [tune] es_generations", integer=True),
+    "check_candidates": Bound(1, 64, "", "lowest-loss points per start judged against "
+                              "[success] in the ordinary rollout: [tune] check_candidates",
+                              integer=True),
     "temperature_m": Bound(0, INF, "m", "soft contact / toe-order temperatures: [tune] "
                            "contact_temperature_m / order_temperature_m", lo_open=True,
                            hi_open=True),

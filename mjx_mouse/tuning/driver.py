@@ -1,6 +1,7 @@
 """The one driver loop of every method: iterate a method's ``step`` (phase after phase), count
-the rollouts spent, keep every start's best point so far and the overall best (a callback
-writes it at each improvement), report non-finite evaluations and progress."""
+the rollouts spent, keep every start's best points so far (its ``keep`` lowest-loss distinct
+points, the candidates the ordinary rollout may judge) and the overall best (a callback writes it
+at each improvement), report non-finite evaluations and progress."""
 
 from __future__ import annotations
 
@@ -30,7 +31,7 @@ def starts(z0: dict, n: int, spread: float, seed: int) -> dict:
 class Record:
   """Host-side bookkeeping of a tuning run: the loss and terms of every start per iteration,
   the rollouts spent and the wall time (compilation included) so far, non-finite events, every
-  start's best point so far and the overall best.
+  start's candidates (its ``keep`` lowest-loss distinct points so far) and the overall best.
 
   Args:
     n: starts.
@@ -38,19 +39,56 @@ class Record:
     on_best: called with the new overall best ({loss, step, start, x, terms}) at every
       improvement (the output files).
     progress: a line printer.
+    keep: candidates kept per start (``tune.check_candidates``).
   """
 
-  def __init__(self, n: int, bounded: Callable, on_best: Callable, progress: Callable):
-    self.bounded, self.on_best, self.progress = bounded, on_best, progress
+  def __init__(self, n: int, bounded: Callable, on_best: Callable, progress: Callable,
+               keep: int = 1):
+    self.bounded, self.on_best, self.progress, self.keep = bounded, on_best, progress, keep
     self.best = {"loss": math.inf, "step": -1, "start": -1}
-    self.own_best = np.full(n, np.inf)          # per start: best loss so far
-    self.own_x: list = [None] * n               # per start: its point (bounded values)
-    self.own_step = [-1] * n                    # per start: the iteration of that point
+    # per start: up to ``keep`` distinct points, lowest loss first (ties: the earlier first),
+    # each {loss, step (the iteration that evaluated it), x (bounded values), terms}
+    self.candidates: list[list[dict]] = [[] for _ in range(n)]
     self.hist, self.terms, self.rollouts, self.phase, self.events = [], [], [], [], []
     self.t0 = time.time()
     self.wall = []                              # s since this record was made, per iteration
     self.spent = 0                              # rollouts per start so far
     self.backtracks = 0                         # steps undone (tune.backtrack)
+
+  @property
+  def own_best(self) -> np.ndarray:
+    """(n,) per start: its best loss so far (inf before the first)."""
+    return np.array([c[0]["loss"] if c else np.inf for c in self.candidates])
+
+  @property
+  def own_x(self) -> list:
+    """Per start: its best point so far (bounded values; None before the first)."""
+    return [c[0]["x"] if c else None for c in self.candidates]
+
+  @property
+  def own_step(self) -> list:
+    """Per start: the iteration of its best point (-1 before the first)."""
+    return [c[0]["step"] if c else -1 for c in self.candidates]
+
+  def _offer(self, i: int, entry: dict) -> None:
+    """Start ``i``'s point ``entry`` becomes a candidate if it is among the ``keep`` lowest
+    losses; the same point evaluated again replaces its entry only with a lower loss."""
+    kept = self.candidates[i]
+    same = [j for j, c in enumerate(kept) if all(np.array_equal(c["x"][n], v)
+                                                  for n, v in entry["x"].items())]
+    if same:
+      if entry["loss"] >= kept[same[0]]["loss"]:
+        return
+      del kept[same[0]]
+    pos = sum(c["loss"] <= entry["loss"] for c in kept)
+    kept.insert(pos, entry)
+    del kept[self.keep:]
+
+  def _wanted(self, loss: np.ndarray) -> np.ndarray:
+    """(n,) bool: losses that would enter their start's candidates."""
+    worst = np.array([c[-1]["loss"] if len(c) == self.keep else np.inf
+                      for c in self.candidates])
+    return loss < worst
 
   def add(self, e: Evaluation, phase: str, k: int) -> None:
     """Iteration ``k`` of ``phase``: its evaluation (loss (S,), terms, points z, masks)."""
@@ -71,13 +109,14 @@ class Record:
     self.wall.append(time.time() - self.t0)
     ok = np.where(np.isfinite(loss), loss, np.inf)
     ok = np.where(e.counts, ok, np.inf)
-    improved = ok < self.own_best
-    if improved.any():
+    wanted = self._wanted(ok)
+    if wanted.any():
       x = jax.tree.map(np.asarray, self.bounded(e.point))
-      for i in np.flatnonzero(improved):
-        self.own_best[i] = ok[i]
-        self.own_x[i] = {n: np.asarray(v[i], float) for n, v in x.items()}
-        self.own_step[i] = len(self.hist) - 1
+      terms = jax.tree.map(np.asarray, dict(e.terms))
+      for i in np.flatnonzero(wanted):
+        self._offer(int(i), {"loss": float(ok[i]), "step": len(self.hist) - 1,
+                             "x": {n: np.asarray(v[i], float) for n, v in x.items()},
+                             "terms": {n: v[i].tolist() for n, v in terms.items()}})
     i = int(np.argmin(ok))
     if ok[i] < self.best["loss"]:
       self.best = {"loss": float(ok[i]), "step": len(self.hist) - 1, "start": i,

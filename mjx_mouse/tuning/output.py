@@ -1,7 +1,7 @@
 """The files of a tuning run: ``tuned.toml`` / ``fixed.toml`` / ``best.json`` (the best point so
 far, rewritten atomically at every improvement), ``history.json`` (loss and terms per iteration
-and start, rollouts spent, non-finite events), ``starts/start_I.toml`` (every start's best as a
-controller file) and ``summary.json``."""
+and start, rollouts spent, non-finite events), ``starts/start_I.toml`` (every start's chosen
+point as a controller file) and ``summary.json``."""
 
 from __future__ import annotations
 
@@ -61,14 +61,13 @@ def write_history(out: Path, record) -> None:
        "nonfinite_events": record.events}))
 
 
-def write_starts(spec: TuneSpec, problem, record, names, out: Path) -> None:
-  """``starts/start_I.toml``: every start's best point so far as a controller file."""
-  for i, x in enumerate(record.own_x):
-    if x is not None:
+def write_starts(spec: TuneSpec, problem, chosen: list, names, out: Path) -> None:
+  """``starts/start_I.toml``: every start's chosen point ({loss, step, start, x}; None: the
+  start has none) as a controller file."""
+  for i, point in enumerate(chosen):
+    if point is not None:
       (out / "starts").mkdir(exist_ok=True)
-      write_best(spec, problem, {"loss": float(record.own_best[i]), "step": record.own_step[i],
-                                 "start": i, "x": x}, names, out / "starts",
-                 controller_only=f"start_{i}.toml")
+      write_best(spec, problem, point, names, out / "starts", controller_only=f"start_{i}.toml")
 
 
 def write_summary(out: Path, summary: dict) -> None:

@@ -38,15 +38,19 @@ def tune(spec: TuneSpec, out_dir: str | Path | None = None, steps: int | None = 
   ``fixed.toml`` (the tuned values as a sweep ``[fixed]`` table), ``history.json`` (loss and
   terms per iteration and start, the rollouts spent per start, non-finite events),
   ``loss.png`` / ``loss.pdf``, ``summary.json`` (before/after: soft terms, the ordinary-rollout
-  check of the start and of every start's best, and ``success`` against ``[success]``),
-  ``starts/start_I.toml`` (every start's best as a controller file, written at the end).
+  check of the start and of every start's chosen point, and ``success`` against ``[success]``),
+  ``starts/start_I.toml`` (every start's chosen point as a controller file, written at the end).
+  A start's chosen point is its lowest-loss point, or with ``tune.check_candidates`` K > 1 the
+  lowest-loss of its K lowest-loss distinct points that reaches ``[success]`` in the ordinary
+  rollout (its lowest-loss one if none does); ``tuned.toml`` then ends as the lowest-loss
+  chosen point that reaches ``[success]`` (the lowest loss if none does).
 
   Args:
     spec: the validated spec.
     out_dir: output directory (default ``spec.output``).
     steps: overrides ``tune.steps`` (gradient steps, or CMA-ES generations for ``cma_es``).
     progress: a line printer.
-    validate: check the start and every start's best in the ordinary rollout.
+    validate: check the start and every start's candidates in the ordinary rollout.
     problem: the problem to optimise (default ``loss.build(spec)``, in the tuning precision):
       e.g. the spec's problem with a cheap loss in place of the rollout.
 
@@ -60,7 +64,8 @@ def tune(spec: TuneSpec, out_dir: str | Path | None = None, steps: int | None = 
   with precision(spec):
     problem = problem or build(spec)
     rec = Record(spec.starts, problem.bounded,
-                 lambda best: output.write_best(spec, problem, best, names, out), progress)
+                 lambda best: output.write_best(spec, problem, best, names, out), progress,
+                 keep=spec.check_candidates)
     z = starts(problem.z0, spec.starts, spec.start_spread, spec.seed)
     phases = methods.from_spec(spec, problem.loss, n_steps)
     progress(f"tune {spec.path}: objective {spec.objective.name}, {len(spec.free)} free leaves "
@@ -75,11 +80,19 @@ def tune(spec: TuneSpec, out_dir: str | Path | None = None, steps: int | None = 
   history = np.array(rec.hist)
   figs = plots.plot_losses(history, out / "loss", f"{spec.objective.name} ({spec.method.name}): "
                            f"{Path(spec.path).name}")
+  chosen = [c[0] | {"start": i} if c else None for i, c in enumerate(rec.candidates)]
   if validate and "x" in rec.best:
-    progress("checking the start and every start's best in the ordinary rollout (hard contacts, "
-             "file's solver)")
-    summary |= _checked(spec, rec, progress)
-  output.write_starts(spec, problem, rec, names, out)
+    progress("checking the start and every start's " + (
+        f"{spec.check_candidates} lowest-loss points" if spec.check_candidates > 1 else "best")
+        + " in the ordinary rollout (hard contacts, file's solver)")
+    checked, chosen = judge(spec, rec, progress)
+    summary |= checked
+    tuned = chosen[checked["candidates"]["tuned_start"]]
+    if (tuned["start"], tuned["step"]) != (rec.best["start"], rec.best["step"]):
+      output.write_best(spec, problem, tuned, names, out)
+      progress(f"tuned.toml: start {tuned['start']}'s point of loss {tuned['loss']:.4g} "
+               f"(iteration {tuned['step']}), the lowest-loss one that reaches [success]")
+  output.write_starts(spec, problem, chosen, names, out)
   output.write_summary(out, summary)
   best = rec.best
   progress(f"best loss {best['loss']:.4g} (start {best['start']}, iteration {best['step']}); "
@@ -115,23 +128,50 @@ def _summary(spec: TuneSpec, problem: Problem, rec: Record, wall: float) -> dict
           "run_spec": spec.run_spec().to_dict()}
 
 
-def _checked(spec: TuneSpec, rec: Record, progress: Callable) -> dict:
-  """The start and every start's best in the ordinary rollout (one batch), and their
-  ``[success]`` judgement: summary.json's check_start, check_best, check_starts, success."""
+def chosen_rank(reached: list) -> int:
+  """The rank of a start's chosen candidate (lowest loss first): the first that reaches
+  ``[success]``, else 0 (its lowest loss)."""
+  return next((r for r, ok in enumerate(reached) if ok), 0)
+
+
+def judge(spec: TuneSpec, rec: Record, progress: Callable) -> tuple[dict, list]:
+  """The start and every start's candidates in the ordinary rollout (one batch), their
+  ``[success]`` judgement and each start's chosen candidate (:func:`chosen_rank`).
+
+  Returns summary.json's check_start, check_best (of the point ``tuned.toml`` ends as),
+  check_starts and success (of the chosen points) and candidates (per start: the chosen rank
+  and iteration, and every candidate's loss, iteration and success; the start of
+  ``tuned.toml``), and the chosen point per start ({loss, step, start, x, terms}; None for a
+  start without a finite point).
+  """
   start_x = {n: np.asarray(f.x0, float) for n, f in spec.free.items()}
-  done = [i for i, x in enumerate(rec.own_x) if x is not None]
-  xs = {n: np.stack([start_x[n]] + [rec.own_x[i][n] for i in done]) for n in start_x}
+  rows = [(i, c) for i, cands in enumerate(rec.candidates) for c in cands]
+  xs = {n: np.stack([start_x[n]] + [c["x"][n] for _, c in rows]) for n in start_x}
   judged = checks.hard_checks(spec, xs)
-  per = {i: c for i, c in zip(done, judged[1:])}
+  per = [[] for _ in range(spec.starts)]  # per start, per candidate: (check, success)
+  for (i, _), j in zip(rows, judged[1:]):
+    per[i].append((j, checks.success(spec, j)))
+  ranks = [chosen_rank([bool(s["reached"]) for _, s in p]) for p in per]
+  chosen = [cands[r] | {"start": i} if cands else None
+            for i, (cands, r) in enumerate(zip(rec.candidates, ranks))]
+  reached = [bool(p[r][1]["reached"]) if p else False for p, r in zip(per, ranks)]
   best = rec.best["start"]
-  out = {"check_start": judged[0], "check_best": per[best],
-         "check_starts": [per.get(i) for i in range(spec.starts)]}
+  if spec.check_candidates > 1 and any(reached):
+    best = min((i for i in range(spec.starts) if reached[i]), key=lambda i: chosen[i]["loss"])
+  out = {"check_start": judged[0], "check_best": per[best][ranks[best]][0],
+         "check_starts": [p[r][0] if p else None for p, r in zip(per, ranks)]}
   if spec.success:
-    reached = [checks.success(spec, per[i]) if i in per else {"reached": False, "terms": {}}
-               for i in range(spec.starts)]
-    out["success"] = {"best": checks.success(spec, per[best]),
-                      "starts_reached": [j["reached"] for j in reached],
-                      "rate": float(np.mean([bool(j["reached"]) for j in reached]))}
-    progress(f"success: {sum(bool(j['reached']) for j in reached)} of {spec.starts} starts "
-             f"reach the [success] criteria in the ordinary rollout")
-  return out
+    judgements = [p[r][1] if p else {"reached": False, "terms": {}} for p, r in zip(per, ranks)]
+    out["success"] = {"best": per[best][ranks[best]][1],
+                      "starts_reached": [j["reached"] for j in judgements],
+                      "rate": float(np.mean(reached))}
+    later = sum(r > 0 for r in ranks)
+    progress(f"success: {sum(reached)} of {spec.starts} starts reach the [success] criteria "
+             "in the ordinary rollout" + (f" ({later} at a candidate other than their lowest "
+                                           "loss)" if spec.check_candidates > 1 else ""))
+  out["candidates"] = {"tuned_start": best, "per_start": [
+      {"rank": r, "step": cands[r]["step"] if cands else None,
+       "losses": [c["loss"] for c in cands], "steps": [c["step"] for c in cands],
+       "reached": [s["reached"] for _, s in p]}
+      for cands, p, r in zip(rec.candidates, per, ranks)]}
+  return out, chosen

@@ -52,7 +52,7 @@ OWN = {
              "clip_norm": float, "starts": int, "start_spread": float, "seed": int,
              "mode": str, "precision": str, "optimizer": str, "backtrack": bool,
              "method": str, "population": int, "sigma": float, "smooth_samples": int,
-             "smooth_sigma": float, "es_generations": int,
+             "smooth_sigma": float, "es_generations": int, "check_candidates": int,
              "settle_s": float, "belt_speeds_m_per_min": list,
              "contact_temperature_m": float, "order_temperature_m": float},
     "free": None, "perturb": None, "targets": None, "target_weights": None, "scales": None,
@@ -66,12 +66,12 @@ OPTIONAL = {"tune.start_spread", "tune.seed", "tune.mode", "tune.precision", "tu
             "tune.backtrack", "tune.method", "tune.population", "tune.sigma",
             "tune.smooth_samples", "tune.smooth_sigma", "tune.es_generations",
             "tune.belt_speeds_m_per_min", "tune.contact_temperature_m",
-            "tune.order_temperature_m"}
+            "tune.order_temperature_m", "tune.check_candidates"}
 DEFAULTS = {"tune": {"start_spread": 0.0, "seed": 0, "mode": "reverse", "precision": "float64",
                      "optimizer": "adam", "backtrack": False, "method": "cma_es",
                      "population": 16, "sigma": 0.3, "smooth_samples": 8, "smooth_sigma": 0.1,
                      "es_generations": 10, "contact_temperature_m": 2e-5,
-                     "order_temperature_m": 1e-3},
+                     "order_temperature_m": 1e-3, "check_candidates": 1},
             "protocol": {"fast_side": "right", "ratio": 1.0},
             "sim": {"truncate_s": 0.0, "checkpoint": True},
             "model": {"backend": "jax"}}
@@ -343,12 +343,17 @@ class TuneSpec:
   seed: int = _T["seed"]
   precision: str = _T["precision"]  # of the tuning rollouts ("float64" or "float32")
   controller: str | None = None   # the start's controller file (absolute); None: the default
+  # per start, its lowest-loss distinct points judged against [success] in the ordinary rollout
+  check_candidates: int = _T["check_candidates"]
 
   def __post_init__(self):
     object.__setattr__(self, "free", types.MappingProxyType(dict(self.free)))
     object.__setattr__(self, "success", types.MappingProxyType(dict(self.success)))
-    for k in ("starts", "start_spread", "seed"):
+    for k in ("starts", "start_spread", "seed", "check_candidates"):
       B.check(k, getattr(self, k), f"tune.{k}", ConfigError)
+    check(self.check_candidates == 1 or bool(self.success), "tune.check_candidates",
+          self.check_candidates, "must be 1 without [success] criteria (the candidates are "
+          "judged by them)")
     check(self.precision in ("float64", "float32"), "tune.precision", self.precision,
           "'float64' or 'float32'")
     s = self.sim
@@ -427,7 +432,7 @@ class TuneSpec:
                sim=sim, free=_free(raw, param_shapes(controller)),
                success=raw.get("success", {}), starts=t["starts"],
                start_spread=t["start_spread"], seed=t["seed"], precision=t["precision"],
-               controller=controller)
+               controller=controller, check_candidates=t["check_candidates"])
 
   @property
   def solver_iterations(self) -> int | None:

@@ -3,7 +3,8 @@ budgets of rollouts per start, judged by each problem's ``[success]`` criteria i
 rollout (hard contacts, the file's solver).
 
     python -m studies.tuning.benchmark [--problems p1 p2 p3] [--methods gradient smoothed cma_es hybrid]
-        [--budget 161] [--starts 16] [--duration S] [--out runs/tuning_benchmark] [--resume]
+        [--budget 161] [--starts 16] [--duration S] [--candidates K] [--out runs/tuning_benchmark]
+        [--resume]
     python -m studies.tuning.benchmark --tables DIR [DIR ...] [--figure PATH]  # finished runs
     python -m studies.tuning.benchmark --rescore DIR   # score a finished run again from its files
 
@@ -11,9 +12,10 @@ Problems: ``configs/tuning/*.toml`` (ordinary tune configs, method-agnostic). Th
 B is rollouts per start (a reverse-mode gradient counts as one rollout, although it costs about
 3-5x its wall time: the wall time is reported beside): gradient B - 1 steps; smoothed
 B / samples - 1 steps; CMA-ES (B - 1) / population generations; hybrid half the budget in
-CMA-ES generations, the rest in gradient steps. A start that succeeds is scored at the
-iteration that found its best point (the one the ordinary rollout judged): the rollouts and
-the wall time (compilation included) spent until then. Success rates come with their exact
+CMA-ES generations, the rest in gradient steps. ``--candidates K`` judges each start's K
+lowest-loss points in the ordinary rollout (``tune.check_candidates``). A start that succeeds
+is scored at the iteration that found its chosen point (the one the ordinary rollout judged a
+success): the rollouts and the wall time (compilation included) spent until then. Success rates come with their exact
 (Clopper-Pearson) 95 % interval. Writes OUT/PROBLEM/METHOD/ (the tune files,
 ``benchmark_row.json`` and ``loss.csv``: every start's loss per iteration), OUT/benchmark.json
 and OUT/benchmark.md (the table); a finished (problem, method) is kept with ``--resume``.
@@ -59,13 +61,20 @@ def method_overrides(method: str, budget: int, samples: int, population: int) ->
 
 def found_at(out: Path, starts: int) -> tuple[list, list]:
   """Per start: the rollouts spent and the wall time (s, compilation included; None where the
-  history has no times) at the iteration that first reached the start's best loss, the point
-  the ordinary rollout then judged."""
+  history has no times) at the iteration that found the point the ordinary rollout judged: the
+  one summary.json's ``candidates`` names, or in a run without them (before
+  ``tune.check_candidates``) the first to reach the start's best loss."""
   hist = json.loads((out / "history.json").read_text())
-  loss = np.array([[np.inf if v is None else v for v in row] for row in hist["loss"]], float)
+  summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").is_file() \
+      else {}
   walls = hist.get("wall_s") or [None] * len(hist["rollouts"])
-  rows = [int(np.argmin(loss[:, i])) for i in range(starts)]
-  return [hist["rollouts"][k] for k in rows], [walls[k] for k in rows]
+  if "candidates" in summary:
+    rows = [c["step"] for c in summary["candidates"]["per_start"]]
+  else:
+    loss = np.array([[np.inf if v is None else v for v in row] for row in hist["loss"]], float)
+    rows = [int(np.argmin(loss[:, i])) for i in range(starts)]
+  return ([None if k is None else hist["rollouts"][k] for k in rows],
+          [None if k is None else walls[k] for k in rows])
 
 
 def clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
@@ -82,7 +91,7 @@ def score(problem: str, method: str, out: Path, wall: float, over: dict) -> dict
   reached = summary["success"]["starts_reached"]
   n = len(reached)
   at, at_wall = found_at(out, n)
-  hits = [b for b, r in zip(at, reached) if r]
+  hits = [b for b, r in zip(at, reached) if r and b is not None]
   hit_walls = [w for w, r in zip(at_wall, reached) if r and w is not None]
   k = int(sum(map(bool, reached)))
   return {"problem": problem, "method": method, "starts": n,
@@ -102,6 +111,8 @@ def run_one(problem: str, method: str, args) -> dict:
   path = CONFIGS_DIR / "tuning" / PROBLEMS[problem]
   over = method_overrides(method, args.budget, args.samples, args.population)
   over["tune.starts"] = args.starts
+  if args.candidates:
+    over["tune.check_candidates"] = args.candidates
   if args.duration:  # a shorter rollout keeps the problem's measured fraction
     over["protocol.duration_s"] = args.duration
     over["tune.settle_s"] = round(args.duration / 3, 6)
@@ -226,6 +237,9 @@ def main(argv=None) -> int:
   ap.add_argument("--population", type=int, default=16, help="CMA-ES points per generation")
   ap.add_argument("--duration", type=float, default=None,
                   help="override protocol.duration_s, s (settle_s becomes a third of it)")
+  ap.add_argument("--candidates", type=int, default=None, metavar="K",
+                  help="judge each start's K lowest-loss points in the ordinary rollout "
+                       "(tune.check_candidates; default the config's, 1)")
   ap.add_argument("--out", default="runs/tuning_benchmark")
   ap.add_argument("--resume", action="store_true")
   ap.add_argument("--tables", nargs="+", metavar="DIR",
