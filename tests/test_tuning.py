@@ -632,3 +632,132 @@ def test_check_batch_rows_are_each_run_resolved_with_its_point(tmp_path):
       for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
         assert np.asarray(a).dtype == np.asarray(b).dtype
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+# --- Several candidates per start judged in the ordinary rollout (tune.check_candidates) ------
+
+def _candidates_spec(tmp_path, k: int):
+  """GOOD with a [success] criterion (stride frequency within 3 % of 3 Hz) and ``k`` candidates
+  per start."""
+  text = GOOD.replace("[target_weights]", "[success]\nstride_frequency_hz = {rel = 0.03}\n"
+                      "[target_weights]").replace("steps = 3", f"steps = 3\ncheck_candidates = {k}")
+  return tuning.TuneSpec.from_toml(_write(tmp_path, text))
+
+
+def _fake_checks(monkeypatch, succeeds):
+  """checks.hard_checks replaced: a point reaches the 3 Hz target iff ``succeeds(hip_threshold,
+  onset)``; each check carries its point's hip threshold ("h"). Returns the list of batches."""
+  batches = []
+
+  def fake(spec, xs, duration=None):
+    batches.append(xs)
+    return [{"finite": True, "h": float(h),
+             "stride_frequency_hz": 3.0 if succeeds(float(h), np.asarray(o)) else 4.0}
+            for h, o in zip(xs["cpg.hip_threshold"], xs["cpg.onset"])]
+
+  monkeypatch.setattr(tuning.checks, "hard_checks", fake)
+  return batches
+
+
+# per iteration, per start: (loss, hip threshold) of the evaluated point
+ITERATIONS = [[(3.0, 0.30), (0.7, 0.21)], [(2.0, 0.20), (0.5, 0.11)], [(1.0, 0.10), (0.5, 0.11)],
+              [(5.0, 0.40), (np.nan, 0.31)]]
+
+
+def _filled_record(k: int) -> "tuning.driver.Record":
+  rec = tuning.driver.Record(2, lambda z: z, lambda best: None, lambda *a: None, keep=k)
+  for i, row in enumerate(ITERATIONS):
+    loss = np.array([v for v, _ in row])
+    point = {"cpg.hip_threshold": np.array([h for _, h in row]),
+             "cpg.onset": np.zeros((2, 4)) + 0.5}
+    rec.add(M.Evaluation(loss, {"v": loss}, point, 1, np.ones(2, bool), np.ones(2, bool),
+                         np.zeros(2, bool), np.zeros(2, bool)), "generation", i)
+  return rec
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_each_start_keeps_its_lowest_loss_candidate_that_succeeds(tmp_path, monkeypatch, k):
+  """All candidates of all starts in one batch after the start; start 0's lowest loss (1.0)
+  fails and its next (2.0) succeeds: with 3 candidates that is its point, and tuned.toml's,
+  although start 1 has the lower loss (0.5; none of its points succeeds, so it keeps its lowest
+  loss). With 1 candidate both keep their lowest loss and tuned.toml the lowest overall."""
+  spec = _candidates_spec(tmp_path, k)
+  batches = _fake_checks(monkeypatch, lambda h, onset: h in (0.20, 0.30))
+  rec = _filled_record(k)
+  out, chosen = tuning.run.judge(spec, rec, lambda *a: None)
+  assert len(batches) == 1
+  h = batches[0]["cpg.hip_threshold"].tolist()
+  assert h == [float(spec.free["cpg.hip_threshold"].x0)] + ([0.10, 0.20, 0.30, 0.11, 0.21]
+                                                          if k == 3 else [0.10, 0.11])
+  per = out["candidates"]["per_start"]
+  assert [c["losses"] for c in per] == ([[1.0, 2.0, 3.0], [0.5, 0.7]] if k == 3 else
+                                        [[1.0], [0.5]])
+  assert [c["steps"] for c in per] == ([[2, 1, 0], [1, 0]] if k == 3 else [[2], [1]])
+  assert [c["reached"] for c in per] == ([[False, True, True], [False, False]] if k == 3 else
+                                         [[False], [False]])
+  rank0 = 1 if k == 3 else 0
+  assert [c["rank"] for c in per] == [rank0, 0]
+  assert [c["step"] for c in per] == [[2, 1][rank0], 1]
+  assert [c["x"]["cpg.hip_threshold"] for c in chosen] == [[0.10, 0.20][rank0], 0.11]
+  assert [c["h"] for c in out["check_starts"]] == [[0.10, 0.20][rank0], 0.11]
+  assert out["success"]["starts_reached"] == [k == 3, False]
+  assert out["success"]["rate"] == (0.5 if k == 3 else 0.0)
+  tuned = 0 if k == 3 else 1
+  assert out["candidates"]["tuned_start"] == tuned
+  assert out["check_best"] == out["check_starts"][tuned]
+  assert out["success"]["best"]["reached"] is (k == 3)
+
+
+def test_without_a_success_every_start_keeps_its_lowest_loss(tmp_path, monkeypatch):
+  spec = _candidates_spec(tmp_path, 3)
+  _fake_checks(monkeypatch, lambda h, onset: False)
+  out, chosen = tuning.run.judge(spec, _filled_record(3), lambda *a: None)
+  assert [c["rank"] for c in out["candidates"]["per_start"]] == [0, 0]
+  assert [c["loss"] for c in chosen] == [1.0, 0.5]
+  assert out["candidates"]["tuned_start"] == 1 and out["success"]["rate"] == 0.0
+
+
+def test_candidates_are_accepted_with_success_criteria(tmp_path):
+  assert _candidates_spec(tmp_path, 3).check_candidates == 3
+  assert tuning.TuneSpec.from_toml(_write(tmp_path, GOOD)).check_candidates == 1
+
+
+@pytest.mark.slow
+def test_tune_writes_each_starts_chosen_candidate(tmp_path, monkeypatch):
+  """CMA-ES on the stand-in bowl, 3 candidates per start; the ordinary rollout is a fake that
+  fails the lowest-loss point of the batch only: that start's file holds its second-lowest
+  loss, the others their lowest, and tuned.toml the lowest-loss point that succeeds."""
+  spec = _candidates_spec(tmp_path, 3)
+  spec = spec.replace(output=str(tmp_path / "out"), method=tuning.MethodSpec(
+      steps=4, learning_rate=0.1, clip_norm=1.0, name="cma_es", population=6, sigma=0.5))
+
+  def lowest(h, onset):  # _bowl in NumPy's float64, the tuning's precision
+    return (h - 0.3) ** 2 + float(np.sum((onset - np.array([0.5, 1.2, 2.2, 4.0])) ** 2))
+
+  # a first run finds the candidates (CPU: the second run is the same search)
+  batches = _fake_checks(monkeypatch, lambda h, onset: True)
+  tuning.tune(spec, progress=lambda *a: None, problem=_stand_in(spec, _bowl))
+  xs = batches[0]
+  bowl = [float(lowest(h, o)) for h, o in zip(xs["cpg.hip_threshold"], xs["cpg.onset"])][1:]
+  monkeypatch.undo()
+  fail = float(np.min(bowl))
+  _fake_checks(monkeypatch, lambda h, onset: float(lowest(h, onset)) != fail)
+  summary = tuning.tune(spec, progress=lambda *a: None, problem=_stand_in(spec, _bowl))
+  hist = summary["history"]
+  per = summary["candidates"]["per_start"]
+  for i, c in enumerate(per):
+    # the 3 lowest losses of the start's history (CMA-ES: a new point every generation)
+    np.testing.assert_allclose(c["losses"], np.sort(hist[:, i])[:3], rtol=1e-12)
+    assert c["rank"] == (1 if c["losses"][0] == pytest.approx(fail, rel=1e-9) else 0)
+  assert sorted(c["rank"] for c in per) == [0, 1]
+  names = muscles.load_params(P.MODELS_DIR / "muscles.toml")[1]
+  out = tmp_path / "out"
+  for i, check in enumerate(summary["check_starts"]):
+    cp = P.load_controller(out / "starts" / f"start_{i}.toml", names)[0]
+    assert float(cp.hip_threshold) == pytest.approx(check["h"], abs=1e-6)
+  chosen = [c["losses"][c["rank"]] for c in per]
+  tuned = summary["candidates"]["tuned_start"]
+  assert tuned == int(np.argmin(chosen))
+  cp = P.load_controller(out / "tuned.toml", names)[0]
+  assert float(cp.hip_threshold) == pytest.approx(summary["check_starts"][tuned]["h"], abs=1e-6)
+  assert json.loads((out / "best.json").read_text())["loss"] == pytest.approx(chosen[tuned])

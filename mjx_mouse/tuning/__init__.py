@@ -18,7 +18,8 @@ A start whose loss or gradient turns non-finite keeps its previous point and is 
 the best parameters so far are rewritten atomically after every improvement (``tuned.toml``,
 ``best.json``; :mod:`.output`). An optional ``[success]`` table states when the targets count as
 reached; the tuned values are then judged in the ordinary rollout (:mod:`.checks`;
-``summary.json`` ``success``).
+``summary.json`` ``success``), with ``tune.check_candidates`` K > 1 each start's K lowest-loss
+points, of which the lowest-loss one that reaches ``[success]`` is kept.
 
 Example::
 
