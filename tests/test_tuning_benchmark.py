@@ -1,11 +1,13 @@
 """The tuning benchmark's bookkeeping (studies/tuning/benchmark.py): equal budgets per method and
 the combined table of finished runs. No rollouts."""
 
+import argparse
 import json
 
 import pytest
 
-from mjx_mouse.paths import REPO as ROOT
+from mjx_mouse import tuning
+from mjx_mouse.paths import CONFIGS_DIR, REPO as ROOT
 from studies.tuning import benchmark as B
 
 
@@ -84,3 +86,30 @@ def test_tables_of_a_directory_without_results_is_one_line(tmp_path, capsys):
   assert B.main(["--tables", str(tmp_path)]) == 2
   err = capsys.readouterr().err.strip()
   assert len(err.splitlines()) == 1 and str(tmp_path) in err and "benchmark.json" in err
+
+
+def test_a_start_is_scored_at_the_iteration_of_its_chosen_candidate(tmp_path):
+  """With the summary's candidates (tune.check_candidates) found_at takes each start's chosen
+  point's iteration, not its lowest loss's; a start without a point has none."""
+  hist = {"loss": [[5.0, 4.0], [3.0, None], [4.0, 1.0], [3.5, 2.0]], "rollouts": [1, 17, 33, 49],
+          "wall_s": [10.0, 20.0, 30.0, 40.0]}
+  (tmp_path / "history.json").write_text(json.dumps(hist))
+  per = [{"rank": 1, "step": 3}, {"rank": 0, "step": None}]
+  (tmp_path / "summary.json").write_text(json.dumps({"candidates": {"per_start": per}}))
+  assert B.found_at(tmp_path, 2) == ([49, None], [40.0, None])
+
+
+@pytest.mark.parametrize("k", [None, 0, 3])
+def test_candidates_option_is_the_tune_key_and_the_spec_judges_it(k):
+  """--candidates K becomes tune.check_candidates in the overrides (absent when not given);
+  the problem's config judges it: 3 is accepted (p2 has [success]), 0 refused in one line."""
+  args = argparse.Namespace(budget=33, samples=8, population=8, starts=2, candidates=k,
+                            duration=None)
+  over = B.run_overrides("cma_es", args)
+  assert over.get("tune.check_candidates") == k and over["tune.starts"] == 2
+  path = CONFIGS_DIR / "tuning" / B.PROBLEMS["p2"]
+  if k == 0:
+    with pytest.raises(tuning.ConfigError, match="tune.check_candidates = 0: must be an integer"):
+      tuning.TuneSpec.from_toml(path, over)
+  else:
+    assert tuning.TuneSpec.from_toml(path, over).check_candidates == (k or 1)

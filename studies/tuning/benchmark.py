@@ -107,15 +107,22 @@ def score(problem: str, method: str, out: Path, wall: float, over: dict) -> dict
           "rollouts_to_best": at, "wall_s_to_best": at_wall, "reached": reached}
 
 
-def run_one(problem: str, method: str, args) -> dict:
-  path = CONFIGS_DIR / "tuning" / PROBLEMS[problem]
+def run_overrides(method: str, args) -> dict:
+  """The keys a benchmark run sets in a problem's config (recorded in its row): the method's
+  budget, the starts, and where given the candidates judged and the rollout length."""
   over = method_overrides(method, args.budget, args.samples, args.population)
   over["tune.starts"] = args.starts
-  if args.candidates:
+  if args.candidates is not None:
     over["tune.check_candidates"] = args.candidates
   if args.duration:  # a shorter rollout keeps the problem's measured fraction
     over["protocol.duration_s"] = args.duration
     over["tune.settle_s"] = round(args.duration / 3, 6)
+  return over
+
+
+def run_one(problem: str, method: str, args) -> dict:
+  path = CONFIGS_DIR / "tuning" / PROBLEMS[problem]
+  over = run_overrides(method, args)
   spec = tuning.TuneSpec.from_toml(path, over)
   out = Path(args.out) / problem / method
   t0 = time.time()
