@@ -555,18 +555,24 @@ def test_each_method_lowers_the_loss_and_counts_its_rollouts(tmp_path, method, e
   assert jax.tree.all(jax.tree.map(lambda a, b: bool(np.array_equal(a, b)), got, want))
 
 
-@pytest.mark.slow
-def test_cma_es_on_the_real_rollout_lowers_the_gait_loss(tmp_path):
+def _real_cma_es(tmp_path) -> str:
   """A tiny real problem: CMA-ES (the file's solver, no gradient) on the hip threshold and
-  omega from a perturbed start, 0.6 s rollouts at 6 m/min, 2 starts x 6 points x 3 generations."""
+  omega from a perturbed start, 0.6 s rollouts at 6 m/min, 2 starts x 6 points, the stride
+  frequency within 3 % as [success]."""
   text = GOOD.replace("OUT", str(tmp_path / "out")).replace(
       'method = "gradient"', 'method = "cma_es"\npopulation = 6\nsigma = 0.6').replace(
       "duration_s = 1.0", "duration_s = 0.6").replace("settle_s = 0.3", "settle_s = 0.2").replace(
       '"cpg.onset" = {lo = [-1.0, 0.7, 1.7, 3.5], hi = [1.0, 2.7, 3.7, 5.5]}',
       '"cpg.omega" = {lo = 10.0, hi = 30.0}\n[perturb]\n"cpg.omega" = {scale = 1.3}').replace(
       "seed", 'precision = "float32"\nseed')
-  text = text.replace("[target_weights]", "[success]\nstride_frequency_hz = {rel = 0.03}\n[target_weights]")
-  spec = tuning.TuneSpec.from_toml(_write(tmp_path, text))
+  return text.replace("[target_weights]", "[success]\nstride_frequency_hz = {rel = 0.03}\n"
+                      "[target_weights]")
+
+
+@pytest.mark.slow
+def test_cma_es_on_the_real_rollout_lowers_the_gait_loss(tmp_path):
+  """The tiny real problem, 3 generations."""
+  spec = tuning.TuneSpec.from_toml(_write(tmp_path, _real_cma_es(tmp_path)))
   summary = tuning.tune(spec, steps=3, progress=lambda *a: None, validate=True)
   assert summary["solver_iterations"] is None        # the file's solver: no gradient needed
   assert summary["rollouts_per_start"] == 1 + 3 * 6
@@ -761,3 +767,20 @@ def test_tune_writes_each_starts_chosen_candidate(tmp_path, monkeypatch):
   cp = P.load_controller(out / "tuned.toml", names)[0]
   assert float(cp.hip_threshold) == pytest.approx(summary["check_starts"][tuned]["h"], abs=1e-6)
   assert json.loads((out / "best.json").read_text())["loss"] == pytest.approx(chosen[tuned])
+
+
+@pytest.mark.slow
+def test_real_candidates_are_judged_in_one_ordinary_rollout_batch(tmp_path):
+  """The tiny real problem with 2 candidates per start: each start's check is its chosen
+  candidate's, which is its first candidate that reaches [success] (else its first)."""
+  text = _real_cma_es(tmp_path).replace("steps = 3", "steps = 3\ncheck_candidates = 2")
+  spec = tuning.TuneSpec.from_toml(_write(tmp_path, text))
+  summary = tuning.tune(spec, steps=2, progress=lambda *a: None, validate=True)
+  per = summary["candidates"]["per_start"]
+  assert [len(c["losses"]) for c in per] == [2, 2]
+  for c, check, reached in zip(per, summary["check_starts"], summary["success"]["starts_reached"]):
+    assert c["losses"] == sorted(c["losses"])
+    assert c["rank"] == next((r for r, ok in enumerate(c["reached"]) if ok), 0)
+    assert reached == c["reached"][c["rank"]]
+    ok = abs(check["stride_frequency_hz"] - 3.0) <= 0.09 and check["finite"]
+    assert ok == reached

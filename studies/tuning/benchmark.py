@@ -62,8 +62,8 @@ def method_overrides(method: str, budget: int, samples: int, population: int) ->
 def found_at(out: Path, starts: int) -> tuple[list, list]:
   """Per start: the rollouts spent and the wall time (s, compilation included; None where the
   history has no times) at the iteration that found the point the ordinary rollout judged: the
-  one summary.json's ``candidates`` names, or in a run without them (before
-  ``tune.check_candidates``) the first to reach the start's best loss."""
+  one summary.json's ``candidates`` names, or in a summary without them (the committed runs
+  in docs/tuning/, a run without checks) the first to reach the start's best loss."""
   hist = json.loads((out / "history.json").read_text())
   summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").is_file() \
       else {}
