@@ -23,7 +23,9 @@
 #   bench, check, sweep512, variants, ab.
 # Output under $OUT (or runs/gpu when unset); each sweep stage leaves OUT/NAME_meta.tgz (its
 # chunk markers = the timeline, timing/*.json, config). LIMIT_S (default 570): the script's own
-# deadline, stages after it are skipped and a running sweep is killed at it.
+# deadline, stages after it are skipped and a running sweep is killed at it. COMMIT: the commit of
+# the tree that runs, for the outputs' metadata (give it: the device's copy of .git may be stale),
+# e.g. COMMIT=$(git rev-parse HEAD) written into the run command.
 set -uo pipefail
 OUT=$(realpath -m "${OUT:-runs/gpu}")
 mkdir -p "$OUT"

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import subprocess
 import sys
@@ -292,11 +293,14 @@ def main(argv=None) -> int:
         print(f"benchmark.py: error: {e}", file=sys.stderr)
         return 2
       print(table(rows), flush=True)
-  try:
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True,
-                            text=True).stdout.strip()
-  except OSError:
-    commit = "unknown"
+  # COMMIT, where set, names the code that ran (a copied tree's git metadata may be stale)
+  commit = os.environ.get("COMMIT", "")
+  if not commit:
+    try:
+      commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True,
+                              text=True).stdout.strip()
+    except OSError:
+      commit = "unknown"
   meta = {"commit": commit, "host": platform.node(), "machine": platform.machine(),
           "argv": sys.argv[1:], "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
   try:
