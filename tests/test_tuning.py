@@ -4,6 +4,7 @@ safeguards and the tuned file."""
 import functools
 import json
 import math
+import re
 from pathlib import Path
 
 import jax
@@ -606,6 +607,25 @@ def test_success_judges_the_ordinary_rollout_against_the_criteria(tmp_path):
   assert judged["reached"] is True and len(judged["terms"]["stride_frequency_hz"]) == 2
   per["per_speed"][1]["stride_frequency_hz"] = 3.3
   assert tuning.success(two, per)["reached"] is False
+
+
+def test_symmetry_success_is_a_range_of_e_t_judged_in_the_ordinary_rollout(tmp_path):
+  """The symmetry objective's [success]: e_t_s within {range = [lo, hi]} s; it has no target,
+  so abs / rel and gait terms are refused in one line."""
+  text = (ROOT / "configs" / "tune_symmetry.toml").read_text().replace(
+      'file = "../models/controller.toml"', f'file = "{ROOT / "models" / "controller.toml"}"')
+  ok = text + "\n[success]\ne_t_s = {range = [-0.002, 0.002]}\n"
+  spec = tuning.TuneSpec.from_toml(_write(tmp_path, ok))
+  check = {"finite": True, "e_t_s": 0.0015}
+  assert tuning.success(spec, check)["reached"] is True
+  assert tuning.success(spec, {**check, "e_t_s": -0.0025})["reached"] is False
+  assert tuning.success(spec, {**check, "e_t_s": float("nan")})["reached"] is False
+  assert tuning.success(spec, {**check, "finite": False})["reached"] is False
+  for bad, needle in (("e_t_s = {abs = 0.002}", "must be {range = [lo, hi]}"),
+                      ("e_t_s = {range = [0.002, -0.002]}", "lo < hi"),
+                      ("duty_factor = {range = [0.6, 0.7]}", "unknown term of the symmetry")):
+    with pytest.raises(tuning.ConfigError, match=re.escape(needle)):
+      tuning.TuneSpec.from_toml(_write(tmp_path, text + f"\n[success]\n{bad}\n"))
 
 
 def test_check_batch_is_every_point_at_every_speed_speed_major(tmp_path):

@@ -327,6 +327,19 @@ def _check_success(crit: dict, targets) -> dict:
   return crit
 
 
+def _check_symmetry_success(crit: dict) -> dict:
+  """[success] of the symmetry objective: e_t_s (s) within {range = [lo, hi]} (it has no
+  target, so no abs or rel criterion)."""
+  for k, v in crit.items():
+    key = f"success.{k}"
+    check(k in SYMMETRY_TERMS, key, v, f"unknown term of the symmetry objective; allowed: "
+          f"{list(SYMMETRY_TERMS)}")
+    val = v.get("range") if isinstance(v, dict) and set(v) == {"range"} else None
+    check(isinstance(val, list) and len(val) == 2 and all(_is_number(x) for x in val)
+          and val[0] < val[1], key, v, "must be {range = [lo, hi]} in s with lo < hi")
+  return crit
+
+
 @dataclasses.dataclass(frozen=True)
 class TuneSpec:
   """A tune config, validated: free parameters, objective, success criteria, protocol of the
@@ -371,7 +384,7 @@ class TuneSpec:
     if self.objective.name == "gait":
       _check_success(dict(self.success), self.objective.targets)
     else:
-      check(not self.success, "success", dict(self.success), "not used by the symmetry objective")
+      _check_symmetry_success(dict(self.success))
 
   @classmethod
   def from_toml(cls, path: str | Path, overrides: dict | None = None) -> "TuneSpec":
@@ -425,7 +438,7 @@ class TuneSpec:
                   order_temperature_m=t["order_temperature_m"], backend=run.model.backend,
                   solver_iterations=run.model.solver_iterations)
     if objective.name == "symmetry":
-      for tab in ("targets", "scales", "success"):
+      for tab in ("targets", "scales"):
         check(tab not in raw, tab, raw.get(tab), "not used by the symmetry objective")
     controller = run.controller.file  # the start's controller file (absolute); None: default
     return cls(path=str(path), output=t["output"], objective=objective, method=method,

@@ -41,7 +41,7 @@ from mjx_mouse.paths import CONFIGS_DIR, REPO as ROOT
 # The benchmark's problems, all from the default controller (models/controller.toml); the
 # earlier problems from random_search_6_12.toml are in configs/tuning/archive/.
 PROBLEMS = {"p1": "p1_default_recover_6.toml", "p2": "p2_default_recover_6_12.toml",
-            "p3": "p3_default_mouse_duty.toml"}
+            "p3": "p3_default_mouse_duty.toml", "sym": "sym_default_split_1p5.toml"}
 METHODS = ("gradient", "smoothed", "cma_es", "hybrid")
 
 
@@ -191,14 +191,16 @@ def curves(d: Path, problem: str, method: str) -> tuple | None:
 
 
 def figure(dirs: list, path: Path) -> list:
-  """Loss curves: per problem, each method's median over starts of the best loss so far
+  """Loss curves: per problem with runs, each method's median over starts of the best loss so far
   (band: the quartiles) against the rollouts per start (top) and the wall time, compilation
   included (bottom), from the first DIR holding that pair; the files written (PNG and PDF)."""
   import matplotlib
   matplotlib.use("Agg")
   from matplotlib import pyplot as plt
-  fig, axes = plt.subplots(2, len(PROBLEMS), figsize=(4.2 * len(PROBLEMS), 6.4), squeeze=False)
-  for col, problem in enumerate(PROBLEMS):
+  problems = [p for p in PROBLEMS
+              if any(curves(Path(d), p, m) for d in dirs for m in METHODS)]  # those with runs
+  fig, axes = plt.subplots(2, len(problems), figsize=(4.2 * len(problems), 6.4), squeeze=False)
+  for col, problem in enumerate(problems):
     for color, method in zip(("C0", "C1", "C2", "C3"), METHODS):
       c = next((c for c in (curves(Path(d), problem, method) for d in dirs) if c), None)
       if c is None:
