@@ -309,6 +309,12 @@ class Objective:
     return t[speed_index] if isinstance(t, list) else t
 
 
+def _is_range(val) -> bool:
+  """Whether a [success] range is [lo, hi] of two numbers with lo < hi."""
+  return isinstance(val, list) and len(val) == 2 and all(_is_number(x) for x in val) \
+      and val[0] < val[1]
+
+
 def _check_success(crit: dict, targets) -> dict:
   """[success] criteria {term: {kind: value}} checked against the gait terms and targets."""
   for k, v in crit.items():
@@ -320,8 +326,7 @@ def _check_success(crit: dict, targets) -> dict:
           "must be one of {abs = d}, {rel = r}, {range = [lo, hi]}")
     kind, val = next(iter(v.items()))
     if kind == "range":
-      check(isinstance(val, list) and len(val) == 2 and all(_is_number(x) for x in val)
-            and val[0] < val[1], key, v, "range must be [lo, hi] with lo < hi")
+      check(_is_range(val), key, v, "range must be [lo, hi] with lo < hi")
     else:
       check(_is_number(val) and val > 0, key, v, f"{kind} must be a number > 0")
   return crit
@@ -335,8 +340,7 @@ def _check_symmetry_success(crit: dict) -> dict:
     check(k in SYMMETRY_TERMS, key, v, f"unknown term of the symmetry objective; allowed: "
           f"{list(SYMMETRY_TERMS)}")
     val = v.get("range") if isinstance(v, dict) and set(v) == {"range"} else None
-    check(isinstance(val, list) and len(val) == 2 and all(_is_number(x) for x in val)
-          and val[0] < val[1], key, v, "must be {range = [lo, hi]} in s with lo < hi")
+    check(_is_range(val), key, v, "must be {range = [lo, hi]} in s with lo < hi")
   return crit
 
 
