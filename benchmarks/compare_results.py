@@ -1,5 +1,5 @@
 """Compares two results of the same configs, number by number: before/after a refactor that
-must not change behaviour (issue 13), or two devices.
+must not change behaviour, or two devices.
 
   python benchmarks/compare_results.py OLD NEW
 
@@ -118,7 +118,7 @@ def main(argv=None) -> int:
   if (a / "summary.csv").is_file() or (a / "strides.csv").is_file():
     rows.append(("summary.csv", *compare_csv(a / "summary.csv", b / "summary.csv",
                                              ["ratio", "cerebellum"])))
-    if (a / "runs.csv").is_file() or (b / "runs.csv").is_file():  # seed ensembles (issue 14)
+    if (a / "runs.csv").is_file() or (b / "runs.csv").is_file():  # seed ensembles
       rows.append(("runs.csv", *compare_csv(a / "runs.csv", b / "runs.csv",
                                             ["ratio", "cerebellum", "seed"])))
     rows.append(("strides.csv", *compare_csv(a / "strides.csv", b / "strides.csv",

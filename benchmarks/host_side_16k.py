@@ -1,4 +1,4 @@
-"""Host side of one 16384-cell chunk (issue 16) of the 50 s protocol: the analysis
+"""Host side of one 16384-cell chunk of the 50 s protocol: the analysis
 (analysis.cells, the sweep's code path) in 2 spawn workers, the region write into a fresh Zarr
 store, the file checksums of the markers, decoding the region back, reading one cell. Input: the recorder buffers of
 the 12 real 50 s cells of `experiment --config configs/paper.toml --seeds 2` rebuilt from its

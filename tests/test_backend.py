@@ -1,4 +1,4 @@
-"""MJX backends (issue 18): JAX and Warp load and step the model, toe contacts read the same on
+"""MJX backends: JAX and Warp load and step the model, toe contacts read the same on
 both data layouts, a closed-loop trial with Warp walks the gait of JAX, and bad backend names
 (or Warp where it is not installed, or in gradient tuning) are refused in one line before
 anything is compiled.

@@ -254,7 +254,7 @@ def test_each_subcommand_has_the_bad_input_kinds():
                     "read-only"],
           "render": ["negative", "zero", "nan", "inf", "range", "missing", "file-in-way",
                      "read-only"]}
-  for cmd in ("run", "experiment", "sweep", "tune", "bench"):  # MJX backend (issue 18)
+  for cmd in ("run", "experiment", "sweep", "tune", "bench"):  # MJX backend
     need[cmd].append("backend")
   for cmd, kinds in need.items():
     for k in kinds:

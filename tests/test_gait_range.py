@@ -67,7 +67,7 @@ def test_the_swing_clears_the_belt(hindlimb, gait_trials, range_trials):
 
 @pytest.mark.xfail(strict=True, reason=(
     "holds for models/controllers/stance_hold_3_15.toml (its design: F starts 10-11 ms before liftoff), not "
-    "for the default since issue 14 (problem 6b): its toe leaves the belt BEFORE the F pulse "
+    "for the default (found by tuning problem 6b): its toe leaves the belt BEFORE the F pulse "
     "starts, pulled off by the belt: liftoff to the phase crossing cpg.onset[0] = 0.168 rad "
     "37-38 / 26-27 / 22 / 22 / 20-21 ms, to the hip-reflex reset 28 / 15-16 / 8-9 / 7-8 / 5-6 ms, "
     "at 3 / 6 / 9 / 12 / 15 m/min in mjx-mouse run --duration 8 traces after 2 s; its swing is "

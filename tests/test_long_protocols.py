@@ -22,8 +22,8 @@ from mjx_mouse.paths import CONTROLLERS_DIR
 pytestmark = pytest.mark.slow
 
 DATA = Path(__file__).parent / "data"
-# The references were made on main with the default controller of their time, which is
-# models/controllers/random_search_6_12.toml since issue 14 (same values): these tests run with it.
+# The references were made with the controller models/controllers/random_search_6_12.toml (same
+# values): these tests run with it.
 V1 = CONTROLLERS_DIR / "random_search_6_12.toml"
 FIELDS = recorder.BUFFERS + ("n_td", "n_lo", "overflow")
 

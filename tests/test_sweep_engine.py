@@ -1,4 +1,4 @@
-"""Sweep engine (issue 16): the engine (params as arrays, rollout in segments, host analysis of
+"""Sweep engine: the engine (params as arrays, rollout in segments, host analysis of
 a whole chunk, in worker processes or not) gives exactly what the engine before it gave (one
 rollout call per chunk, the per-cell analysis loop), chunk params built as arrays equal the
 per-cell ones, the Zarr store written by two processes (CLI ``--process``, and submitit's local
@@ -51,11 +51,11 @@ def _assert_same(ds, ref):
     assert ds[v].dtype == ref[v].dtype, v
 
 
-# --- the engine gives what the engine before issue 16 gave ------------------------------------
+# --- the engine gives what one rollout call per chunk and a per-cell loop give ---------------
 
 @pytest.mark.slow
 def test_the_engine_equals_one_rollout_call_per_chunk_and_the_per_cell_loop(one_process):
-  """Before issue 16 a chunk was one jitted vmap of the whole rollout (init included) over
+  """The reference: a chunk as one jitted vmap of the whole rollout (init included) over
   ``P.stack`` of the cells' params (the last chunk padded with its last cell), analysed by a
   per-cell loop. The engine (init and 4000-step segments as separate calls, params as arrays,
   the analysis of the whole chunk) stores the same numbers, bit for bit."""

@@ -1,4 +1,4 @@
-"""The clean-swing and entrainment terms of the gait objective (issue 14): brief contacts per
+"""The clean-swing and entrainment terms of the gait objective: brief contacts per
 stride and hip-reflex resets per stride, on hand-made traces, and problem 4's config (a start
 from a controller file)."""
 

@@ -159,7 +159,7 @@ def _speeds(text: str, speeds: str) -> str:
     ("base_speed_m_per_min = 6.0", "base_speed_m_per_min = 6.0\nt_split_s = 1.0",
      "protocol.t_split_s = 1.0: not used by a tune file"),
     ("[free]", "[controller]\nfile = \"nope.toml\"\n[free]", "controller.file = 'nope.toml': no such file"),
-    # the methods (issue 17)
+    # the methods
     ('method = "gradient"', 'method = "lbfgs"', "tune.method = 'lbfgs': one of ['gradient', "
      "'smoothed', 'cma_es', 'hybrid']"),
     ('method = "gradient"', 'method = "cma_es"\npopulation = 3',
@@ -431,7 +431,7 @@ def test_differentiable_loop_with_hard_switches_is_the_sweep_rollout(hindlimb, d
   assert 0 < jump.max() <= 2 * 19.0 * hindlimb.timestep * 4  # within one record interval
 
 
-# --- The methods (issue 17): smoothed gradient, CMA-ES, hybrid ------------------------------
+# --- The methods: smoothed gradient, CMA-ES, hybrid ------------------------------
 
 @pytest.mark.slow
 def test_smoothed_gradient_is_exact_on_a_quadratic_and_smooths_a_rough_loss():
