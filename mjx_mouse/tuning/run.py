@@ -67,6 +67,7 @@ def tune(spec: TuneSpec, out_dir: str | Path | None = None, steps: int | None = 
                  lambda best: output.write_best(spec, problem, best, names, out), progress,
                  keep=spec.check_candidates)
     z = starts(problem.z0, spec.starts, spec.start_spread, spec.seed)
+    initial = {n: np.asarray(v) for n, v in problem.bounded(z).items()}  # every start's x
     phases = methods.from_spec(spec, problem.loss, n_steps)
     progress(f"tune {spec.path}: objective {spec.objective.name}, {len(spec.free)} free leaves "
              f"({spec.n_free} numbers), {spec.starts} start(s), {plan_text(spec, n_steps)}, "
@@ -85,7 +86,7 @@ def tune(spec: TuneSpec, out_dir: str | Path | None = None, steps: int | None = 
     progress("checking the start and every start's " + (
         f"{spec.check_candidates} lowest-loss points" if spec.check_candidates > 1 else "best")
         + " in the ordinary rollout (hard contacts, file's solver)")
-    checked, chosen = judge(spec, rec, progress)
+    checked, chosen = judge(spec, rec, progress, initial)
     summary |= checked
     tuned = chosen[checked["candidates"]["tuned_start"]]
     if (tuned["start"], tuned["step"]) != (rec.best["start"], rec.best["step"]):
@@ -134,22 +135,30 @@ def chosen_rank(reached: list) -> int:
   return next((r for r, ok in enumerate(reached) if ok), 0)
 
 
-def judge(spec: TuneSpec, rec: Record, progress: Callable) -> tuple[dict, list]:
-  """The start and every start's candidates in the ordinary rollout (one batch), their
+def judge(spec: TuneSpec, rec: Record, progress: Callable,
+          initial: dict) -> tuple[dict, list]:
+  """Every start's initial point and candidates in the ordinary rollout (one batch), their
   ``[success]`` judgement and each start's chosen candidate (:func:`chosen_rank`).
 
-  Returns summary.json's check_start, check_best (of the point ``tuned.toml`` ends as),
-  check_starts and success (of the chosen points) and candidates (per start: the chosen rank
-  and iteration, and every candidate's loss, iteration and success; the start of
-  ``tuned.toml``), and the chosen point per start ({loss, step, start, x, terms}; None for a
-  start without a finite point).
+  Args:
+    initial: every start's initial point, {name: (starts, ...) bounded values}; start 0's is
+      the spec's start.
+
+  Returns summary.json's check_start (start 0's initial point), check_best (of the point
+  ``tuned.toml`` ends as), check_starts and success (of the chosen points, and
+  ``initially_reached``: which starts met the criteria before any iteration) and candidates
+  (per start: the chosen rank and iteration, and every candidate's loss, iteration and
+  success; the start of ``tuned.toml``), and the chosen point per start ({loss, step, start,
+  x, terms}; None for a start without a finite point).
   """
-  start_x = {n: np.asarray(f.x0, float) for n, f in spec.free.items()}
   rows = [(i, c) for i, cands in enumerate(rec.candidates) for c in cands]
-  xs = {n: np.stack([start_x[n]] + [c["x"][n] for _, c in rows]) for n in start_x}
+  xs = {n: np.concatenate([np.asarray(v, float)] + [np.asarray(c["x"][n], float)[None]
+                                                    for _, c in rows])
+        for n, v in initial.items()}
   judged = checks.hard_checks(spec, xs)
+  first, judged = judged[:spec.starts], judged[spec.starts:]
   per = [[] for _ in range(spec.starts)]  # per start, per candidate: (check, success)
-  for (i, _), j in zip(rows, judged[1:]):
+  for (i, _), j in zip(rows, judged):
     per[i].append((j, checks.success(spec, j)))
   ranks = [chosen_rank([bool(s["reached"]) for _, s in p]) for p in per]
   chosen = [cands[r] | {"start": i} if cands else None
@@ -158,17 +167,19 @@ def judge(spec: TuneSpec, rec: Record, progress: Callable) -> tuple[dict, list]:
   best = rec.best["start"]
   if spec.check_candidates > 1 and any(reached):
     best = min((i for i in range(spec.starts) if reached[i]), key=lambda i: chosen[i]["loss"])
-  out = {"check_start": judged[0], "check_best": per[best][ranks[best]][0],
+  out = {"check_start": first[0], "check_best": per[best][ranks[best]][0],
          "check_starts": [p[r][0] if p else None for p, r in zip(per, ranks)]}
   if spec.success:
     judgements = [p[r][1] if p else {"reached": False, "terms": {}} for p, r in zip(per, ranks)]
+    initially = [bool(checks.success(spec, j)["reached"]) for j in first]
     out["success"] = {"best": per[best][ranks[best]][1],
                       "starts_reached": [j["reached"] for j in judgements],
-                      "rate": float(np.mean(reached))}
+                      "rate": float(np.mean(reached)), "initially_reached": initially}
     later = sum(r > 0 for r in ranks)
     progress(f"success: {sum(reached)} of {spec.starts} starts reach the [success] criteria "
              "in the ordinary rollout" + (f" ({later} at a candidate other than their lowest "
-                                           "loss)" if spec.check_candidates > 1 else ""))
+                                           "loss)" if spec.check_candidates > 1 else "")
+             + f"; {sum(initially)} met them at their initial point")
   out["candidates"] = {"tuned_start": best, "per_start": [
       {"rank": r, "step": cands[r]["step"] if cands else None,
        "losses": [c["loss"] for c in cands], "steps": [c["step"] for c in cands],

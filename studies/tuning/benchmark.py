@@ -95,10 +95,12 @@ def score(problem: str, method: str, out: Path, wall: float, over: dict) -> dict
   hits = [b for b, r in zip(at, reached) if r and b is not None]
   hit_walls = [w for w, r in zip(at_wall, reached) if r and w is not None]
   k = int(sum(map(bool, reached)))
+  initially = summary["success"].get("initially_reached")  # None in runs without that check
   return {"problem": problem, "method": method, "starts": n,
           "budget_rollouts": summary["rollouts_per_start"],
           "physics_steps_per_rollout": summary["physics_steps_per_rollout"],
           "success_rate": k / n, "n_reached": k, "success_ci95": clopper_pearson(k, n),
+          "n_initially_reached": None if initially is None else int(sum(initially)),
           "median_rollouts_to_success": float(np.median(hits)) if hits else None,
           "median_wall_s_to_success": float(np.median(hit_walls)) if hit_walls else None,
           "median_best_loss": float(np.nanmedian([v if v is not None else np.nan
@@ -150,15 +152,17 @@ def rescore(d: Path) -> list:
 
 def table(rows: list) -> str:
   lines = ["| problem | method | starts | rollouts per start (x physics steps) | success rate "
-           "(ordinary rollout), 95 % CI | median rollouts to success | median wall s to success "
-           "| median best loss | wall s |",
-           "|---|---|---|---|---|---|---|---|---|"]
+           "(ordinary rollout), 95 % CI | met at the start | median rollouts to success | median wall "
+           "s to success | median best loss | wall s |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
   for r in rows:
     med, medw = r["median_rollouts_to_success"], r.get("median_wall_s_to_success")
     ci = r.get("success_ci95") or clopper_pearson(r["n_reached"], r["starts"])
+    init = r.get("n_initially_reached")
     lines.append(f"| {r['problem']} | {r['method']} | {r['starts']} | {r['budget_rollouts']} "
                  f"(x {r['physics_steps_per_rollout']}) | {r['n_reached']} / {r['starts']} = "
                  f"{r['success_rate']:.2f} ({ci[0]:.2f}-{ci[1]:.2f}) | "
+                 f"{'not checked' if init is None else init} | "
                  f"{'-' if med is None else f'{med:.0f}'} | "
                  f"{'-' if medw is None else f'{medw:.0f}'} | "
                  f"{r['median_best_loss']:.3g} | {r['wall_s']:.0f} |")
