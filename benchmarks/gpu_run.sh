@@ -18,7 +18,8 @@
 #   chunk share I of N, so a fresh machine can compute a chunk that another call did not);
 #   learning (configs/learning_rules.toml, its dataset and tables);
 #   tuning (studies/tuning/benchmark.py, TUNE_PROBLEMS x TUNE_METHODS, OUT/tuning.tgz);
-#   search325 (configs/tuning/p7_default_3_25.toml: a controller for 3-25 m/min, OUT/search325.tgz);
+#   search325 (SEARCH_CONFIG, default configs/tuning/p7_default_3_25.toml: a controller for
+#   3-25 m/min, OUT/search325.tgz);
 #   backends (JAX vs Warp at 16384 and 65536 worlds);
 #   bench, check, sweep512, variants, ab.
 # Output under $OUT (or runs/gpu when unset); each sweep stage leaves OUT/NAME_meta.tgz (its
@@ -74,11 +75,12 @@ for stage in "$@"; do
           --no-progress --netcdf \
           && gzip -c runs/learning_sensitivity_gpu/dataset.nc > "$OUT/learning_sensitivity_gpu.nc.gz"
         rc=$((rc + $?)) ;;
-    search325) # tuning problem 7: a controller clean and entrained at 3-25 m/min (CMA-ES, 16
-        # starts, 161 rollouts each, 5 speeds); every start's best in OUT/search325.tgz
+    search325) # tuning problem 7 (or SEARCH_CONFIG, e.g. its refinement p7b): a controller clean
+        # and entrained at 3-25 m/min (CMA-ES, 16 starts, 161 rollouts each); every start's
+        # best in OUT/search325.tgz
         rm -rf runs/search325
         timeout -s KILL "$(($(left) - 20))" python3 -m mjx_mouse.cli tune \
-          configs/tuning/p7_default_3_25.toml --out runs/search325
+          "${SEARCH_CONFIG:-configs/tuning/p7_default_3_25.toml}" --out runs/search325
         rc=$?; tar czf "$OUT/search325.tgz" runs/search325 ;;
     tuning) # the tuning benchmark (16 starts, TUNE_BUDGET rollouts per start, default 161) on
         # TUNE_PROBLEMS (default p1 p2 p3) x TUNE_METHODS, one method at a time over every
