@@ -222,7 +222,8 @@ def summary_from_trace(trace, finite: bool, t_start: float = 2.0) -> dict:
 # --- Per-stride parameters from the online recorder (Appendix A) ------------------------
 
 STRIDE_FIELDS = ("t_touchdown", "t_liftoff", "stance_time", "stance_length", "step_time",
-                 "step_length", "double_support", "ds_online", "e_t", "y")
+                 "step_length", "centre_of_oscillation", "double_support", "ds_online", "e_t",
+                 "y")
 
 
 def stride_parameters(td_t, td_x, td_x_other, lo_t, lo_x, ds_online, e_t, y) -> dict:
@@ -231,6 +232,7 @@ def stride_parameters(td_t, td_x, td_x_other, lo_t, lo_x, ds_online, e_t, y) -> 
   Stride k of a leg starts at its k-th touchdown. With o the other leg:
     stance_time = t_LO - t_TD;  stance_length = x(t_TD) - x(t_LO);
     step_length = x_self(t_TD,self) - x_other(t_TD,self);
+    centre_of_oscillation = (x(t_TD) + x(t_LO)) / 2 (world x; the pelvis is fixed);
     step_time   = t_TD,self - (latest t_TD,o before it);
     double_support (DS ending with this leg's liftoff) = t_LO,self - t_TD,o for the first
       t_TD,o after t_TD,self (the other leg's touchdown during this stance); negative when
@@ -243,6 +245,7 @@ def stride_parameters(td_t, td_x, td_x_other, lo_t, lo_x, ds_online, e_t, y) -> 
          "stance_time": lo_t - td_t,
          "stance_length": np.asarray(td_x, float) - np.asarray(lo_x, float),
          "step_length": np.asarray(td_x, float) - np.asarray(td_x_other, float),
+         "centre_of_oscillation": 0.5 * (np.asarray(td_x, float) + np.asarray(lo_x, float)),
          "ds_online": np.asarray(ds_online, float), "e_t": np.asarray(e_t, float),
          "y": np.asarray(y, float)}
   step_time = np.full(td_t.shape, np.nan)
