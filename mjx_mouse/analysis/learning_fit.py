@@ -13,7 +13,6 @@ mouse-like DS adaptation, both per stride and normalised by the first split erro
 
 from __future__ import annotations
 
-import itertools
 import math
 import tomllib
 from pathlib import Path
@@ -49,9 +48,10 @@ def human_reference(t: dict | None = None) -> dict:
           "fit": np.concatenate([e[nb:nb + ns], e[nb + ns:]]), "n_split": ns, "n_washout": nw}
 
 
-def mouse_reference(t: dict | None = None) -> dict:
-  """The mouse-like target: split c + (1 - c) e^{-n / tau}, washout -(1 - c) e^{-n / tau}."""
-  t = (t or targets())["mouse_ds"]
+def mouse_reference(t: dict | None = None, key: str = "mouse_ds") -> dict:
+  """A mouse-like target (``key``: ``mouse_ds`` temporal, ``mouse_spatial`` spatial): split
+  c + (1 - c) e^{-n / tau}, washout -(1 - c) e^{-n / tau}."""
+  t = (t or targets())[key]
   ns, nw, tau, c = t["split_strides"], t["washout_strides"], t["tau_strides"], t["residual"]
   split = c + (1 - c) * np.exp(-np.arange(ns) / tau)
   wash = -(1 - c) * np.exp(-np.arange(nw) / tau)
