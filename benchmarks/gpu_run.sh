@@ -20,7 +20,8 @@
 #   tuning (studies/tuning/benchmark.py, TUNE_PROBLEMS x TUNE_METHODS, OUT/tuning.tgz);
 #   search325 (SEARCH_CONFIG, default configs/tuning/p7_default_3_25.toml: a controller for
 #   3-25 m/min, OUT/search325.tgz);
-#   backends (JAX vs Warp at 16384 and 65536 worlds);
+#   experiment (mjx-mouse experiment --config EXP_CONFIG, default configs/paper.toml, its
+#   output in OUT/experiment.tgz); backends (JAX vs Warp at 16384 and 65536 worlds);
 #   bench, check, sweep512, variants, ab.
 # Output under $OUT (or runs/gpu when unset); each sweep stage leaves OUT/NAME_meta.tgz (its
 # chunk markers = the timeline, timing/*.json, config). LIMIT_S (default 570): the script's own
@@ -82,6 +83,10 @@ for stage in "$@"; do
         timeout -s KILL "$(($(left) - 20))" python3 -m mjx_mouse.cli tune \
           "${SEARCH_CONFIG:-configs/tuning/p7_default_3_25.toml}" --out runs/search325
         rc=$?; tar czf "$OUT/search325.tgz" runs/search325 ;;
+    experiment) rm -rf runs/experiment_gpu
+        timeout -s KILL "$(($(left) - 10))" python3 -m mjx_mouse.cli experiment \
+          --config "${EXP_CONFIG:-configs/paper.toml}" --out runs/experiment_gpu
+        rc=$?; tar czf "$OUT/experiment.tgz" runs/experiment_gpu ;;
     tuning) # the tuning benchmark (16 starts, TUNE_BUDGET rollouts per start, default 161) on
         # TUNE_PROBLEMS (default p1 p2 p3) x TUNE_METHODS, one method at a time over every
         # problem, in TUNE_METHODS' order (default: CMA-ES first); a finished (problem, method)
