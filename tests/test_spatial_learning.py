@@ -216,3 +216,10 @@ def test_in_the_closed_loop_the_channel_moves_the_thresholds_and_evens_the_steps
   assert float(c.y_spatial[1, fast]) > 0 > float(c.y_spatial[1, slow])
   assert float(c.e_s[0]) > 0.005  # m: uneven steps without the channel
   assert abs(float(c.e_s[1])) < 0.2 * float(c.e_s[0])
+  # the recorder keeps y_s per stride (written at each liftoff): 0 without the channel, with it
+  # the fast leg's last recorded value above 0 and the slow leg's below
+  ys = np.asarray(s.recorder.y_spatial)  # (cells, legs, strides)
+  rec0 = ys[0][np.isfinite(ys[0])]
+  assert rec0.size > 10 and np.all(rec0 == 0.0)
+  last = [ys[1, leg][np.isfinite(ys[1, leg])][-1] for leg in (slow, fast)]
+  assert last[1] > 0 > last[0]

@@ -223,10 +223,11 @@ def summary_from_trace(trace, finite: bool, t_start: float = 2.0) -> dict:
 
 STRIDE_FIELDS = ("t_touchdown", "t_liftoff", "stance_time", "stance_length", "step_time",
                  "step_length", "centre_of_oscillation", "double_support", "ds_online", "e_t",
-                 "y")
+                 "y", "y_spatial")
 
 
-def stride_parameters(td_t, td_x, td_x_other, lo_t, lo_x, ds_online, e_t, y) -> dict:
+def stride_parameters(td_t, td_x, td_x_other, lo_t, lo_x, ds_online, e_t, y,
+                      y_spatial=None) -> dict:
   """Appendix A parameters per leg and stride from the recorder buffers (2, K) each.
 
   Stride k of a leg starts at its k-th touchdown. With o the other leg:
@@ -237,7 +238,8 @@ def stride_parameters(td_t, td_x, td_x_other, lo_t, lo_x, ds_online, e_t, y) -> 
     double_support (DS ending with this leg's liftoff) = t_LO,self - t_TD,o for the first
       t_TD,o after t_TD,self (the other leg's touchdown during this stance); negative when
       that touchdown comes after the liftoff (no double support); NaN if it never comes.
-  ``ds_online`` is the cerebellum's timer estimate (0 instead of negative). Missing events
+  ``ds_online`` is the cerebellum's timer estimate (0 instead of negative); ``y_spatial`` the
+  spatial channel's output (NaN when not given). Missing events
   (NaN in the buffers, e.g. a stance without a recorded liftoff) give NaN, never a wrong pair.
   """
   td_t, lo_t = np.asarray(td_t, float), np.asarray(lo_t, float)
@@ -247,7 +249,9 @@ def stride_parameters(td_t, td_x, td_x_other, lo_t, lo_x, ds_online, e_t, y) -> 
          "step_length": np.asarray(td_x, float) - np.asarray(td_x_other, float),
          "centre_of_oscillation": 0.5 * (np.asarray(td_x, float) + np.asarray(lo_x, float)),
          "ds_online": np.asarray(ds_online, float), "e_t": np.asarray(e_t, float),
-         "y": np.asarray(y, float)}
+         "y": np.asarray(y, float),
+         "y_spatial": np.full(td_t.shape, np.nan) if y_spatial is None
+         else np.asarray(y_spatial, float)}
   step_time = np.full(td_t.shape, np.nan)
   ds = np.full(td_t.shape, np.nan)
   for leg in range(2):
@@ -276,7 +280,7 @@ def recorder_strides(rec, fast: int | None = None) -> dict:
   Legs are (left, right), or (slow, fast) when the fast leg's index ``fast`` is given.
   """
   s = stride_parameters(rec.td_t, rec.td_x, rec.td_x_other, rec.lo_t, rec.lo_x, rec.ds,
-                        rec.e_t, rec.y)
+                        rec.e_t, rec.y, getattr(rec, "y_spatial", None))
   if fast is None:
     return s
   order = [1 - fast, fast]

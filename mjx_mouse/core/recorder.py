@@ -19,7 +19,7 @@ ones are dropped and flagged, as above.
 
 Per leg and stride k (k-th touchdown of that leg): touchdown time and toe x (own and other
 leg), the liftoff ending that stance (time, toe x), and, written at that liftoff by the
-rollout, the cerebellum's DS estimate, e_t and y.
+rollout, the cerebellum's DS estimate, e_t, y and the spatial output y_s.
 """
 
 from __future__ import annotations
@@ -51,6 +51,7 @@ class RecorderState(NamedTuple):
   ds: jax.Array           # (2, K) s, cerebellum's DS ending with liftoff k
   e_t: jax.Array          # (2, K) s, error after liftoff k
   y: jax.Array            # (2, K) rad, this leg's y after liftoff k
+  y_spatial: jax.Array    # (2, K) rad, this leg's spatial output y_s after liftoff k
   overflow: jax.Array     # () bool
   n_drained: jax.Array    # (2,) int32 strides already copied out by a host (release)
 
@@ -64,7 +65,7 @@ def init(max_strides: int, dtype=jnp.float32) -> RecorderState:
                        armed=jnp.zeros(2, bool), pending_t=jnp.zeros(2, dtype),
                        pending_x=jnp.zeros((2, 2), dtype), last_td=never, last_lo=never, n_td=z2, n_lo=z2, td_t=nan, td_x=nan,
                        td_x_other=nan, lo_t=nan, lo_x=nan, ds=nan, e_t=nan, y=nan,
-                       overflow=jnp.asarray(False), n_drained=z2)
+                       y_spatial=nan, overflow=jnp.asarray(False), n_drained=z2)
 
 
 def _write(buf: jax.Array, idx: jax.Array, mask: jax.Array, value: jax.Array,
@@ -145,12 +146,13 @@ def event_toe_x(state: RecorderState) -> jax.Array:
 
 
 def record_learning(state: RecorderState, ended: jax.Array, ds: jax.Array, e_t: jax.Array,
-                    y: jax.Array) -> RecorderState:
-  """Stores the cerebellum's DS (2,), e_t () and y (2,) with the latest stance of each leg whose
-  DS was completed at this step (``ended``: the leg has lifted off, so that stance is its
-  latest)."""
+                    y: jax.Array, y_spatial: jax.Array) -> RecorderState:
+  """Stores the cerebellum's DS (2,), e_t (), y (2,) and spatial output y_s (2,) with the latest
+  stance of each leg whose DS was completed at this step (``ended``: the leg has lifted off, so
+  that stance is its latest)."""
   idx = state.n_td - 1
   dr = state.n_drained
   return state._replace(ds=_write(state.ds, idx, ended, ds, dr),
                         e_t=_write(state.e_t, idx, ended, jnp.broadcast_to(e_t, (2,)), dr),
-                        y=_write(state.y, idx, ended, y, dr))
+                        y=_write(state.y, idx, ended, y, dr),
+                        y_spatial=_write(state.y_spatial, idx, ended, y_spatial, dr))

@@ -190,7 +190,7 @@ def step(hl: Hindlimb, cfg: SimConfig, params: Params, state: State) -> tuple[St
                                 rec.last_td, rec.last_lo, slow, fast)
     cb = cerebellum.spatial_step(params.cerebellum, cb, touchdown, recorder.event_toe_x(rec),
                                  slow, fast)
-    rec = recorder.record_learning(rec, ended, cb.ds, cb.e_t, cb.y)
+    rec = recorder.record_learning(rec, ended, cb.ds, cb.e_t, cb.y, cb.y_spatial)
   # the spatial output moves each leg's hip-reflex threshold (cerebellum.threshold_shift)
   cpg_p = params.cpg._replace(
       hip_threshold=params.cpg.hip_threshold + cerebellum.threshold_shift(cb))
