@@ -58,7 +58,8 @@ def test_a_shipped_tune_problem_is_the_same(name):
   assert got == ref
 
 
-@pytest.mark.parametrize("name", MAKE.CONTROLLERS)
+# the controller files of the schema change (files written later have no reference)
+@pytest.mark.parametrize("name", [n for n in MAKE.CONTROLLERS if n in REFERENCE])
 def test_a_shipped_controller_file_resolves_the_same(name):
   """[learning] and the [sim] keys of SimSpec give the params and SimConfig that [cerebellum]
   and the SimConfig names gave."""

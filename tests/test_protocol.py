@@ -2,6 +2,8 @@
 to the tied speed (``protocol.split_speeds``), batched, from the spec and from a shipped sweep
 (configs/carey.toml: the Carey lab's mouse protocol). Hand values; no rollout."""
 
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -12,7 +14,7 @@ from mjx_mouse.config import spec as SP
 from mjx_mouse.config.batch import BatchSpec, resolve_batch
 from mjx_mouse.config.errors import ConfigError
 from mjx_mouse.core import params as P, protocol
-from mjx_mouse.paths import CONFIGS_DIR
+from mjx_mouse.paths import CONFIGS_DIR, MODELS_DIR
 
 CAREY = 15.0 / 7.0  # 22.5 / 10.5 m/min
 
@@ -109,12 +111,12 @@ def test_a_batch_axis_of_the_mode_resolves_per_cell():
 
 def test_the_carey_preset_runs_the_labs_belts():
   """configs/carey.toml: tied 16.5 m/min for 5 min, split 10.5 / 22.5 m/min for 10 min, tied
-  16.5 m/min for 10 min; cerebellum on, the default controller."""
+  16.5 m/min for 10 min; cerebellum on, the 3-25 m/min controller."""
   cfg = S.load_config(CONFIGS_DIR / "carey.toml")
   pr = cfg.spec.protocol
   assert (pr.split_speeds, pr.t_split_s, pr.t_post_s, pr.duration_s) == (
       "mean_at_base", 300.0, 900.0, 1500.0)
-  assert cfg.spec.controller == SP.ControllerSpec()
+  assert Path(cfg.spec.controller.file) == MODELS_DIR / "controllers" / "range_3_25_p7s15.toml"
   r = resolve_batch(cfg.batch, 0, 1).params
   p = jax.tree.map(lambda x: jnp.asarray(x[0]), r.protocol)
   assert bool(np.asarray(r.cerebellum.enabled)[0])

@@ -690,6 +690,11 @@ ITERATIONS = [[(3.0, 0.30), (0.7, 0.21)], [(2.0, 0.20), (0.5, 0.11)], [(1.0, 0.1
               [(5.0, 0.40), (np.nan, 0.31)]]
 
 
+def _initial(spec) -> dict:
+  """Both starts' initial points: the spec's start."""
+  return {n: np.stack([np.asarray(f.x0, float)] * 2) for n, f in spec.free.items()}
+
+
 def _filled_record(k: int) -> "tuning.driver.Record":
   rec = tuning.driver.Record(2, lambda z: z, lambda best: None, lambda *a: None, keep=k)
   for i, row in enumerate(ITERATIONS):
@@ -710,11 +715,11 @@ def test_each_start_keeps_its_lowest_loss_candidate_that_succeeds(tmp_path, monk
   spec = _candidates_spec(tmp_path, k)
   batches = _fake_checks(monkeypatch, lambda h, onset: h in (0.20, 0.30))
   rec = _filled_record(k)
-  out, chosen = tuning.run.judge(spec, rec, lambda *a: None)
+  out, chosen = tuning.run.judge(spec, rec, lambda *a: None, _initial(spec))
   assert len(batches) == 1
   h = batches[0]["cpg.hip_threshold"].tolist()
-  assert h == [float(spec.free["cpg.hip_threshold"].x0)] + ([0.10, 0.20, 0.30, 0.11, 0.21]
-                                                          if k == 3 else [0.10, 0.11])
+  x0 = float(spec.free["cpg.hip_threshold"].x0)
+  assert h == [x0, x0] + ([0.10, 0.20, 0.30, 0.11, 0.21] if k == 3 else [0.10, 0.11])
   per = out["candidates"]["per_start"]
   assert [c["losses"] for c in per] == ([[1.0, 2.0, 3.0], [0.5, 0.7]] if k == 3 else
                                         [[1.0], [0.5]])
@@ -728,6 +733,7 @@ def test_each_start_keeps_its_lowest_loss_candidate_that_succeeds(tmp_path, monk
   assert [c["h"] for c in out["check_starts"]] == [[0.10, 0.20][rank0], 0.11]
   assert out["success"]["starts_reached"] == [k == 3, False]
   assert out["success"]["rate"] == (0.5 if k == 3 else 0.0)
+  assert out["success"]["initially_reached"] == [x0 in (0.20, 0.30)] * 2  # both start at x0
   tuned = 0 if k == 3 else 1
   assert out["candidates"]["tuned_start"] == tuned
   assert out["check_best"] == out["check_starts"][tuned]
@@ -737,7 +743,7 @@ def test_each_start_keeps_its_lowest_loss_candidate_that_succeeds(tmp_path, monk
 def test_without_a_success_every_start_keeps_its_lowest_loss(tmp_path, monkeypatch):
   spec = _candidates_spec(tmp_path, 3)
   _fake_checks(monkeypatch, lambda h, onset: False)
-  out, chosen = tuning.run.judge(spec, _filled_record(3), lambda *a: None)
+  out, chosen = tuning.run.judge(spec, _filled_record(3), lambda *a: None, _initial(spec))
   assert [c["rank"] for c in out["candidates"]["per_start"]] == [0, 0]
   assert [c["loss"] for c in chosen] == [1.0, 0.5]
   assert out["candidates"]["tuned_start"] == 1 and out["success"]["rate"] == 0.0

@@ -48,8 +48,9 @@ def test_combined_table_keeps_every_row_and_names_each_source(tmp_path):
   text = B.combined([str(tmp_path / "run0"), str(tmp_path / "run1")])
   body = [ln for ln in text.splitlines() if ln.startswith("| p") and "problem" not in ln]
   assert [ln.split(" | ")[0] for ln in body] == ["| p1", "| p2"]
-  # a row without a stored interval gets its exact 95 % interval; no wall time: "-"
-  assert "| 3 / 4 = 0.75 (0.19-0.99) | 25 | - | 0.662 | 104 |" in body[0]
+  # a row without a stored interval gets its exact 95 % interval; without the check of the
+  # initial points: "not checked"; no wall time: "-"
+  assert "| 3 / 4 = 0.75 (0.19-0.99) | not checked | 25 | - | 0.662 | 104 |" in body[0]
   assert "`aaaaaaa`" in text and "`bbbbbbb`" in text and "--problems p2" in text
 
 
