@@ -5,8 +5,8 @@ must not change behaviour, or two devices.
 
 OLD and NEW are experiment output directories (summary.csv, strides.csv), `mjx-mouse run`
 outputs (summary.json and trace.npz: every array of the trace, and the summary's numbers except
-``wall_time_s``) or sweep outputs (their directory, results.zarr or a dataset.nc: a pre-issue-16
-dataset.nc compares with a results.zarr). Prints one line per file with the number of values compared,
+``wall_time_s``) or sweep outputs (their directory, results.zarr or a dataset.nc: a dataset.nc
+of the older netCDF-only engine compares with a results.zarr). Prints one line per file with the number of values compared,
 the number that differ and the largest difference; exit status 1 if any value differs.
 """
 
@@ -57,7 +57,6 @@ def compare_csv(a: Path, b: Path, keys: list[str], columns: list[str] | None = N
 
 def _load(p: Path):
   """A sweep result: its directory, results.zarr or a dataset.nc (``sweep.load``)."""
-  sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
   from mjx_mouse import sweep as S
   return S.load(p)
 

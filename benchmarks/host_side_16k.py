@@ -9,10 +9,6 @@ tiled to 16384 cells (so the store compresses far better than real cells would).
 """
 import concurrent.futures, json, multiprocessing, os, platform, shutil, sys, time
 import numpy as np
-import sys as _sys  # this checkout's mjx_mouse first, not a copy installed from another
-from pathlib import Path as _Path
-_sys.path.insert(0, str(_Path(__file__).resolve().parents[1]))
-
 from mjx_mouse import sweep as S
 from mjx_mouse.engine import store as ST
 from mjx_mouse.analysis import cells as AC

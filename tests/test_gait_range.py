@@ -1,4 +1,4 @@
-"""Issue 14 on simulated gaits of the default controller (models/controller.toml) over its stated
+"""The gait-range requirements on simulated gaits of the default controller (models/controller.toml) over its stated
 range, 3-15 m/min tied: a clean swing, debounce-independent events, entrainment.
 
 Uses the session's tied trials at 6, 9 and 12 m/min (conftest) and one more batch at 3 and

@@ -1,8 +1,8 @@
 """Constrained search for a clean swing from the default controller, screened on the experiment.
 
-Issue 14's last item: the default controller (``models/controller.toml``) keeps the paper's
-claims but its toe scuffs the belt just after liftoff at 6-12 m/min; the issue-14 controller
-(``models/controllers/stance_hold_3_15.toml``) has a clean swing but loses the after-effect and the ratio
+The problem it addresses: a controller (``models/controller.toml`` when this search ran) kept the
+paper's claims but its toe scuffed the belt just after liftoff at 6-12 m/min; the stance-hold
+controller (``models/controllers/stance_hold_3_15.toml``) has a clean swing but loses the after-effect and the ratio
 ordering. This search starts from the default and frees only what shapes the end of stance and
 the swing, leaving the stance pattern (E1, E2 weights) that carries the split-belt behaviour:
 
