@@ -7,7 +7,7 @@ mouse-like targets and the human two-rate curve (``models/learning_targets.toml`
 
 Writes OUT/individuals.csv (one row per individual and component), OUT/components.csv (per
 component and summary key: mean, sd, ci_low, ci_high, n), OUT/references.csv (the same keys of
-the reference curves, normalised: initial 1), OUT/curves.png / .pdf (per component the
+the reference curves, normalised: initial 1), OUT/curves.png (per component the
 symmetry per stride, normalised by each individual's initial perturbation, mean and 95 % band,
 with the references) and OUT/meta.json (commit, run directory, machine); with ``--doc`` the
 table goes between ``<!-- carey -->`` markers.
@@ -16,6 +16,7 @@ table goes between ``<!-- carey -->`` markers.
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import json
 import math
@@ -52,10 +53,14 @@ def cells(ds) -> list[dict]:
   return out
 
 
-def references() -> dict:
-  """The reference curves per component kind, normalised (initial 1): mouse-like targets
-  (temporal: DS, spatial: centre of oscillation) and the human two-rate error curve."""
-  t = learning_fit.targets()
+def references(n_split: int, n_washout: int) -> dict:
+  """The reference curves per component kind over the model's split and washout lengths
+  (strides), normalised (initial 1): mouse-like targets (temporal: DS, spatial: centre of
+  oscillation) and the human two-rate error curve."""
+  t = copy.deepcopy(learning_fit.targets())
+  for v in t.values():
+    if isinstance(v, dict) and "split_strides" in v:
+      v["split_strides"], v["washout_strides"] = int(n_split), int(n_washout)
   h = learning_fit.human_reference(t)
   out = {"human two-rate": (h["e"][h["split"]], h["e"][h["washout"]])}
   for key, name in (("mouse_ds", "mouse (temporal)"), ("mouse_spatial", "mouse (spatial)")):
@@ -110,7 +115,7 @@ def figure(curves: dict, refs: dict, path: Path) -> list[Path]:
     ax.legend(fontsize=7, loc="upper right")
   ax.set_xlabel("stride (0 = split onset)")
   fig.tight_layout()
-  out = [path.with_suffix(".png"), path.with_suffix(".pdf")]
+  out = [path.with_suffix(".png")]  # a PDF of 5000 strides per curve is 0.5 MB
   for p in out:
     fig.savefig(p, dpi=120)
   plt.close(fig)
@@ -154,7 +159,10 @@ def main(argv=None) -> int:
   summ = [{c: LM.component_summary(s[c]) for c in LM.COMPONENTS} for s in sym]
   comp = {c: {k: stats.describe([s[c][k] for s in summ]) for k in LM.SUMMARY_KEYS}
           for c in LM.COMPONENTS}
-  refs = {n: LM.reference_summary(*v) for n, v in references().items()}
+  n_split = int(np.median([len(x["double_support_pct"]["split"]) for x in sym]))
+  n_wash = int(np.median([len(x["double_support_pct"]["post"]) for x in sym]))
+  ref_curves = references(n_split, n_wash)
+  refs = {n: LM.reference_summary(*v) for n, v in ref_curves.items()}
   out = Path(a.out)
   out.mkdir(parents=True, exist_ok=True)
   with open(out / "individuals.csv", "w", newline="") as f:
@@ -175,11 +183,12 @@ def main(argv=None) -> int:
     for n, r in refs.items():
       w.writerow([n] + [f"{r[k]:.6g}" for k in LM.SUMMARY_KEYS])
   curves = {c: normalised_curves(sym, summ, c) for c in LM.COMPONENTS}
-  figs = figure(curves, references(), out / "curves")
+  figs = figure(curves, ref_curves, out / "curves")
   meta = {"run": str(a.run), "commit": git_commit(), "sweep_commit": ds.attrs.get("git_commit"),
           "device": ds.attrs.get("device"), "host": platform.node(), "individuals": len(runs),
           "t_split_s": t_split, "t_post_s": t_post, "fast_side": pr.get("fast_side"),
-          "belts_m_per_min": pr.get("base_speed_m_per_min")}
+          "tied_m_per_min": pr.get("base_speed_m_per_min"),
+          "reference_strides": {"split": n_split, "washout": n_wash}}
   (out / "meta.json").write_text(json.dumps(meta, indent=1))
   text = table(comp, refs)
   print(text)
