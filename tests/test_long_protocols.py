@@ -85,7 +85,15 @@ def test_default_rule_sweep_equals_main(tmp_path):
   p.write_text(SWEEP.replace("{out}", str(tmp_path / "out")) + f'[controller]\nfile = "{V1}"\n')
   flat = S.open_store(S.run(S.load_config(p), progress=False)).load()
   ref = np.load(DATA / "sweep_reference_alpha_seed_individuals.npz")
-  assert set(ref.files) == set(flat.data_vars)
+  # the stride variables added since the reference: the centre of oscillation (from the same
+  # events' positions) and the spatial channel's output (off here: 0 at every recorded stride)
+  newer = {"centre_of_oscillation", "y_spatial"}
+  assert set(ref.files) == set(flat.data_vars) - newer
+  ys = flat["y_spatial"].values
+  np.testing.assert_array_equal(np.isfinite(ys), np.isfinite(ref["y"]))
+  assert np.all(ys[np.isfinite(ys)] == 0.0)
+  np.testing.assert_array_equal(np.isfinite(flat["centre_of_oscillation"].values),
+                                np.isfinite(ref["stance_length"]))
   assert np.all(ref["status"] == 0) and np.isfinite(ref["y"]).sum() > 100
   for v in ref.files:
     if v != "y":
