@@ -3,7 +3,7 @@
 (``mjx_mouse.analysis.lab_metrics``), their mean, SD and 95 % CI over individuals, against the
 mouse-like targets and the human two-rate curve (``models/learning_targets.toml``).
 
-  python -m studies.carey RUN_DIR --out docs/carey [--doc docs/carey.md]
+  python -m studies.carey RUN_DIR --out docs/carey [--doc docs/carey.md] [--select AXIS=VALUE ...]
 
 Writes OUT/individuals.csv (one row per individual and component), OUT/components.csv (per
 component and summary key: mean, sd, ci_low, ci_high, n), OUT/references.csv (the same keys of
@@ -147,8 +147,17 @@ def main(argv=None) -> int:
   ap.add_argument("run", help="sweep output directory (results.zarr) or dataset.nc")
   ap.add_argument("--out", required=True)
   ap.add_argument("--doc", default=None, help="markdown file with <!-- carey --> markers")
+  ap.add_argument("--select", nargs="*", default=[], metavar="AXIS=VALUE",
+                  help="only the cells at these axis values (e.g. cerebellum.alpha=0), one "
+                       "condition of a grid such as configs/carey_lesions.toml")
   a = ap.parse_args(argv)
   ds = results.load(a.run)
+  for item in a.select:
+    name, _, value = item.partition("=")
+    if name not in ds.dims:
+      raise SystemExit(f"--select {item}: no axis {name!r} (axes: "
+                       f"{[d for d in ds.dims if d not in ('limb', 'stride')]})")
+    ds = ds.sel({name: float(value)})
   pr = tomllib.loads(ds.attrs["config"])["protocol"]
   t_split, t_post = pr["t_split_s"], pr["t_post_s"]
   runs = cells(ds)
@@ -187,7 +196,7 @@ def main(argv=None) -> int:
   meta = {"run": str(a.run), "commit": git_commit(), "sweep_commit": ds.attrs.get("git_commit"),
           "device": ds.attrs.get("device"), "host": platform.node(), "individuals": len(runs),
           "t_split_s": t_split, "t_post_s": t_post, "fast_side": pr.get("fast_side"),
-          "tied_m_per_min": pr.get("base_speed_m_per_min"),
+          "tied_m_per_min": pr.get("base_speed_m_per_min"), "select": a.select,
           "reference_strides": {"split": n_split, "washout": n_wash}}
   (out / "meta.json").write_text(json.dumps(meta, indent=1))
   text = table(comp, refs)
