@@ -17,6 +17,7 @@ import types
 import numpy as np
 
 from mjx_mouse.analysis import gait
+from mjx_mouse.core import recorder
 
 # new statuses go at the end: stored datasets hold the index
 STATUS = ("ok", "diverged", "no_gait", "buffer_overflow", "too_short")
@@ -41,8 +42,7 @@ METRICS = ("early_split_asym_s", "late_split_asym_s", "strides_to_adapt", "tau_a
            "late_split_stance_slow_s", "late_split_stance_fast_s")
 STRIDE_VARS = gait.STRIDE_FIELDS
 # the recorder buffers the analysis reads (recorder.RecorderState fields), (n, 2, K) each
-RECORDER_FIELDS = ("td_t", "td_x", "td_x_other", "lo_t", "lo_x", "ds", "e_t", "y",
-                   "y_spatial")
+RECORDER_FIELDS = recorder.BUFFERS
 
 
 def status(finite: bool, rec, duration: float, t_start: float = 0.0) -> int:

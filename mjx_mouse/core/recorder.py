@@ -79,7 +79,7 @@ def _write(buf: jax.Array, idx: jax.Array, mask: jax.Array, value: jax.Array,
   return buf.at[rows, cols].set(jnp.where(ok, value, buf[rows, cols]))
 
 
-BUFFERS = ("td_t", "td_x", "td_x_other", "lo_t", "lo_x", "ds", "e_t", "y")  # (2, K) per stride
+BUFFERS = ("td_t", "td_x", "td_x_other", "lo_t", "lo_x", "ds", "e_t", "y", "y_spatial")  # (2, K)
 
 
 def release(state: RecorderState, n_new: jax.Array) -> RecorderState:
