@@ -20,7 +20,8 @@ def main():
   z = np.zeros((n0, 2, 512), np.float32)
   rec = {"td_t": flat["t_touchdown"].values.astype(np.float32), "lo_t": flat["t_liftoff"].values.astype(np.float32),
          "td_x": z, "td_x_other": z, "lo_x": z, "ds": flat["ds_online"].values.astype(np.float32),
-         "e_t": flat["e_t"].values.astype(np.float32), "y": flat["y"].values.astype(np.float32)}
+         "e_t": flat["e_t"].values.astype(np.float32), "y": flat["y"].values.astype(np.float32),
+         "y_spatial": z}
   rec = {k: tile(v) for k, v in rec.items()}; rec["overflow"] = np.zeros(N, bool)
   args = lambda a, b: ({k: v[a:b] for k, v in rec.items()}, np.ones(b - a, bool), np.ones(b - a, np.int8),
                        np.full(b - a, 10.0, np.float32), np.full(b - a, 30.0, np.float32),
