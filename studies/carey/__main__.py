@@ -142,6 +142,16 @@ def table(comp: dict, refs: dict) -> str:
   return "\n".join(lines)
 
 
+def write_block(doc: Path, name: str, text: str) -> None:
+  """Puts ``text`` between the ``<!-- name -->`` and ``<!-- /name -->`` markers of ``doc``."""
+  body, n = re.subn(rf"<!-- {name} -->.*?<!-- /{name} -->",
+                    lambda _: f"<!-- {name} -->\n{text}\n<!-- /{name} -->", doc.read_text(),
+                    flags=re.S)
+  if n != 1:
+    raise SystemExit(f"{doc}: needs one <!-- {name} --> ... <!-- /{name} --> block")
+  doc.write_text(body)
+
+
 def main(argv=None) -> int:
   ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   ap.add_argument("run", help="sweep output directory (results.zarr) or dataset.nc")
@@ -202,13 +212,7 @@ def main(argv=None) -> int:
   text = table(comp, refs)
   print(text)
   if a.doc:
-    doc = Path(a.doc)
-    body = doc.read_text()
-    new, n = re.subn(r"<!-- carey -->.*?<!-- /carey -->",
-                     lambda _: f"<!-- carey -->\n{text}\n<!-- /carey -->", body, flags=re.S)
-    if n != 1:
-      raise SystemExit(f"{doc}: needs one <!-- carey --> ... <!-- /carey --> block")
-    doc.write_text(new)
+    write_block(Path(a.doc), "carey", text)
   print(f"wrote {out}/individuals.csv, components.csv, references.csv, meta.json, "
         + ", ".join(str(p) for p in figs))
   return 0

@@ -15,13 +15,12 @@ import argparse
 import csv
 import itertools
 import json
-import re
 import tomllib
 from pathlib import Path
 
 from mjx_mouse.analysis import lab_metrics as LM, stats
 from mjx_mouse.engine import results
-from studies.carey.__main__ import LABELS, cells
+from studies.carey.__main__ import LABELS, cells, write_block
 from studies.provenance import git_commit
 
 KEYS = ("initial", "residual_fraction", "tau_strides", "aftereffect_fraction")
@@ -67,13 +66,7 @@ def main(argv=None) -> int:
   text = "\n".join(lines)
   print(text)
   if a.doc:
-    doc = Path(a.doc)
-    body, n = re.subn(r"<!-- carey_lesions -->.*?<!-- /carey_lesions -->",
-                      lambda _: f"<!-- carey_lesions -->\n{text}\n<!-- /carey_lesions -->",
-                      doc.read_text(), flags=re.S)
-    if n != 1:
-      raise SystemExit(f"{doc}: needs one <!-- carey_lesions --> block")
-    doc.write_text(body)
+    write_block(Path(a.doc), "carey_lesions", text)
   return 0
 
 
